@@ -1,0 +1,485 @@
+//! `POST /v1/solve` request, as sent and as validated.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{ProtocolError, check_finite, check_len};
+
+/// Body of `POST /v1/solve`, as it arrives: parsed, not yet checked.
+///
+/// Unknown fields are ignored, so that newer clients can talk to older functions.
+/// Validate with [`SolveRequest::validate`] (or [`ValidSolveRequest::try_from`]) once the
+/// problem is known.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SolveRequest {
+    /// Name of a loaded problem (catalog or `--problems`). Exactly one of `problem` and
+    /// `spec` is given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub problem: Option<String>,
+    /// An inline problem spec (contract section 1); opaque to this crate.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub spec: Option<serde_json::Value>,
+    /// Current (estimated) state `x0`, length `n`.
+    pub state: Vec<f64>,
+    /// State set-point `r`, length `n`; absent means the origin.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference: Option<Vec<f64>>,
+    /// Horizons `N` to solve, in the order results are wanted.
+    pub horizons: Vec<u32>,
+    /// Time budget in milliseconds; a horizon whose solve cannot start within it is skipped.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub deadline_ms: Option<f64>,
+    /// Echoed in the response.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub request_id: Option<String>,
+    /// Echoed in the response.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seq: Option<u64>,
+}
+
+/// Which problem a [`SolveRequest`] is for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ProblemRef<'a> {
+    /// A loaded problem, by name.
+    Named(&'a str),
+    /// An inline spec, still to be parsed by the problem crate.
+    Inline(&'a serde_json::Value),
+}
+
+impl SolveRequest {
+    /// The problem this request is for.
+    ///
+    /// # Errors
+    ///
+    /// [`ProtocolError::MissingProblem`] if neither `problem` nor `spec` is given,
+    /// [`ProtocolError::ConflictingProblem`] if both are.
+    pub fn problem_ref(&self) -> Result<ProblemRef<'_>, ProtocolError> {
+        match (&self.problem, &self.spec) {
+            (Some(name), None) => Ok(ProblemRef::Named(name)),
+            (None, Some(spec)) => Ok(ProblemRef::Inline(spec)),
+            (None, None) => Err(ProtocolError::MissingProblem),
+            (Some(_), Some(_)) => Err(ProtocolError::ConflictingProblem),
+        }
+    }
+
+    /// Checks this request against the dimensions of its problem and the function's limits.
+    ///
+    /// # Errors
+    ///
+    /// The first [`ProtocolError`] found, checking in this order: `problem`/`spec`,
+    /// `state`, `reference`, `horizons`, `deadline_ms`.
+    pub fn validate(
+        &self,
+        dims: ProblemDims,
+        limits: Limits,
+    ) -> Result<ValidSolveRequest, ProtocolError> {
+        ValidSolveRequest::try_from((self, dims, limits))
+    }
+}
+
+/// Sizes of a problem: `n` states and `m` inputs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ProblemDims {
+    /// Number of states `n`.
+    pub states: usize,
+    /// Number of inputs `m`.
+    pub inputs: usize,
+}
+
+/// What the function accepts per request; bounds its work for one request.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Limits {
+    /// Largest horizon `N` allowed.
+    pub max_horizon: u32,
+    /// Largest number of horizons in one request.
+    pub max_horizons: usize,
+}
+
+impl Limits {
+    /// Default of [`Limits::max_horizon`].
+    pub const DEFAULT_MAX_HORIZON: u32 = 200;
+    /// Default of [`Limits::max_horizons`].
+    pub const DEFAULT_MAX_HORIZONS: usize = 64;
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            max_horizon: Self::DEFAULT_MAX_HORIZON,
+            max_horizons: Self::DEFAULT_MAX_HORIZONS,
+        }
+    }
+}
+
+/// A [`SolveRequest`] whose numbers fit its problem: `state` (and `reference`, if any)
+/// has `n` finite entries, `horizons` holds 1 to `max_horizons` entries each in
+/// `1..=max_horizon`, and `deadline_ms` is finite and non-negative.
+///
+/// Only built by validation, so holding one is proof of these invariants. Which problem
+/// it is for comes from [`SolveRequest::problem_ref`], checked again here.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidSolveRequest {
+    state: Vec<f64>,
+    reference: Option<Vec<f64>>,
+    horizons: Vec<u32>,
+    deadline_ms: Option<f64>,
+    request_id: Option<String>,
+    seq: Option<u64>,
+}
+
+impl ValidSolveRequest {
+    /// Current state `x0`, `n` finite entries.
+    #[must_use]
+    pub fn state(&self) -> &[f64] {
+        &self.state
+    }
+
+    /// State set-point, `n` finite entries; `None` means the origin.
+    #[must_use]
+    pub fn reference(&self) -> Option<&[f64]> {
+        self.reference.as_deref()
+    }
+
+    /// Horizons to solve, in request order; each in `1..=max_horizon`.
+    #[must_use]
+    pub fn horizons(&self) -> &[u32] {
+        &self.horizons
+    }
+
+    /// Time budget in milliseconds, finite and `>= 0`.
+    #[must_use]
+    pub fn deadline_ms(&self) -> Option<f64> {
+        self.deadline_ms
+    }
+
+    /// Identifier to echo in the response.
+    #[must_use]
+    pub fn request_id(&self) -> Option<&str> {
+        self.request_id.as_deref()
+    }
+
+    /// Sequence number to echo in the response.
+    #[must_use]
+    pub fn seq(&self) -> Option<u64> {
+        self.seq
+    }
+}
+
+impl TryFrom<(&SolveRequest, ProblemDims, Limits)> for ValidSolveRequest {
+    type Error = ProtocolError;
+
+    fn try_from(
+        (request, dims, limits): (&SolveRequest, ProblemDims, Limits),
+    ) -> Result<Self, Self::Error> {
+        request.problem_ref()?;
+
+        check_len("state", request.state.len(), dims.states)?;
+        check_finite("state", &request.state)?;
+
+        if let Some(reference) = &request.reference {
+            check_len("reference", reference.len(), dims.states)?;
+            check_finite("reference", reference)?;
+        }
+
+        let count = request.horizons.len();
+        if count == 0 {
+            return Err(ProtocolError::EmptyHorizons);
+        }
+        if count > limits.max_horizons {
+            return Err(ProtocolError::TooManyHorizons {
+                count,
+                max_horizons: limits.max_horizons,
+            });
+        }
+        if let Some((index, &horizon)) = request
+            .horizons
+            .iter()
+            .enumerate()
+            .find(|&(_, &h)| h == 0 || h > limits.max_horizon)
+        {
+            return Err(ProtocolError::InvalidHorizon {
+                index,
+                horizon,
+                max_horizon: limits.max_horizon,
+            });
+        }
+
+        if let Some(deadline_ms) = request.deadline_ms {
+            if !(deadline_ms.is_finite() && deadline_ms >= 0.0) {
+                return Err(ProtocolError::InvalidDeadline { deadline_ms });
+            }
+        }
+
+        Ok(Self {
+            state: request.state.clone(),
+            reference: request.reference.clone(),
+            horizons: request.horizons.clone(),
+            deadline_ms: request.deadline_ms,
+            request_id: request.request_id.clone(),
+            seq: request.seq,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DIMS: ProblemDims = ProblemDims {
+        states: 3,
+        inputs: 1,
+    };
+
+    fn request() -> SolveRequest {
+        SolveRequest {
+            problem: Some("ball-and-beam".into()),
+            state: vec![0.1, 0.0, 0.0],
+            reference: Some(vec![0.52, 0.0, 0.0]),
+            horizons: vec![6, 7, 8, 22],
+            deadline_ms: Some(45.0),
+            request_id: Some("r-1".into()),
+            seq: Some(42),
+            ..SolveRequest::default()
+        }
+    }
+
+    fn rejection(request: &SolveRequest) -> (String, &'static str) {
+        match request.validate(DIMS, Limits::default()) {
+            Ok(valid) => panic!("accepted {valid:?}"),
+            Err(err) => (err.to_string(), err.code()),
+        }
+    }
+
+    #[test]
+    fn contract_example_parses_and_validates() {
+        let body = r#"{
+          "problem": "ball-and-beam",
+          "state": [0.1, 0.0, 0.0],
+          "reference": [0.52, 0.0, 0.0],
+          "horizons": [6, 7, 8, 22],
+          "deadline_ms": 45,
+          "request_id": "r-1",
+          "seq": 42
+        }"#;
+        let parsed: SolveRequest = serde_json::from_str(body).unwrap();
+        assert_eq!(parsed, request());
+
+        let valid = parsed.validate(DIMS, Limits::default()).unwrap();
+        assert_eq!(valid.state(), &[0.1, 0.0, 0.0]);
+        assert_eq!(valid.reference(), Some(&[0.52, 0.0, 0.0][..]));
+        assert_eq!(valid.horizons(), &[6, 7, 8, 22]);
+        assert_eq!(valid.deadline_ms(), Some(45.0));
+        assert_eq!(valid.request_id(), Some("r-1"));
+        assert_eq!(valid.seq(), Some(42));
+    }
+
+    #[test]
+    fn unknown_fields_are_ignored() {
+        let body = r#"{"problem": "p", "state": [1], "horizons": [1], "future_flag": true}"#;
+        let parsed: SolveRequest = serde_json::from_str(body).unwrap();
+        assert_eq!(parsed.problem.as_deref(), Some("p"));
+    }
+
+    #[test]
+    fn missing_required_fields_fail_in_serde() {
+        let err = serde_json::from_str::<SolveRequest>(r#"{"problem": "p", "horizons": [1]}"#)
+            .unwrap_err();
+        assert!(err.to_string().contains("missing field `state`"), "{err}");
+        let err =
+            serde_json::from_str::<SolveRequest>(r#"{"problem": "p", "state": [1]}"#).unwrap_err();
+        assert!(
+            err.to_string().contains("missing field `horizons`"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn absent_options_are_not_serialized() {
+        let minimal = SolveRequest {
+            problem: Some("p".into()),
+            state: vec![1.0],
+            horizons: vec![1],
+            ..SolveRequest::default()
+        };
+        let json = serde_json::to_string(&minimal).unwrap();
+        assert_eq!(json, r#"{"problem":"p","state":[1.0],"horizons":[1]}"#);
+    }
+
+    #[test]
+    fn inline_spec_is_accepted_instead_of_a_name() {
+        let spec = serde_json::json!({"name": "inline", "dt": 0.1});
+        let inline = SolveRequest {
+            problem: None,
+            spec: Some(spec.clone()),
+            ..request()
+        };
+        assert_eq!(inline.problem_ref(), Ok(ProblemRef::Inline(&spec)));
+        assert!(inline.validate(DIMS, Limits::default()).is_ok());
+    }
+
+    #[test]
+    fn problem_and_spec_are_exclusive() {
+        let neither = SolveRequest {
+            problem: None,
+            ..request()
+        };
+        let (message, code) = rejection(&neither);
+        assert_eq!(code, "missing_field");
+        assert!(message.contains("`problem`") && message.contains("`spec`"));
+
+        let both = SolveRequest {
+            spec: Some(serde_json::json!({})),
+            ..request()
+        };
+        let (message, code) = rejection(&both);
+        assert_eq!(code, "conflicting_fields");
+        assert!(message.contains("`problem`") && message.contains("`spec`"));
+    }
+
+    #[test]
+    fn state_of_wrong_length_is_rejected() {
+        let bad = SolveRequest {
+            state: vec![0.0; 4],
+            ..request()
+        };
+        assert_eq!(
+            rejection(&bad),
+            ("state has length 4, expected 3".into(), "invalid_dimension")
+        );
+    }
+
+    #[test]
+    fn non_finite_state_is_rejected_by_index() {
+        let bad = SolveRequest {
+            state: vec![0.0, 0.0, f64::NAN],
+            ..request()
+        };
+        assert_eq!(
+            rejection(&bad),
+            ("state[2] is not finite".into(), "non_finite")
+        );
+    }
+
+    #[test]
+    fn reference_is_checked_like_the_state() {
+        let short = SolveRequest {
+            reference: Some(vec![0.0]),
+            ..request()
+        };
+        assert_eq!(
+            rejection(&short),
+            (
+                "reference has length 1, expected 3".into(),
+                "invalid_dimension"
+            )
+        );
+        let infinite = SolveRequest {
+            reference: Some(vec![f64::INFINITY, 0.0, 0.0]),
+            ..request()
+        };
+        assert_eq!(
+            rejection(&infinite),
+            ("reference[0] is not finite".into(), "non_finite")
+        );
+        let absent = SolveRequest {
+            reference: None,
+            ..request()
+        };
+        assert!(absent.validate(DIMS, Limits::default()).is_ok());
+    }
+
+    #[test]
+    fn horizons_are_bounded() {
+        let empty = SolveRequest {
+            horizons: vec![],
+            ..request()
+        };
+        assert_eq!(
+            rejection(&empty),
+            ("horizons must not be empty".into(), "invalid_horizon")
+        );
+
+        let zero = SolveRequest {
+            horizons: vec![5, 0],
+            ..request()
+        };
+        assert_eq!(
+            rejection(&zero),
+            (
+                "horizons[1] is 0, expected 1..=200".into(),
+                "invalid_horizon"
+            )
+        );
+
+        let above = SolveRequest {
+            horizons: vec![201],
+            ..request()
+        };
+        assert_eq!(
+            rejection(&above),
+            (
+                "horizons[0] is 201, expected 1..=200".into(),
+                "invalid_horizon"
+            )
+        );
+
+        let at_max = SolveRequest {
+            horizons: vec![1, 200],
+            ..request()
+        };
+        assert!(at_max.validate(DIMS, Limits::default()).is_ok());
+    }
+
+    #[test]
+    fn number_of_horizons_is_bounded() {
+        let limits = Limits {
+            max_horizon: 10,
+            max_horizons: 2,
+        };
+        let three = SolveRequest {
+            horizons: vec![1, 2, 3],
+            ..request()
+        };
+        let err = three.validate(DIMS, limits).unwrap_err();
+        assert_eq!(err.code(), "too_many_horizons");
+        assert_eq!(
+            err.to_string(),
+            "horizons has 3 entries, at most 2 are allowed"
+        );
+        let two = SolveRequest {
+            horizons: vec![1, 10],
+            ..request()
+        };
+        assert!(two.validate(DIMS, limits).is_ok());
+    }
+
+    #[test]
+    fn deadline_must_be_finite_and_non_negative() {
+        for deadline_ms in [-1.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let bad = SolveRequest {
+                deadline_ms: Some(deadline_ms),
+                ..request()
+            };
+            let (message, code) = rejection(&bad);
+            assert_eq!(code, "invalid_deadline");
+            assert!(message.starts_with("deadline_ms is "), "{message}");
+        }
+        for deadline_ms in [None, Some(0.0), Some(1e6)] {
+            let ok = SolveRequest {
+                deadline_ms,
+                ..request()
+            };
+            assert!(ok.validate(DIMS, Limits::default()).is_ok());
+        }
+    }
+
+    #[test]
+    fn default_limits_are_the_documented_ones() {
+        assert_eq!(
+            Limits::default(),
+            Limits {
+                max_horizon: 200,
+                max_horizons: 64
+            }
+        );
+    }
+}

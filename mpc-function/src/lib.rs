@@ -1,0 +1,1 @@
+//! (grown by later steps)

@@ -1,0 +1,238 @@
+//! Simulation of the true plant: `x+ = A_p x + B_p (sat(u) + d)`, `y = C x + v`.
+//!
+//! The true plant may differ from the controller's model (the spec's `plant`
+//! override), the actuator saturates at the spec's input bounds, and measurement noise
+//! `v` and an input disturbance `d` are optional. All randomness comes from a ChaCha
+//! generator seeded by [`PlantConfig::seed`], so a run is reproducible on any platform.
+
+use nalgebra::{DMatrix, DVector};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+use crate::spec::ProblemSpec;
+
+/// How the simulated plant departs from the ideal model.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlantConfig {
+    /// Initial state.
+    pub x0: Vec<f64>,
+    /// Standard deviation of the measurement noise, one per output (empty: none).
+    pub noise_std: Vec<f64>,
+    /// Constant input disturbance added after saturation, one per input (empty: none).
+    pub input_disturbance: Vec<f64>,
+    /// Standard deviation of a white input disturbance, one per input (empty: none).
+    pub input_noise_std: Vec<f64>,
+    /// Seed of the noise generator.
+    pub seed: u64,
+}
+
+impl PlantConfig {
+    /// A noiseless plant starting at `x0`.
+    pub fn at(x0: Vec<f64>) -> Self {
+        PlantConfig {
+            x0,
+            noise_std: Vec::new(),
+            input_disturbance: Vec::new(),
+            input_noise_std: Vec::new(),
+            seed: 0,
+        }
+    }
+}
+
+/// Why a plant could not be built or stepped.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlantError {
+    /// A vector has the wrong length.
+    #[error("{field} has {got} entries, expected {want}")]
+    Dimension {
+        /// Which vector.
+        field: &'static str,
+        /// Entries given.
+        got: usize,
+        /// Entries expected.
+        want: usize,
+    },
+    /// A number is not finite or a deviation is negative.
+    #[error("{field} must be finite (and standard deviations non-negative)")]
+    Invalid {
+        /// Which vector.
+        field: &'static str,
+    },
+}
+
+/// A simulated plant.
+#[derive(Debug, Clone)]
+pub struct Plant {
+    a: DMatrix<f64>,
+    b: DMatrix<f64>,
+    c: DMatrix<f64>,
+    u_min: DVector<f64>,
+    u_max: DVector<f64>,
+    x: DVector<f64>,
+    noise: Vec<Option<Normal<f64>>>,
+    input_noise: Vec<Option<Normal<f64>>>,
+    disturbance: DVector<f64>,
+    rng: ChaCha8Rng,
+}
+
+fn check_len(
+    field: &'static str,
+    v: &[f64],
+    want: usize,
+    allow_empty: bool,
+) -> Result<(), PlantError> {
+    if (allow_empty && v.is_empty()) || v.len() == want {
+        if v.iter().all(|x| x.is_finite()) {
+            Ok(())
+        } else {
+            Err(PlantError::Invalid { field })
+        }
+    } else {
+        Err(PlantError::Dimension {
+            field,
+            got: v.len(),
+            want,
+        })
+    }
+}
+
+fn normals(
+    field: &'static str,
+    std: &[f64],
+    len: usize,
+) -> Result<Vec<Option<Normal<f64>>>, PlantError> {
+    check_len(field, std, len, true)?;
+    (0..len)
+        .map(|i| match std.get(i) {
+            None => Ok(None),
+            Some(&0.0) => Ok(None),
+            Some(&s) => Normal::new(0.0, s)
+                .map(Some)
+                .map_err(|_| PlantError::Invalid { field }),
+        })
+        .collect()
+}
+
+impl Plant {
+    /// The true plant of `spec` (its `plant` override when present).
+    pub fn new(spec: &ProblemSpec, config: &PlantConfig) -> Result<Plant, PlantError> {
+        let (a, b) = spec.plant_model();
+        let n = spec.states();
+        let m = spec.inputs();
+        check_len("x0", &config.x0, n, false)?;
+        check_len("input_disturbance", &config.input_disturbance, m, true)?;
+        let disturbance = if config.input_disturbance.is_empty() {
+            DVector::zeros(m)
+        } else {
+            DVector::from_column_slice(&config.input_disturbance)
+        };
+        Ok(Plant {
+            a: a.clone(),
+            b: b.clone(),
+            c: spec.c.clone(),
+            u_min: spec.u_min.clone(),
+            u_max: spec.u_max.clone(),
+            x: DVector::from_column_slice(&config.x0),
+            noise: normals("noise_std", &config.noise_std, spec.outputs())?,
+            input_noise: normals("input_noise_std", &config.input_noise_std, m)?,
+            disturbance,
+            rng: ChaCha8Rng::seed_from_u64(config.seed),
+        })
+    }
+
+    /// The true state.
+    pub fn state(&self) -> &DVector<f64> {
+        &self.x
+    }
+
+    /// Overwrites the true state.
+    pub fn set_state(&mut self, x: DVector<f64>) {
+        self.x = x;
+    }
+
+    /// Measured outputs `C x + v`.
+    pub fn measure(&mut self) -> DVector<f64> {
+        let mut y = &self.c * &self.x;
+        for (i, dist) in self.noise.iter().enumerate() {
+            if let Some(d) = dist {
+                y[i] += d.sample(&mut self.rng);
+            }
+        }
+        y
+    }
+
+    /// The input the actuator applies for command `u` (saturated; non-finite
+    /// commands are treated as zero, as a real actuator would ignore them).
+    pub fn actuate(&self, u: &DVector<f64>) -> DVector<f64> {
+        DVector::from_fn(u.len(), |i, _| {
+            let v = if u[i].is_finite() { u[i] } else { 0.0 };
+            v.clamp(self.u_min[i], self.u_max[i])
+        })
+    }
+
+    /// Advances one sample with command `u`; returns the input actually applied.
+    pub fn step(&mut self, u: &DVector<f64>) -> Result<DVector<f64>, PlantError> {
+        if u.len() != self.b.ncols() {
+            return Err(PlantError::Dimension {
+                field: "u",
+                got: u.len(),
+                want: self.b.ncols(),
+            });
+        }
+        let mut applied = self.actuate(u);
+        applied += &self.disturbance;
+        for (i, dist) in self.input_noise.iter().enumerate() {
+            if let Some(d) = dist {
+                applied[i] += d.sample(&mut self.rng);
+            }
+        }
+        self.x = &self.a * &self.x + &self.b * &applied;
+        Ok(applied)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::catalog;
+
+    #[test]
+    fn saturates_and_uses_the_true_plant() {
+        let spec = catalog::get("paper-example-model-error").unwrap();
+        let mut plant = Plant::new(&spec, &PlantConfig::at(vec![1.0, 0.0])).unwrap();
+        let applied = plant.step(&DVector::from_element(1, 100.0)).unwrap();
+        assert_eq!(applied[0], 1.75);
+        assert!((plant.state()[0] - (0.95 + 0.0248 * 1.75)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn noise_is_deterministic_per_seed() {
+        let spec = catalog::get("ball-and-beam").unwrap();
+        let cfg = PlantConfig {
+            noise_std: vec![0.01, 0.01],
+            seed: 7,
+            ..PlantConfig::at(vec![0.0; 3])
+        };
+        let mut a = Plant::new(&spec, &cfg).unwrap();
+        let mut b = Plant::new(&spec, &cfg).unwrap();
+        let mut c = Plant::new(
+            &spec,
+            &PlantConfig {
+                seed: 8,
+                ..cfg.clone()
+            },
+        )
+        .unwrap();
+        let (ya, yb, yc) = (a.measure(), b.measure(), c.measure());
+        assert_eq!(ya, yb);
+        assert_ne!(ya, yc);
+    }
+
+    #[test]
+    fn rejects_wrong_dimensions() {
+        let spec = catalog::get("ball-and-beam").unwrap();
+        let e = Plant::new(&spec, &PlantConfig::at(vec![0.0; 2])).unwrap_err();
+        assert!(e.to_string().contains("x0"));
+    }
+}

@@ -1,0 +1,368 @@
+//! Polytopes in halfspace form `{z : H z <= h}` and the linear programs on them,
+//! solved with Clarabel.
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
+use nalgebra::{DMatrix, DVector};
+
+/// `{z : H z <= h}`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Polytope {
+    /// Constraint normals, one row per halfspace.
+    pub h_mat: DMatrix<f64>,
+    /// Right-hand sides.
+    pub h_vec: DVector<f64>,
+}
+
+/// Outcome of maximizing a linear function over a polytope.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LpOutcome {
+    /// The maximum value.
+    Max(f64),
+    /// The objective is unbounded above.
+    Unbounded,
+    /// The polytope is empty.
+    Empty,
+    /// The solver failed to decide.
+    Failed,
+}
+
+fn lp_settings() -> DefaultSettings<f64> {
+    // Measured on the ball-and-beam terminal set (82 rows, 4 variables): iterative
+    // refinement doubles the time of a solve and changes no redundancy decision at the
+    // tolerances used here; presolve must stay off so that `q` and `b` can be updated.
+    DefaultSettingsBuilder::default()
+        .verbose(false)
+        .presolve_enable(false)
+        .iterative_refinement_enable(false)
+        .build()
+        .unwrap_or_default()
+}
+
+/// Dense matrix to Clarabel's compressed sparse column form (zeros dropped).
+pub fn to_csc(m: &DMatrix<f64>) -> CscMatrix<f64> {
+    let mut colptr = Vec::with_capacity(m.ncols() + 1);
+    let mut rowval = Vec::new();
+    let mut nzval = Vec::new();
+    colptr.push(0);
+    for j in 0..m.ncols() {
+        for i in 0..m.nrows() {
+            let v = m[(i, j)];
+            if v != 0.0 {
+                rowval.push(i);
+                nzval.push(v);
+            }
+        }
+        colptr.push(rowval.len());
+    }
+    CscMatrix::new(m.nrows(), m.ncols(), colptr, rowval, nzval)
+}
+
+/// A Clarabel solver for LPs over one polytope: built (and factorized symbolically)
+/// once, then each objective or right-hand side is updated in place.
+pub struct LpSolver {
+    solver: Option<DefaultSolver<f64>>,
+    dim: usize,
+    rhs: Vec<f64>,
+}
+
+impl std::fmt::Debug for LpSolver {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LpSolver")
+            .field("dim", &self.dim)
+            .field("rows", &self.rhs.len())
+            .finish()
+    }
+}
+
+impl LpSolver {
+    /// A solver over `{z : H z <= h}`.
+    pub fn new(h_mat: &DMatrix<f64>, h_vec: &DVector<f64>) -> Self {
+        let dim = h_mat.ncols();
+        let rhs: Vec<f64> = h_vec.iter().copied().collect();
+        let solver = if h_mat.nrows() == 0 {
+            None
+        } else {
+            let p = CscMatrix::<f64>::zeros((dim, dim));
+            let q = vec![0.0; dim];
+            let cones = [SupportedConeT::NonnegativeConeT(h_mat.nrows())];
+            DefaultSolver::new(&p, &q, &to_csc(h_mat), &rhs, &cones, lp_settings()).ok()
+        };
+        LpSolver { solver, dim, rhs }
+    }
+
+    /// Changes the right-hand side of row `i`.
+    pub fn set_rhs(&mut self, i: usize, value: f64) {
+        self.rhs[i] = value;
+        if let Some(s) = self.solver.as_mut() {
+            // Same length as at construction and presolve is off: cannot fail.
+            let _ = s.update_b(&self.rhs);
+        }
+    }
+
+    /// Maximizes `c' z`.
+    pub fn maximize(&mut self, c: &[f64]) -> LpOutcome {
+        let Some(solver) = self.solver.as_mut() else {
+            return if c.iter().all(|&x| x == 0.0) {
+                LpOutcome::Max(0.0)
+            } else {
+                LpOutcome::Unbounded
+            };
+        };
+        let q: Vec<f64> = c.iter().map(|x| -x).collect();
+        if solver.update_q(&q).is_err() {
+            return LpOutcome::Failed;
+        }
+        solver.solve();
+        match solver.solution.status {
+            SolverStatus::Solved | SolverStatus::AlmostSolved => {
+                LpOutcome::Max(-solver.solution.obj_val)
+            }
+            SolverStatus::DualInfeasible | SolverStatus::AlmostDualInfeasible => {
+                LpOutcome::Unbounded
+            }
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
+                LpOutcome::Empty
+            }
+            _ => LpOutcome::Failed,
+        }
+    }
+
+    /// Per-coordinate `[lo, hi]` of the polytope (infinite where unbounded), padded
+    /// by the LP tolerance so that it is a true outer bound.
+    pub fn bounding_box(&mut self) -> Vec<(f64, f64)> {
+        let pad = |v: f64| 1e-6 * (1.0 + v.abs());
+        (0..self.dim)
+            .map(|j| {
+                let mut c = vec![0.0; self.dim];
+                c[j] = 1.0;
+                let hi = match self.maximize(&c) {
+                    LpOutcome::Max(v) => v + pad(v),
+                    _ => f64::INFINITY,
+                };
+                c[j] = -1.0;
+                let lo = match self.maximize(&c) {
+                    LpOutcome::Max(v) => -v - pad(v),
+                    _ => f64::NEG_INFINITY,
+                };
+                (lo, hi)
+            })
+            .collect()
+    }
+}
+
+/// Maximizes `c' z` subject to `H z <= h`.
+pub fn maximize(h_mat: &DMatrix<f64>, h_vec: &DVector<f64>, c: &[f64]) -> LpOutcome {
+    LpSolver::new(h_mat, h_vec).maximize(c)
+}
+
+/// Maximum of `row' z` over a box, `None` if unbounded.
+pub fn box_max(bbox: &[(f64, f64)], row: &[f64]) -> Option<f64> {
+    let mut total = 0.0;
+    for (&(lo, hi), &c) in bbox.iter().zip(row) {
+        if c > 0.0 {
+            if !hi.is_finite() {
+                return None;
+            }
+            total += c * hi;
+        } else if c < 0.0 {
+            if !lo.is_finite() {
+                return None;
+            }
+            total += c * lo;
+        }
+    }
+    Some(total)
+}
+
+impl Polytope {
+    /// Builds `{z : H z <= h}`.
+    pub fn new(h_mat: DMatrix<f64>, h_vec: DVector<f64>) -> Self {
+        Polytope { h_mat, h_vec }
+    }
+
+    /// Dimension of the space.
+    pub fn dim(&self) -> usize {
+        self.h_mat.ncols()
+    }
+
+    /// Number of halfspaces.
+    pub fn rows(&self) -> usize {
+        self.h_mat.nrows()
+    }
+
+    /// True when every constraint holds within `tol`.
+    pub fn contains(&self, z: &DVector<f64>, tol: f64) -> bool {
+        let v = &self.h_mat * z - &self.h_vec;
+        v.iter().all(|&x| x <= tol)
+    }
+
+    /// Largest constraint violation at `z` (negative inside).
+    pub fn max_violation(&self, z: &DVector<f64>) -> f64 {
+        let v = &self.h_mat * z - &self.h_vec;
+        v.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    /// Maximizes `c' z` over the polytope.
+    pub fn maximize(&self, c: &[f64]) -> LpOutcome {
+        maximize(&self.h_mat, &self.h_vec, c)
+    }
+
+    /// The same set with redundant halfspaces removed (one LP per row) and rows
+    /// scaled to unit norm. Duplicate rows are dropped first without an LP.
+    pub fn remove_redundant(&self, tol: f64) -> Polytope {
+        let dim = self.dim();
+        // Normalize rows and drop exact duplicates (keep the tightest).
+        let mut rows: Vec<(DVector<f64>, f64)> = Vec::new();
+        'outer: for i in 0..self.rows() {
+            let row = self.h_mat.row(i).transpose();
+            let norm = row.norm();
+            if norm < 1e-12 {
+                continue; // 0 <= h: trivially true when h >= 0 (an empty set is not handled here)
+            }
+            let r = row / norm;
+            let b = self.h_vec[i] / norm;
+            for (other, ob) in rows.iter_mut() {
+                if (&*other - &r).amax() < 1e-10 {
+                    *ob = ob.min(b);
+                    continue 'outer;
+                }
+            }
+            rows.push((r, b));
+        }
+        let h = DMatrix::from_fn(rows.len(), dim, |r, c| rows[r].0[c]);
+        let hv = DVector::from_fn(rows.len(), |r, _| rows[r].1);
+        let mut keep: Vec<bool> = vec![true; rows.len()];
+        // Rows implied by the bounding box need no LP of their own.
+        let mut lp = LpSolver::new(&h, &hv);
+        let bbox = lp.bounding_box();
+        for i in 0..rows.len() {
+            if let Some(v) = box_max(&bbox, rows[i].0.as_slice()) {
+                if v <= rows[i].1 - tol {
+                    keep[i] = false;
+                }
+            }
+        }
+        let active = |keep: &[bool]| -> (DMatrix<f64>, DVector<f64>) {
+            let idx: Vec<usize> = (0..rows.len()).filter(|&j| keep[j]).collect();
+            (
+                DMatrix::from_fn(idx.len(), dim, |r, c| rows[idx[r]].0[c]),
+                DVector::from_fn(idx.len(), |r, _| rows[idx[r]].1),
+            )
+        };
+        let (h, hv) = active(&keep);
+        let mut lp = LpSolver::new(&h, &hv);
+        let mut pos: Vec<Option<usize>> = Vec::with_capacity(rows.len());
+        let mut next = 0;
+        for &k in &keep {
+            pos.push(if k {
+                next += 1;
+                Some(next - 1)
+            } else {
+                None
+            });
+        }
+        for i in 0..rows.len() {
+            let Some(pi) = pos[i] else { continue };
+            // Relaxing row i by one unit (rows have unit norm) leaves the others to
+            // bound it: the maximum exceeds h_i exactly when row i is needed.
+            lp.set_rhs(pi, rows[i].1 + 1.0);
+            let redundant = matches!(lp.maximize(rows[i].0.as_slice()), LpOutcome::Max(v) if v <= rows[i].1 + tol);
+            if redundant {
+                keep[i] = false;
+                let (h, hv) = active(&keep);
+                lp = LpSolver::new(&h, &hv);
+                next = 0;
+                for (j, &k) in keep.iter().enumerate() {
+                    pos[j] = if k {
+                        next += 1;
+                        Some(next - 1)
+                    } else {
+                        None
+                    };
+                }
+            } else {
+                lp.set_rhs(pi, rows[i].1);
+            }
+        }
+        let kept: Vec<usize> = (0..rows.len()).filter(|&i| keep[i]).collect();
+        Polytope {
+            h_mat: DMatrix::from_fn(kept.len(), dim, |r, c| rows[kept[r]].0[c]),
+            h_vec: DVector::from_fn(kept.len(), |r, _| rows[kept[r]].1),
+        }
+    }
+
+    /// Vertices of a bounded 2-D polytope, counter-clockwise from the smallest angle.
+    pub fn vertices_2d(&self, tol: f64) -> Vec<[f64; 2]> {
+        assert_eq!(self.dim(), 2, "vertices_2d needs a 2-D polytope");
+        let mut pts: Vec<[f64; 2]> = Vec::new();
+        for i in 0..self.rows() {
+            for j in (i + 1)..self.rows() {
+                let (a1, b1, c1) = (self.h_mat[(i, 0)], self.h_mat[(i, 1)], self.h_vec[i]);
+                let (a2, b2, c2) = (self.h_mat[(j, 0)], self.h_mat[(j, 1)], self.h_vec[j]);
+                let det = a1 * b2 - a2 * b1;
+                if det.abs() < 1e-12 {
+                    continue;
+                }
+                let x = (c1 * b2 - c2 * b1) / det;
+                let y = (a1 * c2 - a2 * c1) / det;
+                let z = DVector::from_column_slice(&[x, y]);
+                if self.contains(&z, tol)
+                    && !pts
+                        .iter()
+                        .any(|p| (p[0] - x).abs() < tol && (p[1] - y).abs() < tol)
+                {
+                    pts.push([x, y]);
+                }
+            }
+        }
+        let cx = pts.iter().map(|p| p[0]).sum::<f64>() / pts.len().max(1) as f64;
+        let cy = pts.iter().map(|p| p[1]).sum::<f64>() / pts.len().max(1) as f64;
+        pts.sort_by(|p, q| {
+            let ap = (p[1] - cy).atan2(p[0] - cx);
+            let aq = (q[1] - cy).atan2(q[0] - cx);
+            ap.total_cmp(&aq)
+        });
+        pts
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn unit_box() -> Polytope {
+        Polytope::new(
+            DMatrix::from_row_slice(4, 2, &[1.0, 0.0, -1.0, 0.0, 0.0, 1.0, 0.0, -1.0]),
+            DVector::from_element(4, 1.0),
+        )
+    }
+
+    #[test]
+    fn lp_on_box() {
+        assert!(
+            matches!(unit_box().maximize(&[1.0, 1.0]), LpOutcome::Max(v) if (v - 2.0).abs() < 1e-7)
+        );
+        let half = Polytope::new(
+            DMatrix::from_row_slice(1, 2, &[1.0, 0.0]),
+            DVector::from_element(1, 1.0),
+        );
+        assert_eq!(half.maximize(&[0.0, 1.0]), LpOutcome::Unbounded);
+    }
+
+    #[test]
+    fn redundant_rows_are_removed_and_vertices_found() {
+        let mut h = unit_box().h_mat.insert_row(4, 0.0);
+        h[(4, 0)] = 1.0;
+        h[(4, 1)] = 1.0;
+        let mut v = unit_box().h_vec.insert_row(4, 5.0); // redundant
+        let p = Polytope::new(h.clone(), v.clone()).remove_redundant(1e-9);
+        assert_eq!(p.rows(), 4);
+        v[4] = 1.0; // cuts a corner: 5 vertices
+        let p = Polytope::new(h, v).remove_redundant(1e-9);
+        assert_eq!(p.rows(), 5);
+        assert_eq!(p.vertices_2d(1e-9).len(), 5);
+    }
+}

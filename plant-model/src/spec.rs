@@ -1,0 +1,576 @@
+//! The control problem spec: the one definition of model, cost and constraints.
+//!
+//! [`RawSpec`] is the document as written (JSON or TOML, CONTRACT.md section 1);
+//! [`ProblemSpec`] is the validated form, in nalgebra types, that every other part of
+//! the workspace consumes. Validation names the offending field in every error.
+
+use std::path::Path;
+
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+use crate::linalg;
+
+/// A matrix as written in a spec: rows of numbers, or a bare number for a 1x1 matrix.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum RawMatrix {
+    /// A scalar, read as a 1x1 matrix (handy for `R` with one input).
+    Scalar(f64),
+    /// Row-major rows.
+    Rows(Vec<Vec<f64>>),
+}
+
+/// A true plant that differs from the controller's model (for simulation only).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawPlant {
+    /// Discrete plant state matrix at the spec's `dt`.
+    #[serde(rename = "A")]
+    pub a: RawMatrix,
+    /// Discrete plant input matrix; defaults to the model's `B`.
+    #[serde(rename = "B", default, skip_serializing_if = "Option::is_none")]
+    pub b: Option<RawMatrix>,
+}
+
+/// The spec document exactly as written (CONTRACT.md section 1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSpec {
+    /// Problem name.
+    pub name: String,
+    /// One-line human description.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub description: Option<String>,
+    /// Sample period in seconds.
+    pub dt: f64,
+    /// Discrete state matrix (with `B`), or omitted when `Ac`/`Bc` are given.
+    #[serde(rename = "A", default, skip_serializing_if = "Option::is_none")]
+    pub a: Option<RawMatrix>,
+    /// Discrete input matrix.
+    #[serde(rename = "B", default, skip_serializing_if = "Option::is_none")]
+    pub b: Option<RawMatrix>,
+    /// Continuous state matrix, discretized by zero-order hold at `dt`.
+    #[serde(rename = "Ac", default, skip_serializing_if = "Option::is_none")]
+    pub ac: Option<RawMatrix>,
+    /// Continuous input matrix.
+    #[serde(rename = "Bc", default, skip_serializing_if = "Option::is_none")]
+    pub bc: Option<RawMatrix>,
+    /// Measured outputs y = C x (default identity).
+    #[serde(rename = "C", default, skip_serializing_if = "Option::is_none")]
+    pub c: Option<RawMatrix>,
+    /// State cost (positive semidefinite).
+    #[serde(rename = "Q")]
+    pub q: RawMatrix,
+    /// Input cost (positive definite).
+    #[serde(rename = "R")]
+    pub r: RawMatrix,
+    /// Lower state bounds (default: unbounded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub x_min: Option<Vec<f64>>,
+    /// Upper state bounds (default: unbounded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub x_max: Option<Vec<f64>>,
+    /// Lower input bounds (default: unbounded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub u_min: Option<Vec<f64>>,
+    /// Upper input bounds (default: unbounded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub u_max: Option<Vec<f64>>,
+    /// `"invariant"` (default) or `"none"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub terminal: Option<String>,
+    /// A true plant differing from the model, for simulation (model-error studies).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plant: Option<RawPlant>,
+}
+
+/// Which terminal constraint the MPC uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TerminalKind {
+    /// The maximal positively invariant set of the LQR closed loop.
+    Invariant,
+    /// No terminal constraint (terminal cost only).
+    None,
+}
+
+impl TerminalKind {
+    /// The spelling used in specs.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            TerminalKind::Invariant => "invariant",
+            TerminalKind::None => "none",
+        }
+    }
+}
+
+/// A spec that could not be read or is not a valid control problem.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SpecError {
+    /// The document is not valid JSON/TOML or has the wrong shape.
+    #[error("cannot parse spec: {0}")]
+    Parse(String),
+    /// A field is present but invalid.
+    #[error("spec field `{field}`: {message}")]
+    Field {
+        /// The offending field, e.g. `A`, `x_min[1]`, `R`.
+        field: String,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// The spec file could not be read.
+    #[error("cannot read spec file {path}: {message}")]
+    Io {
+        /// Path as given.
+        path: String,
+        /// The OS error.
+        message: String,
+    },
+}
+
+impl SpecError {
+    fn field(field: impl Into<String>, message: impl Into<String>) -> Self {
+        SpecError::Field {
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+
+    /// The field this error is about, if it is a field error.
+    pub fn field_name(&self) -> Option<&str> {
+        match self {
+            SpecError::Field { field, .. } => Some(field),
+            _ => None,
+        }
+    }
+}
+
+/// A validated control problem: discrete model, cost and bounds.
+///
+/// Bounds that a spec omits are infinite. Every matrix is finite and has the right
+/// shape; `Q` is symmetric positive semidefinite, `R` symmetric positive definite and
+/// `(A, B)` stabilizable.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProblemSpec {
+    /// Problem name.
+    pub name: String,
+    /// Human description.
+    pub description: Option<String>,
+    /// Sample period in seconds.
+    pub dt_s: f64,
+    /// Discrete state matrix (n x n).
+    pub a: DMatrix<f64>,
+    /// Discrete input matrix (n x m).
+    pub b: DMatrix<f64>,
+    /// Output matrix (p x n).
+    pub c: DMatrix<f64>,
+    /// State cost (n x n).
+    pub q: DMatrix<f64>,
+    /// Input cost (m x m).
+    pub r: DMatrix<f64>,
+    /// Lower state bounds (may be -inf).
+    pub x_min: DVector<f64>,
+    /// Upper state bounds (may be +inf).
+    pub x_max: DVector<f64>,
+    /// Lower input bounds (may be -inf).
+    pub u_min: DVector<f64>,
+    /// Upper input bounds (may be +inf).
+    pub u_max: DVector<f64>,
+    /// Terminal constraint kind.
+    pub terminal: TerminalKind,
+    /// True plant `(A, B)` when it differs from the model.
+    pub plant: Option<(DMatrix<f64>, DMatrix<f64>)>,
+}
+
+impl ProblemSpec {
+    /// Number of states n.
+    pub fn states(&self) -> usize {
+        self.a.nrows()
+    }
+
+    /// Number of inputs m.
+    pub fn inputs(&self) -> usize {
+        self.b.ncols()
+    }
+
+    /// Number of measured outputs.
+    pub fn outputs(&self) -> usize {
+        self.c.nrows()
+    }
+
+    /// The true plant's `(A, B)`: the override when present, else the model.
+    pub fn plant_model(&self) -> (&DMatrix<f64>, &DMatrix<f64>) {
+        match &self.plant {
+            Some((a, b)) => (a, b),
+            None => (&self.a, &self.b),
+        }
+    }
+
+    /// Parses and validates a JSON spec.
+    pub fn from_json(text: &str) -> Result<Self, SpecError> {
+        let raw: RawSpec =
+            serde_json::from_str(text).map_err(|e| SpecError::Parse(e.to_string()))?;
+        Self::from_raw(&raw)
+    }
+
+    /// Validates a spec given as an already-parsed JSON value (an inline request spec).
+    pub fn from_json_value(value: &serde_json::Value) -> Result<Self, SpecError> {
+        let raw = RawSpec::deserialize(value).map_err(|e| SpecError::Parse(e.to_string()))?;
+        Self::from_raw(&raw)
+    }
+
+    /// Parses and validates a TOML spec.
+    pub fn from_toml(text: &str) -> Result<Self, SpecError> {
+        let raw: RawSpec = toml::from_str(text).map_err(|e| SpecError::Parse(e.to_string()))?;
+        Self::from_raw(&raw)
+    }
+
+    /// Reads a spec file: TOML when the name ends in `.toml`, JSON otherwise.
+    pub fn from_path(path: &Path) -> Result<Self, SpecError> {
+        let text = std::fs::read_to_string(path).map_err(|e| SpecError::Io {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        let is_toml = path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("toml"));
+        if is_toml {
+            Self::from_toml(&text)
+        } else {
+            Self::from_json(&text)
+        }
+    }
+
+    /// Validates a raw spec.
+    pub fn from_raw(raw: &RawSpec) -> Result<Self, SpecError> {
+        if raw.name.trim().is_empty() {
+            return Err(SpecError::field("name", "must not be empty"));
+        }
+        if !raw.dt.is_finite() || raw.dt <= 0.0 {
+            return Err(SpecError::field(
+                "dt",
+                format!("must be a positive number of seconds, got {}", raw.dt),
+            ));
+        }
+        let (a, b) = match (&raw.a, &raw.b, &raw.ac, &raw.bc) {
+            (Some(a), Some(b), None, None) => {
+                let a = to_matrix("A", a)?;
+                let b = to_matrix("B", b)?;
+                (a, b)
+            }
+            (None, None, Some(ac), Some(bc)) => {
+                let ac = to_matrix("Ac", ac)?;
+                let bc = to_matrix("Bc", bc)?;
+                check_square("Ac", &ac)?;
+                check_rows("Bc", &bc, ac.nrows())?;
+                let (a, b) = linalg::zoh(&ac, &bc, raw.dt);
+                check_finite_matrix("Ac", &a)?;
+                (a, b)
+            }
+            (Some(_), None, _, _) => return Err(SpecError::field("B", "missing (A is given)")),
+            (None, Some(_), _, _) => return Err(SpecError::field("A", "missing (B is given)")),
+            (None, None, Some(_), None) => {
+                return Err(SpecError::field("Bc", "missing (Ac is given)"));
+            }
+            (None, None, None, Some(_)) => {
+                return Err(SpecError::field("Ac", "missing (Bc is given)"));
+            }
+            (None, None, None, None) => {
+                return Err(SpecError::field(
+                    "A",
+                    "missing: give a discrete model `A`, `B` or a continuous one `Ac`, `Bc`",
+                ));
+            }
+            _ => {
+                return Err(SpecError::field(
+                    "Ac",
+                    "give either a discrete model (`A`, `B`) or a continuous one (`Ac`, `Bc`), not both",
+                ));
+            }
+        };
+        check_square("A", &a)?;
+        let n = a.nrows();
+        check_rows("B", &b, n)?;
+        let m = b.ncols();
+        if m == 0 {
+            return Err(SpecError::field(
+                "B",
+                "must have at least one column (input)",
+            ));
+        }
+        let c = match &raw.c {
+            Some(c) => {
+                let c = to_matrix("C", c)?;
+                check_cols("C", &c, n)?;
+                c
+            }
+            None => DMatrix::identity(n, n),
+        };
+        let q = to_matrix("Q", &raw.q)?;
+        check_shape("Q", &q, n, n)?;
+        if !linalg::is_symmetric(&q) {
+            return Err(SpecError::field("Q", "must be symmetric"));
+        }
+        let q_min = linalg::min_symmetric_eigenvalue(&q);
+        if q_min < -1e-10 * q.amax().max(1.0) {
+            return Err(SpecError::field(
+                "Q",
+                format!("must be positive semidefinite (smallest eigenvalue {q_min:.3e})"),
+            ));
+        }
+        let r = to_matrix("R", &raw.r)?;
+        check_shape("R", &r, m, m)?;
+        if !linalg::is_symmetric(&r) {
+            return Err(SpecError::field("R", "must be symmetric"));
+        }
+        let r_min = linalg::min_symmetric_eigenvalue(&r);
+        if r_min.is_nan() || r_min <= 1e-12 * r.amax().max(1.0) {
+            return Err(SpecError::field(
+                "R",
+                format!("must be positive definite (smallest eigenvalue {r_min:.3e})"),
+            ));
+        }
+        let (x_min, x_max) = bounds("x", raw.x_min.as_deref(), raw.x_max.as_deref(), n)?;
+        let (u_min, u_max) = bounds("u", raw.u_min.as_deref(), raw.u_max.as_deref(), m)?;
+        let terminal = match raw.terminal.as_deref() {
+            None | Some("invariant") => TerminalKind::Invariant,
+            Some("none") => TerminalKind::None,
+            Some(other) => {
+                return Err(SpecError::field(
+                    "terminal",
+                    format!("must be \"invariant\" or \"none\", got {other:?}"),
+                ));
+            }
+        };
+        if let Some(mode) = linalg::uncontrollable_unstable_mode(&a, &b) {
+            return Err(SpecError::field(
+                "B",
+                format!(
+                    "(A, B) is not stabilizable: the mode with eigenvalue {:.4}{:+.4}i is not controllable",
+                    mode.re, mode.im
+                ),
+            ));
+        }
+        let plant = match &raw.plant {
+            None => None,
+            Some(p) => {
+                let pa = to_matrix("plant.A", &p.a)?;
+                check_shape("plant.A", &pa, n, n)?;
+                let pb = match &p.b {
+                    Some(pb) => {
+                        let pb = to_matrix("plant.B", pb)?;
+                        check_shape("plant.B", &pb, n, m)?;
+                        pb
+                    }
+                    None => b.clone(),
+                };
+                Some((pa, pb))
+            }
+        };
+        Ok(ProblemSpec {
+            name: raw.name.clone(),
+            description: raw.description.clone(),
+            dt_s: raw.dt,
+            a,
+            b,
+            c,
+            q,
+            r,
+            x_min,
+            x_max,
+            u_min,
+            u_max,
+            terminal,
+            plant,
+        })
+    }
+
+    /// The spec as a document in discrete form (continuous models are written as
+    /// their discretization); reading it back gives an equal spec.
+    pub fn to_raw(&self) -> RawSpec {
+        let opt_bound = |v: &DVector<f64>| -> Option<Vec<f64>> {
+            if v.iter().all(|x| x.is_infinite()) {
+                None
+            } else {
+                Some(v.iter().copied().collect())
+            }
+        };
+        let c = if self.c == DMatrix::identity(self.states(), self.states()) {
+            None
+        } else {
+            Some(from_matrix(&self.c))
+        };
+        RawSpec {
+            name: self.name.clone(),
+            description: self.description.clone(),
+            dt: self.dt_s,
+            a: Some(from_matrix(&self.a)),
+            b: Some(from_matrix(&self.b)),
+            ac: None,
+            bc: None,
+            c,
+            q: from_matrix(&self.q),
+            r: from_matrix(&self.r),
+            x_min: opt_bound(&self.x_min),
+            x_max: opt_bound(&self.x_max),
+            u_min: opt_bound(&self.u_min),
+            u_max: opt_bound(&self.u_max),
+            terminal: Some(self.terminal.as_str().to_string()),
+            plant: self.plant.as_ref().map(|(a, b)| RawPlant {
+                a: from_matrix(a),
+                b: Some(from_matrix(b)),
+            }),
+        }
+    }
+
+    /// The spec as pretty JSON.
+    pub fn to_json(&self) -> String {
+        // RawSpec holds only strings, numbers and arrays: serialization cannot fail.
+        serde_json::to_string_pretty(&self.to_raw()).unwrap_or_default()
+    }
+
+    /// The spec as TOML.
+    pub fn to_toml(&self) -> Result<String, SpecError> {
+        toml::to_string(&self.to_raw()).map_err(|e| SpecError::Parse(e.to_string()))
+    }
+}
+
+fn to_matrix(field: &str, raw: &RawMatrix) -> Result<DMatrix<f64>, SpecError> {
+    let m = match raw {
+        RawMatrix::Scalar(x) => DMatrix::from_element(1, 1, *x),
+        RawMatrix::Rows(rows) => {
+            let nrows = rows.len();
+            if nrows == 0 {
+                return Err(SpecError::field(field, "must have at least one row"));
+            }
+            let ncols = rows[0].len();
+            if ncols == 0 {
+                return Err(SpecError::field(field, "rows must not be empty"));
+            }
+            for (i, row) in rows.iter().enumerate() {
+                if row.len() != ncols {
+                    return Err(SpecError::field(
+                        field,
+                        format!(
+                            "ragged matrix: row {i} has {} entries, row 0 has {ncols}",
+                            row.len()
+                        ),
+                    ));
+                }
+            }
+            DMatrix::from_fn(nrows, ncols, |i, j| rows[i][j])
+        }
+    };
+    check_finite_matrix(field, &m)?;
+    Ok(m)
+}
+
+fn from_matrix(m: &DMatrix<f64>) -> RawMatrix {
+    RawMatrix::Rows(
+        (0..m.nrows())
+            .map(|i| (0..m.ncols()).map(|j| m[(i, j)]).collect())
+            .collect(),
+    )
+}
+
+fn check_finite_matrix(field: &str, m: &DMatrix<f64>) -> Result<(), SpecError> {
+    for i in 0..m.nrows() {
+        for j in 0..m.ncols() {
+            if !m[(i, j)].is_finite() {
+                return Err(SpecError::field(
+                    format!("{field}[{i}][{j}]"),
+                    format!("must be a finite number, got {}", m[(i, j)]),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+fn check_square(field: &str, m: &DMatrix<f64>) -> Result<(), SpecError> {
+    if m.nrows() != m.ncols() {
+        return Err(SpecError::field(
+            field,
+            format!("must be square, got {}x{}", m.nrows(), m.ncols()),
+        ));
+    }
+    Ok(())
+}
+
+fn check_rows(field: &str, m: &DMatrix<f64>, rows: usize) -> Result<(), SpecError> {
+    if m.nrows() != rows {
+        return Err(SpecError::field(
+            field,
+            format!("must have {rows} rows (one per state), got {}", m.nrows()),
+        ));
+    }
+    Ok(())
+}
+
+fn check_cols(field: &str, m: &DMatrix<f64>, cols: usize) -> Result<(), SpecError> {
+    if m.ncols() != cols {
+        return Err(SpecError::field(
+            field,
+            format!(
+                "must have {cols} columns (one per state), got {}",
+                m.ncols()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+fn check_shape(field: &str, m: &DMatrix<f64>, rows: usize, cols: usize) -> Result<(), SpecError> {
+    if m.nrows() != rows || m.ncols() != cols {
+        return Err(SpecError::field(
+            field,
+            format!("must be {rows}x{cols}, got {}x{}", m.nrows(), m.ncols()),
+        ));
+    }
+    Ok(())
+}
+
+fn bounds(
+    prefix: &str,
+    lo: Option<&[f64]>,
+    hi: Option<&[f64]>,
+    len: usize,
+) -> Result<(DVector<f64>, DVector<f64>), SpecError> {
+    let read = |name: String, v: Option<&[f64]>, default: f64| -> Result<DVector<f64>, SpecError> {
+        match v {
+            None => Ok(DVector::from_element(len, default)),
+            Some(v) => {
+                if v.len() != len {
+                    return Err(SpecError::field(
+                        &name,
+                        format!("must have {len} entries, got {}", v.len()),
+                    ));
+                }
+                for (i, x) in v.iter().enumerate() {
+                    if !x.is_finite() {
+                        return Err(SpecError::field(
+                            format!("{name}[{i}]"),
+                            format!(
+                                "must be a finite number, got {x} (omit the field for no bound)"
+                            ),
+                        ));
+                    }
+                }
+                Ok(DVector::from_column_slice(v))
+            }
+        }
+    };
+    let lo_name = format!("{prefix}_min");
+    let hi_name = format!("{prefix}_max");
+    let lo = read(lo_name.clone(), lo, f64::NEG_INFINITY)?;
+    let hi = read(hi_name.clone(), hi, f64::INFINITY)?;
+    for i in 0..len {
+        if lo[i] > hi[i] {
+            return Err(SpecError::field(
+                format!("{lo_name}[{i}]"),
+                format!("{} is above {hi_name}[{i}] = {}", lo[i], hi[i]),
+            ));
+        }
+    }
+    Ok((lo, hi))
+}
