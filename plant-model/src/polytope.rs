@@ -153,6 +153,16 @@ impl LpSolver {
     }
 }
 
+/// True when row `pos` of the solver's polytope (normal `row.0`, bound `row.1`) is
+/// needed: relaxing it by one unit (rows have unit norm) lets the maximum of its normal
+/// exceed its bound exactly when the other rows do not imply it.
+fn is_needed(lp: &mut LpSolver, pos: usize, row: &(DVector<f64>, f64), tol: f64) -> bool {
+    lp.set_rhs(pos, row.1 + 1.0);
+    let needed = !matches!(lp.maximize(row.0.as_slice()), LpOutcome::Max(v) if v <= row.1 + tol);
+    lp.set_rhs(pos, row.1);
+    needed
+}
+
 /// Maximizes `c' z` subject to `H z <= h`.
 pub fn maximize(h_mat: &DMatrix<f64>, h_vec: &DVector<f64>, c: &[f64]) -> LpOutcome {
     LpSolver::new(h_mat, h_vec).maximize(c)
@@ -252,39 +262,51 @@ impl Polytope {
                 DVector::from_fn(idx.len(), |r, _| rows[idx[r]].1),
             )
         };
+        // Phase 1, in parallel: test every row against all the others. A row that is
+        // needed now stays needed after removing redundant ones (the set is unchanged).
         let (h, hv) = active(&keep);
-        let mut lp = LpSolver::new(&h, &hv);
-        let mut pos: Vec<Option<usize>> = Vec::with_capacity(rows.len());
-        let mut next = 0;
-        for &k in &keep {
-            pos.push(if k {
-                next += 1;
-                Some(next - 1)
-            } else {
-                None
-            });
-        }
-        for i in 0..rows.len() {
-            let Some(pi) = pos[i] else { continue };
-            // Relaxing row i by one unit (rows have unit norm) leaves the others to
-            // bound it: the maximum exceeds h_i exactly when row i is needed.
-            lp.set_rhs(pi, rows[i].1 + 1.0);
-            let redundant = matches!(lp.maximize(rows[i].0.as_slice()), LpOutcome::Max(v) if v <= rows[i].1 + tol);
-            if redundant {
+        let remaining: Vec<usize> = (0..rows.len()).filter(|&i| keep[i]).collect();
+        let threads = std::thread::available_parallelism()
+            .map_or(1, |n| n.get())
+            .clamp(1, 4)
+            .min(remaining.len().div_ceil(16).max(1));
+        let chunk = remaining.len().div_ceil(threads).max(1);
+        let needed: Vec<bool> = std::thread::scope(|scope| {
+            let workers: Vec<_> = (0..remaining.len())
+                .collect::<Vec<_>>()
+                .chunks(chunk)
+                .map(|positions| {
+                    let positions = positions.to_vec();
+                    let (h, hv, rows, remaining) = (&h, &hv, &rows, &remaining);
+                    scope.spawn(move || {
+                        let mut lp = LpSolver::new(h, hv);
+                        positions
+                            .iter()
+                            .map(|&pos| is_needed(&mut lp, pos, &rows[remaining[pos]], tol))
+                            .collect::<Vec<bool>>()
+                    })
+                })
+                .collect();
+            workers
+                .into_iter()
+                .flat_map(|w| w.join().unwrap_or_default())
+                .collect()
+        });
+        // Phase 2, in order: drop the candidates one at a time, re-testing each against
+        // what is left, since two nearly parallel rows may each be redundant only
+        // because of the other.
+        let candidates: Vec<usize> = remaining
+            .iter()
+            .zip(&needed)
+            .filter(|&(_, &n)| !n)
+            .map(|(&i, _)| i)
+            .collect();
+        for i in candidates {
+            let (h, hv) = active(&keep);
+            let pos = (0..i).filter(|&j| keep[j]).count();
+            let mut lp = LpSolver::new(&h, &hv);
+            if !is_needed(&mut lp, pos, &rows[i], tol) {
                 keep[i] = false;
-                let (h, hv) = active(&keep);
-                lp = LpSolver::new(&h, &hv);
-                next = 0;
-                for (j, &k) in keep.iter().enumerate() {
-                    pos[j] = if k {
-                        next += 1;
-                        Some(next - 1)
-                    } else {
-                        None
-                    };
-                }
-            } else {
-                lp.set_rhs(pi, rows[i].1);
             }
         }
         let kept: Vec<usize> = (0..rows.len()).filter(|&i| keep[i]).collect();
