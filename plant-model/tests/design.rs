@@ -86,10 +86,10 @@ fn ball_and_beam_zoh_equals_the_triple_integrator_closed_form() {
         [0.0, 0.0, 1.0],
     ];
     let b_exact = [c * kb * h.powi(3) / 6.0, c * kb * h * h / 2.0, kb * h];
-    for i in 0..3 {
-        for j in 0..3 {
+    for (i, row) in a_exact.iter().enumerate() {
+        for (j, exact) in row.iter().enumerate() {
             assert!(
-                (spec.a[(i, j)] - a_exact[i][j]).abs() < 1e-13,
+                (spec.a[(i, j)] - exact).abs() < 1e-13,
                 "A[{i}][{j}] = {}",
                 spec.a[(i, j)]
             );
