@@ -1,1 +1,77 @@
-//! (grown by later steps)
+//! The stateless MPC function of the cloud-assisted controller: one request carries the
+//! predicted state, the reference and a list of horizons; the function solves one MPC
+//! per horizon (paper eq. 1, CONTRACT.md section 1) and returns every result with its
+//! status, plan, iterations and solve time.
+//!
+//! ```
+//! use mpc_function::{Engine, EngineConfig};
+//! use mpc_protocol::{SolveRequest, Status};
+//!
+//! let engine = Engine::with_catalog(EngineConfig::default())?;
+//! let response = engine.solve(&SolveRequest {
+//!     problem: Some("paper-example".into()),
+//!     state: vec![3.0, 0.15],
+//!     horizons: vec![8, 9],
+//!     ..SolveRequest::default()
+//! })?;
+//! // The paper's section IV.E: infeasible for N < 9, the first input saturated from N = 9.
+//! assert_eq!(response.results[0].status, Status::Infeasible);
+//! assert_eq!(response.results[1].status, Status::Optimal);
+//! let u0 = response.results[1].inputs.as_ref().unwrap()[0][0];
+//! assert!((u0 + 1.75).abs() < 1e-5);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! # The problem solved
+//!
+//! For a reference `r`, the equilibrium `(x_r, u_r)` with `x_r = r`
+//! ([`plant_model::Design::equilibrium_for_state`]; a reference that is not an
+//! equilibrium is rejected with 422 `invalid_reference`) and the horizon N:
+//!
+//! ```text
+//! minimize    Σ_{i<N} e_i'Q e_i + v_i'R v_i + e_N'P e_N,    e = x - x_r, v = u - u_r
+//! subject to  x_{i+1} = A x_i + B u_i,  x_0 = the request state
+//!             x_min <= x_i <= x_max,  u_min <= u_i <= u_max    (i = 0..N-1)
+//!             H e_N <= h - G θ                                (the terminal set)
+//! ```
+//!
+//! with `P` the DARE solution and the terminal set of [`plant_model::TerminalSet`]
+//! (absent when the spec says `terminal: none`). The QP is sparse (states and inputs are
+//! variables) and solved by Clarabel; see [`mpc`] for its layout and why only `b` changes
+//! between solves. `cost` is the value of that objective (no factor 1/2); `inputs` and
+//! `states` are absolute, the states being the model's prediction under the inputs.
+//! Statuses: Clarabel's `Solved` is `optimal`; `PrimalInfeasible` and
+//! `AlmostPrimalInfeasible` are `infeasible`, as is a request state outside the state
+//! bounds or a reference whose terminal set is empty; anything else is `failed` with a
+//! `message`.
+//!
+//! # Concurrency and shortcuts
+//!
+//! [`Engine`] is `Clone + Send + Sync`. It designs each problem once; per reference it
+//! slices the terminal set and drops the rows that are redundant there; per (problem,
+//! reference, N) it builds one Clarabel solver on first use and keeps it in a small pool.
+//! The horizons of one request are solved in parallel on the engine's worker threads,
+//! shortest first: under `deadline_ms`, a horizon whose turn comes after the budget is
+//! spent is `skipped`. When a horizon's optimal plan leaves the terminal constraint
+//! inactive, that plan continued by the LQR is the exact optimum of every longer horizon
+//! ([`mpc::extend_with_lqr`]), so those can be answered without a solve (0 iterations, a
+//! `message` saying so; [`EngineConfig::derive_from_shorter`], on in the binary, off by
+//! default in the library). Results
+//! come back in the order asked, and their values do not depend on scheduling, on the
+//! cache state or on which pooled solver ran them.
+//!
+//! # Serving
+//!
+//! [`app`] is the axum router of CONTRACT.md section 2 (see [`http`] for routes,
+//! rejections and options); [`serve`] runs it with graceful shutdown, and [`lambda::run`]
+//! feeds it AWS Lambda events. The binary `mpc-function` picks one of the two; its flags
+//! and the deployment files are described in `mpc-function/README.md`.
+
+pub mod engine;
+pub mod http;
+pub mod lambda;
+pub mod mpc;
+
+pub use engine::{ApiError, Engine, EngineConfig, EngineError};
+pub use http::{ApiKey, AppOptions, AppState, app, serve};
+pub use mpc::SolverSettings;

@@ -144,9 +144,13 @@ pub(crate) fn check_matrix(
 ) -> Result<(), ProtocolError> {
     check_len(field, values.len(), rows)?;
     for (i, row) in values.iter().enumerate() {
-        let row_field = format!("{field}[{i}]");
-        check_len(&row_field, row.len(), cols)?;
-        check_finite(&row_field, row)?;
+        // The field name is formatted only for a row that fails: this check runs on
+        // every response the controller receives.
+        if row.len() != cols || !row.iter().all(|x| x.is_finite()) {
+            let row_field = format!("{field}[{i}]");
+            check_len(&row_field, row.len(), cols)?;
+            check_finite(&row_field, row)?;
+        }
     }
     Ok(())
 }

@@ -1,0 +1,655 @@
+//! The HTTP face of the [`Engine`] (CONTRACT.md section 2): axum router, JSON rejections,
+//! bearer-token check, per-request log line, server-side timeout and graceful shutdown.
+//!
+//! | method and path                                  | auth | body             |
+//! |--------------------------------------------------|------|------------------|
+//! | `GET /health`                                    | open |                  |
+//! | `GET /v1/problems`                               | key  |                  |
+//! | `POST /v1/solve`                                 | key  | `SolveRequest`   |
+//! | `POST /2015-03-31/functions/{name}/invocations`  | key  | `SolveRequest`   |
+//! | `POST /events` (raw Lambda invocations only)     | IAM  | `SolveRequest`   |
+//!
+//! `/v1/solve` requires `Content-Type: application/json` (or a `+json` type), else 415.
+//! The Lambda Invoke path accepts any content type, as the Lambda Invoke API does: its
+//! body is the event, a solve request. `/events` is where `lambda_http` routes a raw
+//! (non-HTTP) invocation event, so `aws lambda invoke` with a solve request works too;
+//! such a call was authorized by AWS IAM and needs no bearer token, while an HTTP event
+//! (Function URL, API Gateway) for `/events` is an unknown route.
+//!
+//! Every response that is not 200 carries an [`mpc_protocol::ErrorBody`]; see
+//! [`crate::engine::code`] for the codes this layer adds to the protocol's.
+
+use std::future::Future;
+use std::panic::AssertUnwindSafe;
+use std::sync::Arc;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::{fmt, io};
+
+use axum::Router;
+use axum::body::Bytes;
+use axum::extract::rejection::BytesRejection;
+use axum::extract::{DefaultBodyLimit, FromRequest, Request, State};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use mpc_protocol::{HealthResponse, SolveRequest, path};
+use subtle::ConstantTimeEq;
+
+use crate::engine::{ApiError, Engine, code, micros};
+
+/// A bearer token. Its `Debug` output is redacted, so it never reaches a log.
+#[derive(Clone, PartialEq, Eq)]
+pub struct ApiKey(String);
+
+impl ApiKey {
+    /// A key; `None` if it is empty or not a valid HTTP header value (it must be sent as
+    /// one).
+    #[must_use]
+    pub fn new(key: impl Into<String>) -> Option<Self> {
+        let key = key.into();
+        let usable = !key.is_empty() && HeaderValue::from_str(&format!("Bearer {key}")).is_ok();
+        usable.then_some(Self(key))
+    }
+
+    /// Whether an `Authorization` header value is `Bearer <this key>`. The token is
+    /// compared in constant time (for a given length), so timing reveals at most its length.
+    fn accepts(&self, authorization: Option<&HeaderValue>) -> bool {
+        let Some(value) = authorization else {
+            return false;
+        };
+        let bytes = value.as_bytes();
+        let Some((scheme, token)) = bytes.split_at_checked(7) else {
+            return false;
+        };
+        scheme.eq_ignore_ascii_case(b"bearer ") && bool::from(token.ct_eq(self.0.as_bytes()))
+    }
+}
+
+impl fmt::Debug for ApiKey {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("ApiKey(<redacted>)")
+    }
+}
+
+/// Options of the HTTP layer.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AppOptions {
+    /// When set, every route but `/health` requires `Authorization: Bearer <key>`.
+    pub api_key: Option<ApiKey>,
+    /// Largest request body accepted; larger ones get 413.
+    pub body_limit_bytes: usize,
+    /// Server-side limit on one request, from arrival to response; past it, 503. Keep it
+    /// below the platform's own timeout so the client gets a JSON answer.
+    pub timeout: Duration,
+    /// One line per request on stdout.
+    pub log_requests: bool,
+    /// Serve `POST /events`, where `lambda_http` routes raw (non-HTTP) invocations.
+    pub lambda_pass_through: bool,
+}
+
+impl AppOptions {
+    /// Default of [`AppOptions::body_limit_bytes`]: 1 MiB.
+    pub const DEFAULT_BODY_LIMIT_BYTES: usize = 1 << 20;
+    /// Default of [`AppOptions::timeout`]: below AWS Lambda's default of 3 s.
+    pub const DEFAULT_TIMEOUT: Duration = Duration::from_millis(2500);
+}
+
+impl Default for AppOptions {
+    fn default() -> Self {
+        Self {
+            api_key: None,
+            body_limit_bytes: Self::DEFAULT_BODY_LIMIT_BYTES,
+            timeout: Self::DEFAULT_TIMEOUT,
+            log_requests: true,
+            lambda_pass_through: false,
+        }
+    }
+}
+
+/// What the router serves with: the engine and the HTTP options.
+#[derive(Debug, Clone)]
+pub struct AppState {
+    /// The handler of every solve.
+    pub engine: Engine,
+    /// Options of the HTTP layer.
+    pub options: Arc<AppOptions>,
+}
+
+impl AppState {
+    /// State serving `engine` with `options`.
+    #[must_use]
+    pub fn new(engine: Engine, options: AppOptions) -> Self {
+        Self {
+            engine,
+            options: Arc::new(options),
+        }
+    }
+}
+
+/// When the request arrived (set by the outermost layer): deadlines count from here.
+#[derive(Debug, Clone, Copy)]
+struct Received(Instant);
+
+/// What a solve leaves in the response for the log line.
+#[derive(Debug, Clone, Default)]
+struct SolveLog {
+    problem: String,
+    horizons: usize,
+    solve_us: u64,
+}
+
+/// What an error leaves in the response for the log line.
+#[derive(Debug, Clone)]
+struct ErrorCode(String);
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        let status = StatusCode::from_u16(self.status).unwrap_or(StatusCode::BAD_REQUEST);
+        let mut response = (status, axum::Json(self.body())).into_response();
+        if status == StatusCode::UNAUTHORIZED {
+            response
+                .headers_mut()
+                .insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
+        }
+        response.extensions_mut().insert(ErrorCode(self.code));
+        response
+    }
+}
+
+/// The function's router: every route of the contract, with rejections as JSON.
+pub fn app(state: AppState) -> Router {
+    let options = Arc::clone(&state.options);
+    let mut protected = Router::new()
+        .route(path::PROBLEMS, get(problems))
+        .route(path::SOLVE, post(solve))
+        .route("/2015-03-31/functions/{name}/invocations", post(invoke));
+    if options.lambda_pass_through {
+        protected = protected.route(RAW_INVOCATION_PATH, post(raw_invocation));
+    }
+    if options.api_key.is_some() {
+        protected = protected.route_layer(middleware::from_fn_with_state(state.clone(), auth));
+    }
+    Router::new()
+        .route(path::HEALTH, get(health))
+        .merge(protected)
+        .fallback(not_found)
+        .method_not_allowed_fallback(method_not_allowed)
+        .layer(DefaultBodyLimit::max(options.body_limit_bytes))
+        .layer(middleware::from_fn_with_state(state.clone(), timeout))
+        .layer(middleware::from_fn_with_state(state.clone(), log))
+        .with_state(state)
+}
+
+async fn health() -> axum::Json<HealthResponse> {
+    axum::Json(HealthResponse::ok())
+}
+
+async fn problems(State(state): State<AppState>) -> Response {
+    axum::Json(state.engine.problems()).into_response()
+}
+
+async fn not_found(request: Request) -> ApiError {
+    ApiError::new(
+        404,
+        code::NOT_FOUND,
+        format!("no route for {} {}", request.method(), request.uri().path()),
+    )
+}
+
+async fn method_not_allowed(request: Request) -> ApiError {
+    ApiError::new(
+        405,
+        code::METHOD_NOT_ALLOWED,
+        format!(
+            "method {} is not allowed on {}",
+            request.method(),
+            request.uri().path()
+        ),
+    )
+}
+
+/// Where `lambda_http` routes a raw (non-HTTP) invocation event.
+const RAW_INVOCATION_PATH: &str = "/events";
+
+/// Whether `lambda_http` made this request from a raw invocation event (not from an HTTP
+/// event, whose path a client chooses; only the adapter sets request extensions).
+fn is_raw_invocation(extensions: &axum::http::Extensions) -> bool {
+    matches!(
+        extensions.get::<lambda_http::request::RequestContext>(),
+        Some(lambda_http::request::RequestContext::PassThrough)
+    )
+}
+
+async fn auth(State(state): State<AppState>, request: Request, next: Next) -> Response {
+    // A raw invocation came through the Lambda Invoke API, which AWS IAM authorized;
+    // it carries no headers to hold a bearer token.
+    if is_raw_invocation(request.extensions()) {
+        return next.run(request).await;
+    }
+    let accepted = state
+        .options
+        .api_key
+        .as_ref()
+        .is_none_or(|key| key.accepts(request.headers().get(header::AUTHORIZATION)));
+    if accepted {
+        next.run(request).await
+    } else {
+        let message = if request.headers().contains_key(header::AUTHORIZATION) {
+            "wrong API key"
+        } else {
+            "missing `Authorization: Bearer <key>` header"
+        };
+        ApiError::new(401, code::UNAUTHORIZED, message).into_response()
+    }
+}
+
+async fn timeout(State(state): State<AppState>, request: Request, next: Next) -> Response {
+    let limit = state.options.timeout;
+    match tokio::time::timeout(limit, next.run(request)).await {
+        Ok(response) => response,
+        Err(_) => ApiError::new(
+            503,
+            code::TIMEOUT,
+            format!(
+                "the request took longer than the server-side timeout of {} ms",
+                limit.as_millis()
+            ),
+        )
+        .into_response(),
+    }
+}
+
+async fn log(State(state): State<AppState>, mut request: Request, next: Next) -> Response {
+    let received = Instant::now();
+    request.extensions_mut().insert(Received(received));
+    if !state.options.log_requests {
+        return next.run(request).await;
+    }
+    let method = request.method().clone();
+    // The path only: a query string could carry anything. Never the headers (the key).
+    let path = request.uri().path().to_owned();
+    let response = next.run(request).await;
+    let total_us = micros(received.elapsed());
+    let unix_ms = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis());
+    let mut line = format!(
+        "ts_ms={unix_ms} method={method} path={path:?} status={} total_us={total_us}",
+        response.status().as_u16()
+    );
+    if let Some(solve) = response.extensions().get::<SolveLog>() {
+        line.push_str(&format!(
+            " problem={:?} horizons={} solve_us={}",
+            solve.problem, solve.horizons, solve.solve_us
+        ));
+    }
+    if let Some(ErrorCode(code)) = response.extensions().get::<ErrorCode>() {
+        line.push_str(&format!(" error={code}"));
+    }
+    println!("{line}");
+    response
+}
+
+/// `POST /v1/solve`: a JSON solve request.
+async fn solve(
+    State(state): State<AppState>,
+    received: Option<axum::Extension<Received>>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
+    if let Err(err) = check_json_content_type(&headers) {
+        return err.into_response();
+    }
+    respond(state, received, body).await
+}
+
+/// `POST /events` in Lambda mode: a raw invocation whose payload is a solve request.
+/// An HTTP event that merely has this path is answered 404, like any unknown route.
+async fn raw_invocation(
+    State(state): State<AppState>,
+    received: Option<axum::Extension<Received>>,
+    request: Request,
+) -> Response {
+    if !is_raw_invocation(request.extensions()) {
+        return not_found(request).await.into_response();
+    }
+    let body = Bytes::from_request(request, &state).await;
+    respond(state, received, body).await
+}
+
+/// `POST /2015-03-31/functions/{name}/invocations`: the body is a solve request whatever
+/// its declared content type.
+async fn invoke(
+    State(state): State<AppState>,
+    received: Option<axum::Extension<Received>>,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
+    respond(state, received, body).await
+}
+
+async fn respond(
+    state: AppState,
+    received: Option<axum::Extension<Received>>,
+    body: Result<Bytes, BytesRejection>,
+) -> Response {
+    let received = received.map_or_else(Instant::now, |r| r.0.0);
+    let result = match body {
+        Err(rejection) => Err(body_rejection(&rejection)),
+        Ok(bytes) => match parse_solve_request(&bytes) {
+            Err(err) => Err(err),
+            Ok(request) => solve_on_workers(&state.engine, request, received).await,
+        },
+    };
+    match result {
+        Ok(response) => {
+            let log = SolveLog {
+                problem: response.problem.clone(),
+                horizons: response.results.len(),
+                solve_us: response.results.iter().map(|r| r.solve_time_us).sum(),
+            };
+            let mut http = axum::Json(response).into_response();
+            http.extensions_mut().insert(log);
+            http
+        }
+        Err(err) => err.into_response(),
+    }
+}
+
+/// Runs the solve on the engine's worker threads, so that no async worker blocks on it.
+async fn solve_on_workers(
+    engine: &Engine,
+    request: SolveRequest,
+    received: Instant,
+) -> Result<mpc_protocol::SolveResponse, ApiError> {
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    let worker = engine.clone();
+    engine.spawn(move || {
+        // A panic must not take the worker thread (rayon aborts on an uncaught one).
+        // After a timeout the receiver is gone: skip the horizons not yet started.
+        let result = std::panic::catch_unwind(AssertUnwindSafe(|| {
+            worker.solve_cancellable(&request, received, &|| tx.is_closed())
+        }));
+        let _ = tx.send(result);
+    });
+    match rx.await {
+        Ok(Ok(result)) => result,
+        Ok(Err(_)) | Err(_) => Err(ApiError::new(
+            500,
+            code::INTERNAL,
+            "the solve failed unexpectedly (a bug); the request itself may be fine",
+        )),
+    }
+}
+
+fn check_json_content_type(headers: &HeaderMap) -> Result<(), ApiError> {
+    let unsupported = |found: &str| {
+        ApiError::new(
+            415,
+            code::UNSUPPORTED_MEDIA_TYPE,
+            format!("expected `Content-Type: application/json`, found {found}"),
+        )
+    };
+    let Some(value) = headers.get(header::CONTENT_TYPE) else {
+        return Err(unsupported("no Content-Type"));
+    };
+    let text = value.to_str().unwrap_or("");
+    let essence = text
+        .split(';')
+        .next()
+        .unwrap_or("")
+        .trim()
+        .to_ascii_lowercase();
+    let is_json = essence == "application/json"
+        || (essence.starts_with("application/") && essence.ends_with("+json"));
+    if is_json {
+        Ok(())
+    } else {
+        Err(unsupported(&format!("{text:?}")))
+    }
+}
+
+fn body_rejection(rejection: &BytesRejection) -> ApiError {
+    if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
+        ApiError::new(
+            413,
+            code::PAYLOAD_TOO_LARGE,
+            "the request body is larger than the server's limit",
+        )
+    } else {
+        ApiError::new(
+            400,
+            code::MALFORMED_JSON,
+            format!("cannot read the request body: {}", rejection.body_text()),
+        )
+    }
+}
+
+/// Spellings that other JSON writers use for non-finite numbers (Python's `json` writes
+/// `NaN`, `Infinity`, `-Infinity`), compared case-insensitively.
+const NON_FINITE_TOKENS: [&str; 9] = [
+    "nan",
+    "-nan",
+    "+nan",
+    "infinity",
+    "-infinity",
+    "+infinity",
+    "inf",
+    "-inf",
+    "+inf",
+];
+
+/// Parses a solve request, mapping `serde_json`'s errors onto the contract's codes:
+/// a syntax error at a `NaN`/`Infinity` token or a number out of `f64` range is 422
+/// `non_finite`, other syntax errors 400 `malformed_json`, an absent required field 400
+/// `missing_field`, a wrong type 400 `invalid_field`. Messages name the field's path.
+pub fn parse_solve_request(bytes: &[u8]) -> Result<SolveRequest, ApiError> {
+    let mut de = serde_json::Deserializer::from_slice(bytes);
+    let parsed = serde_path_to_error::deserialize::<_, SolveRequest>(&mut de)
+        .map_err(|e| {
+            let path = e.path().to_string();
+            (path, e.into_inner())
+        })
+        .and_then(|request| {
+            de.end()
+                .map(|()| request)
+                .map_err(|e| (String::from("."), e))
+        });
+    let (path, err) = match parsed {
+        Ok(request) => return Ok(request),
+        Err(e) => e,
+    };
+    let at = if path == "." {
+        String::new()
+    } else {
+        format!("{path}: ")
+    };
+    if err.is_data() {
+        let message = err.to_string();
+        return Err(if message.starts_with("missing field") {
+            ApiError::new(
+                400,
+                mpc_protocol::code::MISSING_FIELD,
+                format!("{at}{message}"),
+            )
+        } else {
+            ApiError::new(400, code::INVALID_FIELD, format!("{at}{message}"))
+        });
+    }
+    let index = byte_index(bytes, err.line(), err.column());
+    let message = err.to_string();
+    if message.starts_with("number out of range") || at_non_finite_token(bytes, index) {
+        return Err(ApiError::new(
+            422,
+            mpc_protocol::code::NON_FINITE,
+            format!(
+                "{at}non-finite number (NaN, Infinity or out of f64 range) at line {} column {}; \
+                 JSON numbers must be finite",
+                err.line(),
+                err.column()
+            ),
+        ));
+    }
+    Err(ApiError::new(
+        400,
+        code::MALFORMED_JSON,
+        format!("malformed JSON: {message}"),
+    ))
+}
+
+/// Index of the byte at a 1-based (line, column) position, as `serde_json` reports the
+/// character it choked on.
+fn byte_index(bytes: &[u8], line: usize, column: usize) -> usize {
+    let mut line_start = 0;
+    for _ in 1..line {
+        match bytes[line_start..].iter().position(|&b| b == b'\n') {
+            Some(pos) => line_start += pos + 1,
+            None => return bytes.len(),
+        }
+    }
+    (line_start + column.saturating_sub(1)).min(bytes.len())
+}
+
+/// Whether the byte at `index` lies in a bare word such as `NaN` or `-Infinity`.
+fn at_non_finite_token(bytes: &[u8], index: usize) -> bool {
+    let in_word = |b: &u8| b.is_ascii_alphabetic() || *b == b'-' || *b == b'+';
+    let mut start = index.min(bytes.len());
+    while start > 0 && in_word(&bytes[start - 1]) {
+        start -= 1;
+    }
+    let len = bytes[start..].iter().take_while(|b| in_word(b)).count();
+    let word = &bytes[start..start + len];
+    NON_FINITE_TOKENS
+        .iter()
+        .any(|token| word.eq_ignore_ascii_case(token.as_bytes()))
+}
+
+/// Serves `state` on `listener` until `shutdown` completes, then stops accepting and
+/// lets in-flight requests finish for at most `grace`.
+///
+/// # Errors
+///
+/// An I/O error of the listener.
+pub async fn serve(
+    listener: tokio::net::TcpListener,
+    state: AppState,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+    grace: Duration,
+) -> io::Result<()> {
+    let (stopping_tx, mut stopping_rx) = tokio::sync::watch::channel(false);
+    let server = axum::serve(listener, app(state)).with_graceful_shutdown(async move {
+        shutdown.await;
+        let _ = stopping_tx.send(true);
+    });
+    let forced = async move {
+        let _ = stopping_rx.wait_for(|&stopping| stopping).await;
+        tokio::time::sleep(grace).await;
+    };
+    tokio::select! {
+        result = server.into_future() => result,
+        () = forced => {
+            eprintln!("mpc-function: in-flight requests did not finish within {} s; stopping", grace.as_secs());
+            Ok(())
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rejection(body: &str) -> (u16, String, String) {
+        let err = parse_solve_request(body.as_bytes()).unwrap_err();
+        (err.status, err.code, err.message)
+    }
+
+    #[test]
+    fn valid_request_parses() {
+        let r = parse_solve_request(br#"{"problem":"p","state":[1,2],"horizons":[3]}"#).unwrap();
+        assert_eq!(r.state, [1.0, 2.0]);
+    }
+
+    #[test]
+    fn non_finite_tokens_are_422() {
+        for body in [
+            r#"{"problem":"p","state":[NaN, 0],"horizons":[3]}"#,
+            r#"{"problem":"p","state":[0, -Infinity],"horizons":[3]}"#,
+            r#"{"problem":"p","state":[Infinity],"horizons":[3]}"#,
+            "{\"problem\":\"p\",\n\"state\":[0,\n  NaN],\"horizons\":[3]}",
+            r#"{"problem":"p","state":[1e999],"horizons":[3]}"#,
+            r#"{"problem":"p","state":[0],"deadline_ms":NaN,"horizons":[3]}"#,
+        ] {
+            let (status, code, message) = rejection(body);
+            assert_eq!(
+                (status, code.as_str()),
+                (422, "non_finite"),
+                "{body}: {message}"
+            );
+        }
+    }
+
+    #[test]
+    fn other_syntax_errors_are_400_malformed() {
+        for body in [
+            r#"{"problem":"p","state":[0,"#,
+            r#"{"problem":"p","state":[Nope],"horizons":[3]}"#,
+            r#"{"problem":"NaN","state":[0] "horizons":[3]}"#,
+            r#"{"problem":"p","state":[0],"horizons":[3]} trailing"#,
+            "",
+            "not json",
+        ] {
+            let (status, code, message) = rejection(body);
+            assert_eq!(
+                (status, code.as_str()),
+                (400, "malformed_json"),
+                "{body}: {message}"
+            );
+        }
+    }
+
+    #[test]
+    fn missing_and_mistyped_fields_are_400_with_the_path() {
+        let (status, code, message) = rejection(r#"{"problem":"p","horizons":[3]}"#);
+        assert_eq!((status, code.as_str()), (400, "missing_field"));
+        assert!(message.contains("state"), "{message}");
+        let (status, code, message) =
+            rejection(r#"{"problem":"p","state":[0,"x"],"horizons":[3]}"#);
+        assert_eq!((status, code.as_str()), (400, "invalid_field"));
+        assert!(message.starts_with("state[1]: "), "{message}");
+    }
+
+    #[test]
+    fn api_key_accepts_only_the_exact_bearer_token() {
+        let key = ApiKey::new("s3cret").unwrap();
+        let header = |s: &str| HeaderValue::from_str(s).unwrap();
+        assert!(key.accepts(Some(&header("Bearer s3cret"))));
+        assert!(key.accepts(Some(&header("bearer s3cret"))));
+        assert!(!key.accepts(Some(&header("Bearer s3cre"))));
+        assert!(!key.accepts(Some(&header("Bearer s3cret2"))));
+        assert!(!key.accepts(Some(&header("Basic s3cret"))));
+        assert!(!key.accepts(Some(&header("Bearer"))));
+        assert!(!key.accepts(None));
+        assert_eq!(format!("{key:?}"), "ApiKey(<redacted>)");
+        assert!(ApiKey::new("").is_none());
+        assert!(ApiKey::new("new\nline").is_none());
+    }
+
+    #[test]
+    fn json_content_types() {
+        let with = |v: &str| {
+            let mut h = HeaderMap::new();
+            h.insert(header::CONTENT_TYPE, HeaderValue::from_str(v).unwrap());
+            check_json_content_type(&h)
+        };
+        assert!(with("application/json").is_ok());
+        assert!(with("Application/JSON; charset=utf-8").is_ok());
+        assert!(with("application/vnd.api+json").is_ok());
+        assert_eq!(with("text/plain").unwrap_err().status, 415);
+        assert_eq!(
+            check_json_content_type(&HeaderMap::new())
+                .unwrap_err()
+                .status,
+            415
+        );
+    }
+}

@@ -1,0 +1,155 @@
+//! `mpc-function`: the MPC function as a plain HTTP server (Knative, Cloud Run, OpenFaaS,
+//! anything that routes HTTP to `$PORT`) or, when `AWS_LAMBDA_RUNTIME_API` is set, as an
+//! AWS Lambda function. See `mpc-function/README.md`.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{Context, bail};
+use clap::Parser;
+use mpc_function::{ApiKey, AppOptions, AppState, Engine, EngineConfig, lambda, serve};
+use mpc_protocol::Limits;
+
+/// How long in-flight requests may take to finish after SIGTERM or SIGINT.
+const SHUTDOWN_GRACE: Duration = Duration::from_secs(10);
+
+/// The stateless MPC function (HTTP/JSON; AWS Lambda compatible).
+#[derive(Debug, Parser)]
+#[command(name = "mpc-function", version)]
+struct Cli {
+    /// Address to listen on [default: 0.0.0.0:$PORT, PORT defaulting to 8080].
+    #[arg(long, value_name = "ADDR")]
+    listen: Option<SocketAddr>,
+    /// Port when --listen is not given.
+    #[arg(long, env = "PORT", default_value_t = 8080)]
+    port: u16,
+    /// Load more problems from a spec file or a directory of .json/.toml specs (repeatable).
+    #[arg(long, value_name = "FILE_OR_DIR")]
+    problems: Vec<PathBuf>,
+    /// Largest request body accepted, in bytes (larger ones get 413).
+    #[arg(long, default_value_t = AppOptions::DEFAULT_BODY_LIMIT_BYTES)]
+    body_limit_bytes: usize,
+    /// Require `Authorization: Bearer <KEY>` on every route but /health.
+    #[arg(long, env = "MPC_API_KEY", hide_env_values = true, value_name = "KEY")]
+    api_key: Option<String>,
+    /// Largest horizon N a request may ask for.
+    #[arg(long, default_value_t = Limits::DEFAULT_MAX_HORIZON)]
+    max_horizon: u32,
+    /// Largest number of horizons in one request.
+    #[arg(long, default_value_t = Limits::DEFAULT_MAX_HORIZONS)]
+    max_horizons: usize,
+    /// Most states an inline spec may have (larger problems: load them with --problems).
+    #[arg(long, default_value_t = EngineConfig::DEFAULT_MAX_INLINE_STATES)]
+    max_inline_states: usize,
+    /// Server-side timeout of one request in milliseconds (answered with 503); keep it
+    /// below the platform's.
+    #[arg(long, default_value_t = 2500)]
+    timeout_ms: u64,
+    /// Worker threads for the horizons of a request (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// Solve every horizon, even those that are the LQR continuation of a shorter one.
+    #[arg(long)]
+    solve_every_horizon: bool,
+    /// Do not print a line per request.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    let engine = Engine::with_catalog(EngineConfig {
+        limits: Limits {
+            max_horizon: cli.max_horizon,
+            max_horizons: cli.max_horizons,
+        },
+        threads: cli.threads,
+        max_inline_states: cli.max_inline_states,
+        derive_from_shorter: !cli.solve_every_horizon,
+        ..EngineConfig::default()
+    })
+    .context("cannot start the engine")?;
+    for path in &cli.problems {
+        let names = engine
+            .load_problems(path)
+            .with_context(|| format!("cannot load --problems {}", path.display()))?;
+        println!(
+            "mpc-function: loaded {} from {}",
+            names.join(", "),
+            path.display()
+        );
+    }
+    let api_key = match cli.api_key.as_deref() {
+        None | Some("") => None,
+        Some(key) => Some(
+            ApiKey::new(key)
+                .context("the API key must be printable ASCII without spaces or line breaks")?,
+        ),
+    };
+    if cli.timeout_ms == 0 {
+        bail!("--timeout-ms must be at least 1");
+    }
+    let options = AppOptions {
+        api_key,
+        body_limit_bytes: cli.body_limit_bytes,
+        timeout: Duration::from_millis(cli.timeout_ms),
+        log_requests: !cli.quiet,
+        lambda_pass_through: false,
+    };
+
+    if lambda::is_lambda() {
+        println!("mpc-function: serving AWS Lambda invocations");
+        return lambda::run(engine, options).await.map_err(Into::into);
+    }
+
+    let addr = cli
+        .listen
+        .unwrap_or_else(|| SocketAddr::from(([0, 0, 0, 0], cli.port)));
+    let listener = tokio::net::TcpListener::bind(addr)
+        .await
+        .with_context(|| format!("cannot listen on {addr}"))?;
+    let local = listener.local_addr().context("no local address")?;
+    // Tests and scripts read the port from this line (useful with port 0).
+    println!("mpc-function: listening on http://{local}");
+    serve(
+        listener,
+        AppState::new(engine, options),
+        shutdown_signal(),
+        SHUTDOWN_GRACE,
+    )
+    .await
+    .context("server failed")?;
+    println!("mpc-function: stopped");
+    Ok(())
+}
+
+/// Completes on SIGTERM (what Knative, Cloud Run and container runtimes send) or SIGINT.
+async fn shutdown_signal() {
+    let interrupt = async {
+        // If SIGINT cannot be watched, wait for SIGTERM alone rather than stop at once.
+        if tokio::signal::ctrl_c().await.is_err() {
+            std::future::pending::<()>().await;
+        }
+    };
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        match signal(SignalKind::terminate()) {
+            Ok(mut terminate) => {
+                tokio::select! {
+                    () = interrupt => {}
+                    _ = terminate.recv() => {}
+                }
+            }
+            Err(e) => {
+                eprintln!("mpc-function: cannot watch SIGTERM ({e}); stopping on SIGINT only");
+                interrupt.await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    interrupt.await;
+    println!("mpc-function: shutting down, finishing in-flight requests");
+}
