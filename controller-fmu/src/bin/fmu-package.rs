@@ -1,0 +1,141 @@
+//! `fmu-package`: writes `target/fmu/AssistedController.fmu`.
+//!
+//! ```text
+//! cargo run --release -p controller-fmu --bin fmu-package
+//! ```
+//!
+//! The FMU binary is the crate's cdylib, `libcontroller_fmu.so`, next to this program
+//! (`target/release`). `cargo run` builds only the rlib for a bin, so when started by
+//! cargo (the `CARGO` variable is set) this program first runs
+//! `cargo build -p controller-fmu --lib` with its own profile and target directory,
+//! which is a no-op when the library is current: the command above always packages
+//! the current code. `--lib FILE` packages another build instead; `--out` writes
+//! elsewhere.
+
+use std::fs;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{Context, Result, bail};
+use clap::Parser;
+use controller_fmu::fmi::package::{self, BINARY_PATH};
+
+/// Packages the FMI 2.0 Co-Simulation FMU of the assisted controller.
+#[derive(Debug, Parser)]
+#[command(name = "fmu-package", version)]
+struct Args {
+    /// The FMU binary [default: libcontroller_fmu.so next to this program].
+    #[arg(long, value_name = "FILE")]
+    lib: Option<PathBuf>,
+    /// Where to write the FMU [default: TARGET_DIR/fmu/AssistedController.fmu].
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
+    /// Do not run cargo to build the library first.
+    #[arg(long)]
+    no_build: bool,
+}
+
+/// Builds the cdylib with the profile and target directory of this program.
+fn build_library(exe_dir: &Path) -> Result<()> {
+    let Some(cargo) = std::env::var_os("CARGO") else {
+        // Not started by cargo: package what is there.
+        return Ok(());
+    };
+    let profile = exe_dir
+        .file_name()
+        .and_then(|n| n.to_str())
+        .context("the profile directory of this program has no name")?;
+    let target_dir = exe_dir
+        .parent()
+        .context("this program is not inside a cargo target directory")?;
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml");
+    let mut cmd = Command::new(cargo);
+    cmd.arg("build")
+        .arg("--manifest-path")
+        .arg(&manifest)
+        .args(["-p", "controller-fmu", "--lib"])
+        .env("CARGO_TARGET_DIR", target_dir);
+    match profile {
+        "debug" => {}
+        "release" => {
+            cmd.arg("--release");
+        }
+        other => {
+            cmd.args(["--profile", other]);
+        }
+    }
+    let status = cmd
+        .status()
+        .context("cannot run cargo to build the FMU library")?;
+    if !status.success() {
+        bail!("`cargo build -p controller-fmu --lib` failed ({status})");
+    }
+    Ok(())
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    let exe = std::env::current_exe().context("cannot locate this program")?;
+    let exe_dir = exe
+        .parent()
+        .context("this program has no parent directory")?
+        .to_path_buf();
+    let lib = match args.lib {
+        Some(lib) => lib,
+        None => {
+            if !args.no_build {
+                build_library(&exe_dir)?;
+            }
+            exe_dir.join("libcontroller_fmu.so")
+        }
+    };
+    if !lib.is_file() {
+        bail!(
+            "the FMU binary {} does not exist; build it with `cargo build --release -p controller-fmu` \
+             (or pass --lib FILE)",
+            lib.display()
+        );
+    }
+    warn_if_older(&lib, &exe);
+    let out = match args.out {
+        Some(out) => out,
+        // <target>/release/fmu-package -> <target>/fmu/AssistedController.fmu
+        None => exe_dir
+            .parent()
+            .context("this program is not inside a cargo target directory")?
+            .join("fmu")
+            .join(package::fmu_file_name()),
+    };
+    let binary = fs::read(&lib).with_context(|| format!("cannot read {}", lib.display()))?;
+    if let Some(dir) = out.parent() {
+        fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    // Write next to the target and rename, so a failure never leaves a broken FMU.
+    let partial = out.with_extension("fmu.partial");
+    let file = fs::File::create(&partial)
+        .with_context(|| format!("cannot create {}", partial.display()))?;
+    package::write_fmu(&binary, BufWriter::new(file))
+        .with_context(|| format!("cannot package {}", lib.display()))?;
+    fs::rename(&partial, &out).with_context(|| format!("cannot write {}", out.display()))?;
+    println!(
+        "wrote {} ({BINARY_PATH} from {})",
+        out.display(),
+        lib.display()
+    );
+    Ok(())
+}
+
+/// A library older than this program is likely stale (built before the last change).
+fn warn_if_older(lib: &Path, exe: &Path) {
+    let modified = |p: &Path| fs::metadata(p).and_then(|m| m.modified()).ok();
+    if let (Some(lib_time), Some(exe_time)) = (modified(lib), modified(exe)) {
+        if lib_time + std::time::Duration::from_secs(60) < exe_time {
+            eprintln!(
+                "warning: {} is older than {}; rebuild it with `cargo build --release -p controller-fmu`",
+                lib.display(),
+                exe.display()
+            );
+        }
+    }
+}

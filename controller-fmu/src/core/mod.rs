@@ -1,0 +1,653 @@
+//! The assisted controller of the paper's section V: a local LQR assisted by a
+//! stateless cloud MPC, with no clock and no I/O.
+//!
+//! ```
+//! use std::sync::Arc;
+//!
+//! use controller_fmu::core::{Config, Controller, Mode};
+//! use plant_model::{catalog, Design};
+//!
+//! let design = Arc::new(Design::new(catalog::get("paper-example").unwrap()).unwrap());
+//! let mut controller = Controller::new(design, Config::new("paper-example"))?;
+//! // Sample k: measure, predict, ask (nothing to ask: no cloud configured) ...
+//! let outgoing = controller.begin_step(&[1.0, 0.05], 0.0)?;
+//! assert!(outgoing.is_empty());
+//! // ... and decide the input for sample k + 1 from what arrived in time.
+//! let output = controller.finish_step(Vec::new());
+//! assert_eq!(output.mode, Mode::Local);
+//! assert!(output.u[0].abs() <= 1.75);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! # One sample of the controller
+//!
+//! The controller runs with a one-sample delay, so that the whole period is available
+//! for the cloud. At sample `k`, with the input `u_k` (the output decided one sample
+//! earlier, which the actuator applies during `[k, k+1)`):
+//!
+//! 1. [`Controller::begin_step`] takes `y_k` and the set-point `r` (of the first state)
+//!    for `k+1`, updates the estimate `x̂_k` ([observer](#observer)), predicts
+//!    `x̂_{k+1} = A x̂_k + B u_k`, completes `r` into the equilibrium `(x_r, u_r)` and
+//!    returns the requests for `x̂_{k+1}` with `seq = k+1` (sample indices count from
+//!    0, so the first requests carry `seq = 1`).
+//! 2. The driver (FMU or harness) sends them and collects what arrives in time.
+//! 3. [`Controller::finish_step`] validates the responses and decides `u_{k+1}`:
+//!    * **assisted** (mode 1): the selected valid plan's first input, `β = 0`;
+//!    * **transition** (mode 2): no valid response, but the last plan still has inputs:
+//!      `u = β(j) sat(u_lqr) + (1 - β(j)) u_mpc[j]`, `j` samples after the plan's first
+//!      input, with `β(j) = 1 - exp(-j/τ)` ([`GradualConfig`]);
+//!    * **local** (mode 0): `u = sat(u_r - K (x̂_{k+1} - x_r))`, `β = 1`.
+//!
+//! The LQR part (local and transition) tracks the set-point limited to
+//! `|r - x̂_{k+1,1}| <= setpoint_limit` (0 = no limit); the cloud always gets the full
+//! set-point. The output is saturated to the input bounds and always finite.
+//!
+//! # Requests
+//!
+//! With `cloud`, every configured horizon is asked each sample, one request per
+//! horizon ([`Fanout::PerHorizon`]) or one for all ([`Fanout::Batch`]). With `edge`, the
+//! edge node gets one request per sample: the horizon in use while assisted, the
+//! longest configured horizon otherwise (transition, local, start), because the edge
+//! is the fallback that must stay feasible when the cloud is gone.
+//!
+//! # Validation
+//!
+//! A response counts only if its `seq` is the one asked this sample (else
+//! [`Stats::stale_seq`]), its `problem` is [`Config::problem_name`] and each result's
+//! horizon was asked of that node. An `optimal` result is used only with `N` inputs of
+//! length `m` within the input bounds ([`INPUT_BOUND_TOL`]), `N + 1` finite states of
+//! length `n` and a first state equal to the requested one ([`FIRST_STATE_TOL`]);
+//! the requested state is the prediction, with violations of a state bound smaller than
+//! [`STATE_SNAP_TOL`] (solver rounding in the previous plan) snapped to the bound;
+//! everything else is discarded and counted ([`Stats`]).
+//!
+//! # Observer
+//!
+//! `x̂ = y` when `C` is the identity; otherwise a steady-state Kalman filter with the
+//! noise model of [`ObserverConfig`], started from `C⁺ y_0`. The observer always uses
+//! the input actually applied (the previous output).
+
+mod config;
+mod observer;
+mod state;
+mod validate;
+
+#[cfg(test)]
+mod tests;
+
+use std::sync::Arc;
+
+use mpc_protocol::{ProblemDims, SolveRequest, SolveResponse, Status};
+use nalgebra::DVector;
+use plant_model::{Design, Equilibrium, ReferenceError};
+
+pub use config::{
+    Config, ConfigError, Fanout, GradualConfig, MAX_HORIZON, MAX_HORIZONS, Mode, Node,
+    ObserverConfig, Selection, parse_horizons,
+};
+pub use state::StateError;
+pub use validate::{FIRST_STATE_TOL, INPUT_BOUND_TOL};
+
+use observer::Observer;
+
+/// A request for one node, as [`Controller::begin_step`] makes it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outgoing {
+    /// Where to send it.
+    pub node: Node,
+    /// The request; `seq` is `k+1`, the sample the answer is for.
+    pub request: SolveRequest,
+}
+
+/// A response that arrived in time, from the node it came from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Arrived {
+    /// Which node answered.
+    pub node: Node,
+    /// The answer as received (validated by [`Controller::finish_step`]).
+    pub response: SolveResponse,
+}
+
+/// What the controller puts out for the coming sample.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Output {
+    /// Control input, one per input of the model; finite and within the bounds.
+    pub u: Vec<f64>,
+    /// Local, assisted or transition.
+    pub mode: Mode,
+    /// Horizon of the plan in use; 0 in local mode.
+    pub horizon: u32,
+    /// LQR weight of eq. (gradual): 0 assisted, 1 local.
+    pub beta: f64,
+    /// Estimated state for the sample `u` is applied in (`x̂_{k+1}`).
+    pub x_hat: Vec<f64>,
+}
+
+/// Counters of what the controller did and what it received.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Stats {
+    /// Samples begun ([`Controller::begin_step`] calls that succeeded).
+    pub steps: u64,
+    /// [`Controller::begin_step`] calls rejected (non-finite or mis-sized input).
+    pub step_errors: u64,
+    /// Requests made.
+    pub requests: u64,
+    /// Responses handed to [`Controller::finish_step`].
+    pub responses: u64,
+    /// `optimal` results that passed validation.
+    pub valid: u64,
+    /// Results discarded by validation (bad plan, wrong problem, horizon not asked).
+    pub discarded_invalid: u64,
+    /// Responses whose `seq` is not the one asked this sample.
+    pub stale_seq: u64,
+    /// Results with status `infeasible`.
+    pub infeasible: u64,
+    /// Results with status `skipped`.
+    pub skipped: u64,
+    /// Results with status `failed`.
+    pub failed: u64,
+    /// Samples decided in local mode.
+    pub local: u64,
+    /// Samples decided in assisted mode.
+    pub assisted: u64,
+    /// Samples decided in transition mode.
+    pub transition: u64,
+    /// Assisted samples whose plan came from the edge node.
+    pub edge_used: u64,
+}
+
+/// Why [`Controller::begin_step`] rejected a sample; the output stays as it was.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StepError {
+    /// `y` has the wrong number of entries.
+    #[error("y has {got} entries, the problem has {want} measured outputs")]
+    Dimension {
+        /// Entries given.
+        got: usize,
+        /// Rows of `C`.
+        want: usize,
+    },
+    /// An input is NaN or infinite; the name is the FMU's (`y[1]` is the first output).
+    #[error("{0} is not a finite number")]
+    NonFinite(String),
+    /// The set-point has no equilibrium.
+    #[error("set-point r = {r}: {source}")]
+    Reference {
+        /// The set-point given.
+        r: f64,
+        /// Why it has no equilibrium.
+        source: ReferenceError,
+    },
+    /// The estimate or the equilibrium overflowed (a measurement or set-point too large).
+    #[error("{0} overflowed; is the measurement or set-point far outside the model's range?")]
+    Overflow(&'static str),
+}
+
+/// The request of the current sample, waiting for its answers.
+#[derive(Debug, Clone, PartialEq)]
+struct Pending {
+    seq: u64,
+    /// `x̂_{k+1}`, the state predicted.
+    x_pred: DVector<f64>,
+    /// The state asked about: `x_pred` with rounding-size bound violations snapped
+    /// ([`STATE_SNAP_TOL`]).
+    x_req: DVector<f64>,
+    /// The set-point for the cloud and after limiting, for the LQR.
+    r: f64,
+    r_local: f64,
+    eq_local: Equilibrium,
+    /// The horizon asked of the edge node (0: none).
+    edge_horizon: u32,
+}
+
+/// The open-loop sequence of the last valid plan.
+#[derive(Debug, Clone, PartialEq)]
+struct Plan {
+    horizon: u32,
+    /// The sample its first input was applied in.
+    first_seq: u64,
+    /// `inputs[j]`, row-major (`horizon` x m).
+    inputs: Vec<f64>,
+}
+
+/// The assisted controller. Cheap to clone apart from its vectors; the design is shared.
+#[derive(Debug, Clone)]
+pub struct Controller {
+    design: Arc<Design>,
+    config: Config,
+    /// The spec sent inline with every request ([`Config::inline_spec`]).
+    spec_json: Option<serde_json::Value>,
+    observer: Observer,
+    dims: ProblemDims,
+    outputs: usize,
+    /// `seq` of the next sample (`k+1` of the next `begin_step`).
+    next_seq: u64,
+    /// `x̂_{k|k-1}` for the next measurement; `None` before the first.
+    x_prior: Option<DVector<f64>>,
+    pending: Option<Pending>,
+    plan: Option<Plan>,
+    output: Output,
+    stats: Stats,
+    last_discard: Option<String>,
+}
+
+impl Controller {
+    /// A controller for `design` in local mode, with the output `sat(0)`.
+    ///
+    /// # Errors
+    ///
+    /// [`ConfigError`] for a bad field of `config`, or an observer that cannot be built
+    /// from the problem's `C`.
+    pub fn new(design: Arc<Design>, config: Config) -> Result<Controller, ConfigError> {
+        config.check()?;
+        let spec = &design.spec;
+        let observer = Observer::new(spec, &config.observer)?;
+        let dims = ProblemDims {
+            states: spec.states(),
+            inputs: spec.inputs(),
+        };
+        let outputs = spec.outputs();
+        let u0 = design.saturate(&DVector::zeros(dims.inputs));
+        let spec_json = if config.inline_spec {
+            if spec.name != config.problem_name {
+                return Err(ConfigError::Invalid {
+                    field: "problem_name",
+                    message: format!(
+                        "is {:?}, but the inline spec is named {:?} (the function answers with the spec's name)",
+                        config.problem_name, spec.name
+                    ),
+                });
+            }
+            let mut raw = spec.to_raw();
+            raw.plant = None;
+            Some(serde_json::to_value(raw).map_err(|e| ConfigError::Invalid {
+                field: "inline_spec",
+                message: e.to_string(),
+            })?)
+        } else {
+            None
+        };
+        let output = Output {
+            u: u0.iter().copied().collect(),
+            mode: Mode::Local,
+            horizon: 0,
+            beta: 1.0,
+            x_hat: vec![0.0; dims.states],
+        };
+        Ok(Controller {
+            design,
+            config,
+            spec_json,
+            observer,
+            dims,
+            outputs,
+            next_seq: 1,
+            x_prior: None,
+            pending: None,
+            plan: None,
+            output,
+            stats: Stats::default(),
+            last_discard: None,
+        })
+    }
+
+    /// The design the controller was built from.
+    #[must_use]
+    pub fn design(&self) -> &Arc<Design> {
+        &self.design
+    }
+
+    /// Spectral radius of the observer's estimation error dynamics `(I - LC) A`; 0 when
+    /// every state is measured. Below 1 for every controller that [`Controller::new`]
+    /// accepts.
+    #[must_use]
+    pub fn observer_error_radius(&self) -> f64 {
+        self.observer.error_spectral_radius(&self.design.spec.a)
+    }
+
+    /// The configuration the controller was built with.
+    #[must_use]
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// Sample k: measurement `y_k` (one per row of C), set-point `r` of the first state
+    /// for k+1. Updates `x̂_k`, predicts `x̂_{k+1} = A x̂_k + B u_k`, returns the requests
+    /// for k+1 (none without `cloud` and `edge`).
+    ///
+    /// # Errors
+    ///
+    /// [`StepError`] for a mis-sized or non-finite `y`, a non-finite `r`, or a set-point
+    /// without equilibrium. Nothing changes then: the output stays as it was.
+    pub fn begin_step(&mut self, y: &[f64], r: f64) -> Result<Vec<Outgoing>, StepError> {
+        let result = self.try_begin_step(y, r);
+        if result.is_err() {
+            self.stats.step_errors += 1;
+        }
+        result
+    }
+
+    fn try_begin_step(&mut self, y: &[f64], r: f64) -> Result<Vec<Outgoing>, StepError> {
+        if y.len() != self.outputs {
+            return Err(StepError::Dimension {
+                got: y.len(),
+                want: self.outputs,
+            });
+        }
+        if let Some(i) = y.iter().position(|v| !v.is_finite()) {
+            return Err(StepError::NonFinite(format!("y[{}]", i + 1)));
+        }
+        if !r.is_finite() {
+            return Err(StepError::NonFinite("r".to_owned()));
+        }
+        let y = DVector::from_column_slice(y);
+        let x_hat = match &self.x_prior {
+            Some(prior) => self.observer.correct(prior, &y),
+            None => self.observer.initial(&y),
+        };
+        let spec = &self.design.spec;
+        let u_now = DVector::from_column_slice(&self.output.u);
+        let x_pred = &spec.a * &x_hat + &spec.b * &u_now;
+        if x_pred.iter().any(|v| !v.is_finite()) {
+            return Err(StepError::Overflow("the state estimate"));
+        }
+        let eq_cloud = self.equilibrium(r)?;
+        let r_local = limit_setpoint(r, x_pred[0], self.config.setpoint_limit);
+        let eq_local = if r_local == r {
+            eq_cloud.clone()
+        } else {
+            self.equilibrium(r_local)?
+        };
+
+        // Accepted: commit.
+        let seq = self.next_seq;
+        self.next_seq += 1;
+        self.stats.steps += 1;
+        self.x_prior = Some(x_pred.clone());
+        let longest = *self.config.horizons.last().unwrap_or(&1);
+        let edge_horizon = if !self.config.edge {
+            0
+        } else if self.output.mode == Mode::Assisted && self.output.horizon > 0 {
+            self.output.horizon
+        } else {
+            longest
+        };
+        let x_req = snap_to_bounds(&self.design, &x_pred);
+        let outgoing = self.requests(seq, &x_req, &eq_cloud.x, edge_horizon);
+        self.stats.requests += outgoing.len() as u64;
+        self.pending = Some(Pending {
+            seq,
+            x_pred,
+            x_req,
+            r,
+            r_local,
+            eq_local,
+            edge_horizon,
+        });
+        Ok(outgoing)
+    }
+
+    fn equilibrium(&self, r: f64) -> Result<Equilibrium, StepError> {
+        let eq = self
+            .design
+            .equilibrium_for_first_state(r)
+            .map_err(|source| StepError::Reference { r, source })?;
+        if eq.x.iter().chain(eq.u.iter()).any(|v| !v.is_finite()) {
+            return Err(StepError::Overflow("the equilibrium of the set-point"));
+        }
+        Ok(eq)
+    }
+
+    fn requests(
+        &self,
+        seq: u64,
+        x_req: &DVector<f64>,
+        reference: &DVector<f64>,
+        edge_horizon: u32,
+    ) -> Vec<Outgoing> {
+        let mut outgoing = Vec::new();
+        let make = |horizons: Vec<u32>, tag: &str| SolveRequest {
+            problem: self
+                .spec_json
+                .is_none()
+                .then(|| self.config.problem_name.clone()),
+            spec: self.spec_json.clone(),
+            state: x_req.iter().copied().collect(),
+            reference: if reference.iter().all(|&v| v == 0.0) {
+                None
+            } else {
+                Some(reference.iter().copied().collect())
+            },
+            horizons,
+            deadline_ms: Some(self.config.deadline_ms),
+            request_id: Some(format!("{seq}-{tag}")),
+            seq: Some(seq),
+        };
+        if self.config.cloud {
+            match self.config.fanout {
+                Fanout::PerHorizon => {
+                    outgoing.extend(self.config.horizons.iter().map(|&h| Outgoing {
+                        node: Node::Cloud,
+                        request: make(vec![h], &format!("c{h}")),
+                    }));
+                }
+                Fanout::Batch => outgoing.push(Outgoing {
+                    node: Node::Cloud,
+                    request: make(self.config.horizons.clone(), "c"),
+                }),
+            }
+        }
+        if edge_horizon > 0 {
+            outgoing.push(Outgoing {
+                node: Node::Edge,
+                request: make(vec![edge_horizon], &format!("e{edge_horizon}")),
+            });
+        }
+        outgoing
+    }
+
+    /// The responses that arrived in time; decides `u_{k+1}` (selection, validation,
+    /// gradual shift, local). Without a preceding [`Controller::begin_step`] it changes
+    /// nothing (the responses are counted as stale).
+    pub fn finish_step(&mut self, arrived: Vec<Arrived>) -> &Output {
+        self.stats.responses += arrived.len() as u64;
+        let Some(pending) = self.pending.take() else {
+            self.stats.stale_seq += arrived.len() as u64;
+            return &self.output;
+        };
+        let best = self.select(&pending, arrived);
+        let m = self.dims.inputs;
+        let lqr = || {
+            self.design
+                .saturate(&self.design.lqr_input(&pending.x_pred, &pending.eq_local))
+        };
+        let (u, mode, horizon, beta) = if let Some((node, horizon, inputs)) = best {
+            let u = self
+                .design
+                .saturate(&DVector::from_column_slice(&inputs[..m]));
+            if node == Node::Edge {
+                self.stats.edge_used += 1;
+            }
+            self.plan = Some(Plan {
+                horizon,
+                first_seq: pending.seq,
+                inputs,
+            });
+            (u, Mode::Assisted, horizon, 0.0)
+        } else if let Some((plan, j)) = self.plan.as_ref().and_then(|plan| {
+            // Samples since the plan's first input; within the plan while j < horizon.
+            let j = pending.seq.checked_sub(plan.first_seq)?;
+            let j = usize::try_from(j).ok()?;
+            (j < plan.horizon as usize && plan.inputs.len() >= (j + 1) * m).then_some((plan, j))
+        }) {
+            let u_mpc = DVector::from_column_slice(&plan.inputs[j * m..(j + 1) * m]);
+            let beta = self.config.gradual.beta(j);
+            let u = self
+                .design
+                .saturate(&(lqr() * beta + self.design.saturate(&u_mpc) * (1.0 - beta)));
+            (u, Mode::Transition, plan.horizon, beta)
+        } else {
+            self.plan = None;
+            (lqr(), Mode::Local, 0, 1.0)
+        };
+        if u.iter().all(|v| v.is_finite()) {
+            self.output.u.copy_from_slice(u.as_slice());
+            self.output.mode = mode;
+            self.output.horizon = horizon;
+            self.output.beta = beta;
+        } else {
+            // Unreachable with finite estimates and equilibria (checked in begin_step);
+            // kept so that no NaN ever reaches an actuator.
+            self.plan = None;
+            self.output.mode = Mode::Local;
+            self.output.horizon = 0;
+            self.output.beta = 1.0;
+        }
+        match self.output.mode {
+            Mode::Local => self.stats.local += 1,
+            Mode::Assisted => self.stats.assisted += 1,
+            Mode::Transition => self.stats.transition += 1,
+        }
+        self.output.x_hat.copy_from_slice(pending.x_pred.as_slice());
+        &self.output
+    }
+
+    /// Validates every arrived response and returns the selected plan:
+    /// `(node, horizon, inputs row-major)`.
+    fn select(
+        &mut self,
+        pending: &Pending,
+        arrived: Vec<Arrived>,
+    ) -> Option<(Node, u32, Vec<f64>)> {
+        let mut best: Option<(Node, u32, Vec<f64>)> = None;
+        for Arrived { node, response } in arrived {
+            if response.seq != Some(pending.seq) {
+                self.stats.stale_seq += 1;
+                continue;
+            }
+            if response.problem != self.config.problem_name {
+                self.stats.discarded_invalid += response.results.len().max(1) as u64;
+                self.last_discard = Some(format!(
+                    "response for problem {:?}, expected {:?}",
+                    response.problem, self.config.problem_name
+                ));
+                continue;
+            }
+            for result in response.results {
+                let asked = match node {
+                    Node::Cloud => {
+                        self.config.cloud
+                            && self.config.horizons.binary_search(&result.horizon).is_ok()
+                    }
+                    Node::Edge => {
+                        pending.edge_horizon != 0 && result.horizon == pending.edge_horizon
+                    }
+                };
+                if !asked {
+                    self.stats.discarded_invalid += 1;
+                    self.last_discard = Some(format!(
+                        "horizon {} was not asked of the {node:?} node",
+                        result.horizon
+                    ));
+                    continue;
+                }
+                match result.status {
+                    Status::Infeasible => self.stats.infeasible += 1,
+                    Status::Skipped => self.stats.skipped += 1,
+                    Status::Failed => self.stats.failed += 1,
+                    Status::Optimal => {
+                        if let Err(why) = validate::check_optimal(
+                            &self.design,
+                            self.dims,
+                            &pending.x_req,
+                            &result,
+                        ) {
+                            self.stats.discarded_invalid += 1;
+                            self.last_discard = Some(why);
+                            continue;
+                        }
+                        self.stats.valid += 1;
+                        let better = match (&best, self.config.selection) {
+                            (None, _) => true,
+                            (Some((_, h, _)), Selection::Shortest) => result.horizon < *h,
+                            (Some((_, h, _)), Selection::Longest) => result.horizon > *h,
+                        };
+                        if better {
+                            let inputs = result.inputs.unwrap_or_default().concat();
+                            best = Some((node, result.horizon, inputs));
+                        }
+                    }
+                }
+            }
+        }
+        best
+    }
+
+    /// The output for the coming sample: always finite and within the input bounds.
+    #[must_use]
+    pub fn output(&self) -> &Output {
+        &self.output
+    }
+
+    /// What the controller did and received so far.
+    #[must_use]
+    pub fn stats(&self) -> &Stats {
+        &self.stats
+    }
+
+    /// Why the last discarded result was discarded, for logs.
+    #[must_use]
+    pub fn last_discard(&self) -> Option<&str> {
+        self.last_discard.as_deref()
+    }
+
+    /// The controller's dynamic state (estimate, pending request, plan, output,
+    /// counters) in a pointer-free byte format; the configuration is not included.
+    #[must_use]
+    pub fn save_state(&self) -> Vec<u8> {
+        state::save(self)
+    }
+
+    /// Restores a state saved by [`Controller::save_state`] of a controller for a
+    /// problem of the same dimensions.
+    ///
+    /// # Errors
+    ///
+    /// [`StateError`] for bytes that are not such a state (wrong tag or version,
+    /// dimensions of another problem, truncated, trailing or non-finite data). The
+    /// controller is unchanged then.
+    pub fn restore_state(&mut self, bytes: &[u8]) -> Result<(), StateError> {
+        state::restore(self, bytes)
+    }
+}
+
+/// How far outside a state bound a request's state may be and still be sent as the
+/// bound itself: `STATE_SNAP_TOL · (1 + |bound|)`. A plan's predicted states meet the
+/// bounds only to the solver's tolerance, so in assisted mode the next prediction can
+/// be outside by 1e-11 or so; an MPC that checks `x_0` exactly would call that
+/// infeasible and break recursive feasibility. A real violation (larger) is sent as is.
+pub const STATE_SNAP_TOL: f64 = 1e-6;
+
+/// `x` with entries outside their bounds by at most [`STATE_SNAP_TOL`] set to the bound.
+fn snap_to_bounds(design: &Design, x: &DVector<f64>) -> DVector<f64> {
+    let spec = &design.spec;
+    DVector::from_fn(x.len(), |i, _| {
+        let (v, lo, hi) = (x[i], spec.x_min[i], spec.x_max[i]);
+        if v > hi && v <= hi + STATE_SNAP_TOL * (1.0 + hi.abs()) {
+            hi
+        } else if v < lo && v >= lo - STATE_SNAP_TOL * (1.0 + lo.abs()) {
+            lo
+        } else {
+            v
+        }
+    })
+}
+
+/// `r` moved to within `limit` of `x1` (`limit = 0`: unchanged).
+fn limit_setpoint(r: f64, x1: f64, limit: f64) -> f64 {
+    if limit > 0.0 {
+        r.clamp(x1 - limit, x1 + limit)
+    } else {
+        r
+    }
+}

@@ -1,0 +1,342 @@
+//! Invariants of the controller under arbitrary measurements, set-points and answers:
+//! the output is always finite and within the input bounds, the gradual shift is a
+//! monotone blend of the LQR and the plan, and a saved state restores exactly.
+
+use std::sync::{Arc, OnceLock};
+
+use controller_fmu::core::{
+    Arrived, Config, Controller, GradualConfig, Mode, Node, Outgoing, Selection,
+};
+use mpc_protocol::{HorizonResult, SolveResponse, Status};
+use nalgebra::DVector;
+use plant_model::{Design, catalog};
+use proptest::prelude::*;
+
+fn paper() -> Arc<Design> {
+    static D: OnceLock<Arc<Design>> = OnceLock::new();
+    D.get_or_init(|| Arc::new(Design::new(catalog::get("paper-example").unwrap()).unwrap()))
+        .clone()
+}
+
+fn ball() -> Arc<Design> {
+    static D: OnceLock<Arc<Design>> = OnceLock::new();
+    D.get_or_init(|| Arc::new(Design::new(catalog::get("ball-and-beam").unwrap()).unwrap()))
+        .clone()
+}
+
+/// A plan with the given inputs (clamped to the bounds) from the request's state,
+/// states predicted by the model: valid in every respect.
+fn plan(design: &Design, state: &[f64], horizon: u32, draw: &[f64]) -> HorizonResult {
+    let spec = &design.spec;
+    let m = spec.inputs();
+    let mut x = DVector::from_column_slice(state);
+    let mut inputs = Vec::new();
+    let mut states = vec![state.to_vec()];
+    for k in 0..horizon as usize {
+        let u: Vec<f64> = (0..m)
+            .map(|i| {
+                let t = draw[(k * m + i) % draw.len()];
+                spec.u_min[i] + t * (spec.u_max[i] - spec.u_min[i])
+            })
+            .collect();
+        x = &spec.a * &x + &spec.b * DVector::from_column_slice(&u);
+        inputs.push(u);
+        states.push(x.iter().copied().collect());
+    }
+    HorizonResult {
+        horizon,
+        status: Status::Optimal,
+        cost: Some(1.0),
+        inputs: Some(inputs),
+        states: Some(states),
+        iterations: 5,
+        solve_time_us: 10,
+        message: None,
+    }
+}
+
+/// What the "network" does with one request.
+#[derive(Debug, Clone)]
+enum Answer {
+    Nothing,
+    Valid(Vec<f64>),
+    Status(Status),
+    /// A plan with one entry replaced by `value`.
+    Corrupt {
+        at: usize,
+        value: f64,
+        draw: Vec<f64>,
+    },
+    WrongSeq(u64, Vec<f64>),
+}
+
+fn answer_strategy() -> impl Strategy<Value = Answer> {
+    let draw = prop::collection::vec(0.0..=1.0f64, 1..8);
+    let weird = prop_oneof![
+        Just(f64::NAN),
+        Just(f64::INFINITY),
+        Just(-1e300),
+        -100.0..100.0f64,
+    ];
+    prop_oneof![
+        3 => Just(Answer::Nothing),
+        3 => draw.clone().prop_map(Answer::Valid),
+        1 => prop_oneof![
+            Just(Status::Infeasible),
+            Just(Status::Skipped),
+            Just(Status::Failed),
+            Just(Status::Optimal)
+        ]
+        .prop_map(Answer::Status),
+        2 => (0..200usize, weird, draw.clone())
+            .prop_map(|(at, value, draw)| Answer::Corrupt { at, value, draw }),
+        1 => (any::<u64>(), draw).prop_map(|(s, d)| Answer::WrongSeq(s, d)),
+    ]
+}
+
+fn respond(design: &Design, out: &Outgoing, answer: &Answer) -> Option<Arrived> {
+    let req = &out.request;
+    let h = req.horizons[0];
+    let mut response = SolveResponse {
+        request_id: req.request_id.clone(),
+        seq: req.seq,
+        problem: req.problem.clone().unwrap(),
+        results: Vec::new(),
+        total_time_us: 1,
+    };
+    let result = match answer {
+        Answer::Nothing => return None,
+        Answer::Valid(draw) => plan(design, &req.state, h, draw),
+        Answer::Status(status) => HorizonResult {
+            status: *status,
+            inputs: None,
+            states: None,
+            ..plan(design, &req.state, h, &[0.5])
+        },
+        Answer::Corrupt { at, value, draw } => {
+            let mut r = plan(design, &req.state, h, draw);
+            let inputs = r.inputs.as_mut().unwrap();
+            let states = r.states.as_mut().unwrap();
+            let flat_inputs: usize = inputs.iter().map(Vec::len).sum();
+            if *at < flat_inputs {
+                let m = inputs[0].len();
+                inputs[at / m][at % m] = *value;
+            } else {
+                let n = states[0].len();
+                let at = (at - flat_inputs) % (states.len() * n);
+                states[at / n][at % n] = *value;
+            }
+            r
+        }
+        Answer::WrongSeq(seq, draw) => {
+            response.seq = Some(*seq);
+            plan(design, &req.state, h, draw)
+        }
+    };
+    response.results.push(result);
+    Some(Arrived {
+        node: out.node,
+        response,
+    })
+}
+
+fn check_output(design: &Design, controller: &Controller) -> Result<(), TestCaseError> {
+    let o = controller.output();
+    let u = DVector::from_column_slice(&o.u);
+    prop_assert!(u.iter().all(|v| v.is_finite()), "u = {u}");
+    prop_assert!(
+        design.input_admissible(&u, 0.0),
+        "u = {u} outside the bounds"
+    );
+    prop_assert!((0.0..=1.0).contains(&o.beta));
+    match o.mode {
+        Mode::Local => prop_assert!(o.horizon == 0 && o.beta == 1.0),
+        Mode::Assisted => prop_assert!(o.horizon > 0 && o.beta == 0.0),
+        Mode::Transition => prop_assert!(o.horizon > 0),
+    }
+    prop_assert!(o.x_hat.iter().all(|v| v.is_finite()));
+    Ok(())
+}
+
+fn config(name: &str, horizons: Vec<u32>, selection: Selection, limit: f64, edge: bool) -> Config {
+    Config {
+        cloud: true,
+        edge,
+        horizons,
+        selection,
+        setpoint_limit: limit,
+        ..Config::new(name)
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig {
+        failure_persistence: None,
+        ..ProptestConfig::with_cases(64)
+    })]
+
+    #[test]
+    fn output_is_always_finite_and_within_bounds(
+        ball_and_beam in any::<bool>(),
+        longest in any::<bool>(),
+        edge in any::<bool>(),
+        limit in prop_oneof![Just(0.0), 0.01..1.0f64],
+        steps in prop::collection::vec(
+            (
+                prop::collection::vec(
+                    prop_oneof![8 => -6.0..6.0f64, 1 => Just(f64::NAN), 1 => -1e6..1e6f64],
+                    2..=2,
+                ),
+                prop_oneof![-0.6..0.6f64, Just(f64::INFINITY)],
+                prop::collection::vec(answer_strategy(), 4),
+            ),
+            1..40,
+        ),
+    ) {
+        let (design, name) = if ball_and_beam { (ball(), "ball-and-beam") } else { (paper(), "paper-example") };
+        let selection = if longest { Selection::Longest } else { Selection::Shortest };
+        let mut c = Controller::new(
+            Arc::clone(&design),
+            config(name, vec![2, 5, 9], selection, limit, edge),
+        ).unwrap();
+        for (y, r, answers) in steps {
+            let before = c.output().clone();
+            match c.begin_step(&y, r) {
+                Ok(outgoing) => {
+                    let arrived: Vec<Arrived> = outgoing
+                        .iter()
+                        .zip(answers.iter().cycle())
+                        .filter_map(|(o, a)| respond(&design, o, a))
+                        .collect();
+                    c.finish_step(arrived);
+                }
+                Err(_) => prop_assert_eq!(c.output(), &before),
+            }
+            check_output(&design, &c)?;
+        }
+        let s = c.stats();
+        prop_assert_eq!(s.local + s.assisted + s.transition, s.steps);
+    }
+
+    #[test]
+    fn gradual_shift_is_a_monotone_blend_of_lqr_and_plan(
+        draw in prop::collection::vec(0.0..=1.0f64, 1..12),
+        tau in prop_oneof![Just(0.0), 0.1..20.0f64, Just(f64::INFINITY)],
+        y0 in prop::collection::vec(-2.0..2.0f64, 2..=2),
+        ys in prop::collection::vec(prop::collection::vec(-4.0..4.0f64, 2..=2), 12),
+    ) {
+        let design = paper();
+        let mut c = Controller::new(
+            Arc::clone(&design),
+            Config {
+                gradual: GradualConfig { time_constant_samples: tau },
+                ..config("paper-example", vec![10], Selection::Shortest, 0.0, false)
+            },
+        ).unwrap();
+        let out = c.begin_step(&y0, 0.0).unwrap();
+        let result = plan(&design, &out[0].request.state, 10, &draw);
+        let inputs = result.inputs.clone().unwrap();
+        let arrived = Arrived {
+            node: Node::Cloud,
+            response: SolveResponse {
+                request_id: None,
+                seq: out[0].request.seq,
+                problem: "paper-example".into(),
+                results: vec![result],
+                total_time_us: 1,
+            },
+        };
+        let o = c.finish_step(vec![arrived]).clone();
+        prop_assert_eq!(o.mode, Mode::Assisted);
+        prop_assert_eq!(&o.u, &inputs[0]);
+        let mut last_beta = 0.0;
+        for (j, y) in ys.iter().enumerate().map(|(i, y)| (i + 1, y)) {
+            c.begin_step(y, 0.0).unwrap();
+            let o = c.finish_step(Vec::new()).clone();
+            if j >= 10 {
+                prop_assert_eq!(o.mode, Mode::Local);
+                prop_assert_eq!(o.beta, 1.0);
+                continue;
+            }
+            prop_assert_eq!(o.mode, Mode::Transition);
+            prop_assert!(o.beta >= last_beta, "beta fell from {} to {}", last_beta, o.beta);
+            last_beta = o.beta;
+            let x = DVector::from_column_slice(&o.x_hat);
+            let u_lqr = design.saturate(&design.lqr_input(&x, &design.origin()))[0];
+            let u_mpc = inputs[j][0];
+            let (lo, hi) = (u_lqr.min(u_mpc), u_lqr.max(u_mpc));
+            prop_assert!(o.u[0] >= lo - 1e-12 && o.u[0] <= hi + 1e-12,
+                "u = {} not between lqr {} and mpc {}", o.u[0], u_lqr, u_mpc);
+            let want = o.beta * u_lqr + (1.0 - o.beta) * u_mpc;
+            prop_assert!((o.u[0] - want).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn saved_state_restores_to_the_same_behaviour(
+        draws in prop::collection::vec(prop::collection::vec(0.0..=1.0f64, 1..6), 1..10),
+        drop in prop::collection::vec(any::<bool>(), 10),
+        ys in prop::collection::vec(prop::collection::vec(-0.5..0.5f64, 2..=2), 20),
+    ) {
+        let design = ball();
+        let cfg = config("ball-and-beam", vec![6, 8], Selection::Shortest, 0.4, true);
+        let mut a = Controller::new(Arc::clone(&design), cfg.clone()).unwrap();
+        let feed = |c: &mut Controller, y: &[f64], k: usize| {
+            let out = c.begin_step(y, 0.3).unwrap();
+            let arrived: Vec<Arrived> = if drop[k % drop.len()] {
+                Vec::new()
+            } else {
+                out.iter()
+                    .filter_map(|o| respond(&design, o, &Answer::Valid(draws[k % draws.len()].clone())))
+                    .collect()
+            };
+            c.finish_step(arrived).clone()
+        };
+        for (k, y) in ys[..10].iter().enumerate() {
+            feed(&mut a, y, k);
+        }
+        let bytes = a.save_state();
+        let mut b = Controller::new(Arc::clone(&design), cfg).unwrap();
+        b.restore_state(&bytes).unwrap();
+        prop_assert_eq!(b.save_state(), bytes);
+        for (k, y) in ys[10..].iter().enumerate() {
+            prop_assert_eq!(feed(&mut a, y, k + 10), feed(&mut b, y, k + 10));
+        }
+        prop_assert_eq!(a.stats(), b.stats());
+    }
+
+    #[test]
+    fn corrupt_states_never_panic_or_break_the_output(
+        flips in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..4),
+        cut in any::<prop::sample::Index>(),
+        truncate in any::<bool>(),
+    ) {
+        let design = paper();
+        let mut a = Controller::new(Arc::clone(&design), config("paper-example", vec![3], Selection::Shortest, 0.0, false)).unwrap();
+        let out = a.begin_step(&[1.0, 0.1], 0.0).unwrap();
+        let arrived: Vec<Arrived> = out.iter().filter_map(|o| respond(&design, o, &Answer::Valid(vec![0.3, 0.7]))).collect();
+        a.finish_step(arrived);
+        a.begin_step(&[1.0, 0.1], 0.0).unwrap();
+        let mut bytes = a.save_state();
+        for (i, v) in flips {
+            let i = i.index(bytes.len());
+            bytes[i] ^= v;
+        }
+        if truncate {
+            bytes.truncate(cut.index(bytes.len()));
+        }
+        let mut b = Controller::new(Arc::clone(&design), config("paper-example", vec![3], Selection::Shortest, 0.0, false)).unwrap();
+        let pristine = b.save_state();
+        match b.restore_state(&bytes) {
+            Err(_) => prop_assert_eq!(b.save_state(), pristine),
+            Ok(()) => {
+                check_output(&design, &b)?;
+                // Whatever was restored, stepping on keeps the output sound.
+                if b.begin_step(&[0.5, 0.0], 0.0).is_ok() {
+                    b.finish_step(Vec::new());
+                }
+                check_output(&design, &b)?;
+            }
+        }
+    }
+}
