@@ -1,1 +1,70 @@
-//! (grown by later steps)
+//! The harness: the cloud-assisted controller evaluated on a simulated clock, with the
+//! true plant, the same controller core as the FMU and the very same
+//! [`Engine::solve`](mpc_function::Engine::solve) handler as the HTTP function.
+//!
+//! ```
+//! use std::sync::Arc;
+//!
+//! use harness::backend::{Backend, InProcess};
+//! use harness::scenario::Scenario;
+//! use harness::sim::{self, Problems, RunOptions};
+//!
+//! let engine = mpc_function::Engine::with_catalog(Default::default())?;
+//! let function: Arc<dyn Backend> = Arc::new(InProcess::new(engine.clone()));
+//! // The paper's Fig. 5-IV blue scenario, cut to its first second.
+//! let scenario = Scenario::builtin("assisted-badnet-b")
+//!     .unwrap()
+//!     .with_override("duration_s", toml::Value::Float(1.0))?;
+//! let options = RunOptions { seed: 1, realtime: false, cloud: Arc::clone(&function), edge: function };
+//! let run = sim::run(&scenario, &Problems::new(engine), &options)?;
+//! assert_eq!(run.rows.len(), 21); // 0 to 1 s at 20 Hz
+//! let metrics = harness::metrics::compute(&run);
+//! assert!(metrics.max_abs_x1 <= 0.55);
+//! println!("{}", harness::output::table1_line(&metrics));
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! # The pieces
+//!
+//! * [`scenario`]: the TOML scenario files and the built-in ones (the paper's eight,
+//!   CONTRACT.md section 4, and the section IV.E example's three).
+//! * [`sim`]: the discrete-event simulator: simulated clock, event queue, plant,
+//!   controller, and the timeline of a sample (one-sample delay, the 50 ms window).
+//! * [`node`], [`latency`]: what happens to an invocation: latency models (fixed,
+//!   offset lognormal, Lambda-like bimodal, trace replay), cold starts, packet loss,
+//!   connection-loss windows, execution-time models.
+//! * [`backend`]: who answers: the in-process engine or a real function over HTTP.
+//! * [`metrics`], [`stats`]: Table I, violations, IAE/ISE, step responses, fates.
+//! * [`paper`], [`plots`], [`report`], [`output`]: `harness paper` and its files.
+//! * [`example`]: the section IV.E phase-plane example on `paper-example`.
+//! * [`sweep`], [`probe`], [`trace`]: `harness sweep`, `harness probe` and traces.
+//! * [`design_doc`]: `harness design PROBLEM --json`.
+//! * [`rng`]: one random stream per (seed, scenario, purpose).
+//!
+//! # Invariants
+//!
+//! * Nothing reads the wall clock unless asked to (`--realtime`, real endpoints, or
+//!   the `measured` execution-time model); otherwise the same seed gives the same
+//!   bytes in every CSV and in `summary.json`.
+//! * The harness never computes a control input itself: the assisted controller is
+//!   `controller_fmu::core::Controller`, the MPC is `mpc_function::Engine`. Only the
+//!   section IV.E illustration drives the plain LQR and plain MPCs (the first input of
+//!   each answer) directly, as the paper does there.
+
+pub mod backend;
+pub mod design_doc;
+pub mod example;
+pub mod latency;
+pub mod metrics;
+pub mod node;
+pub mod output;
+pub mod paper;
+pub mod plots;
+pub mod probe;
+pub mod report;
+pub mod rng;
+pub mod scenario;
+pub mod sim;
+pub mod stats;
+pub mod sweep;
+pub mod trace;

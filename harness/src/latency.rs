@@ -1,0 +1,638 @@
+//! Network latency models of a function node, in milliseconds.
+//!
+//! A [`LatencyModel`] is what a scenario file says; a [`LatencySampler`] is the model
+//! made ready to draw from (a trace loaded into memory). Every draw takes the caller's
+//! random generator, so that each purpose has its own stream (see [`crate::rng`]).
+//!
+//! | kind        | one draw (ms)                                                     |
+//! |-------------|-------------------------------------------------------------------|
+//! | `fixed`     | `ms`                                                              |
+//! | `lognormal` | `offset_ms + exp(N(mu, sigma^2))`                                 |
+//! | `bimodal`   | with probability `weight_low` the `low` lognormal, else `high`    |
+//! | `trace`     | the next (or a random) round-trip time of a measured CSV trace    |
+//!
+//! The paper's distributions (Fig. 7) are `lognormal` with `offset_ms = 38, mu = 0.8,
+//! sigma = 0.8` (A, "Lambda-like") and `offset_ms = 14, mu = 4, sigma = 0.5` (B, "bad
+//! network"). The paper took A as the *upper* mode of a bimodal distribution measured on
+//! Amazon Lambda and drew the lower mode in gray between 30 and 37 ms without giving
+//! its parameters; [`LatencyModel::lambda_bimodal`] fills it with `30 + LN(0.8, 0.5)`
+//! (median 32.2 ms, 95% below 35.0 ms, so it lies where the gray bars are) and equal
+//! weights, the simplest choice the figure does not contradict.
+
+use std::path::{Path, PathBuf};
+
+use rand::Rng;
+use rand_distr::{Distribution, LogNormal};
+use serde::{Deserialize, Serialize};
+
+/// One `offset_ms + exp(N(mu, sigma^2))` component.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Lognormal {
+    /// Constant part, ms.
+    pub offset_ms: f64,
+    /// Mean of the underlying normal (of ln ms).
+    pub mu: f64,
+    /// Standard deviation of the underlying normal.
+    pub sigma: f64,
+}
+
+impl Lognormal {
+    /// The paper's distribution A (Fig. 7-A): 38 + LN(0.8, 0.8).
+    pub const PAPER_A: Lognormal = Lognormal {
+        offset_ms: 38.0,
+        mu: 0.8,
+        sigma: 0.8,
+    };
+    /// The paper's distribution B (Fig. 7-B): 14 + LN(4, 0.5).
+    pub const PAPER_B: Lognormal = Lognormal {
+        offset_ms: 14.0,
+        mu: 4.0,
+        sigma: 0.5,
+    };
+    /// The lower Lambda mode this harness assumes (see the module docs).
+    pub const LAMBDA_LOW: Lognormal = Lognormal {
+        offset_ms: 30.0,
+        mu: 0.8,
+        sigma: 0.5,
+    };
+
+    fn check(&self, what: &str) -> Result<(), LatencyError> {
+        if !(self.offset_ms.is_finite() && self.offset_ms >= 0.0) {
+            return Err(LatencyError::Invalid(format!(
+                "{what}offset_ms must be a finite number >= 0, got {}",
+                self.offset_ms
+            )));
+        }
+        if !self.mu.is_finite() || self.mu.abs() > 20.0 {
+            return Err(LatencyError::Invalid(format!(
+                "{what}mu must be finite and at most 20 in magnitude, got {}",
+                self.mu
+            )));
+        }
+        if !(self.sigma.is_finite() && self.sigma >= 0.0 && self.sigma <= 10.0) {
+            return Err(LatencyError::Invalid(format!(
+                "{what}sigma must be in [0, 10], got {}",
+                self.sigma
+            )));
+        }
+        Ok(())
+    }
+
+    /// P(draw <= ms).
+    pub fn cdf(&self, ms: f64) -> f64 {
+        let x = ms - self.offset_ms;
+        if x <= 0.0 {
+            return 0.0;
+        }
+        if self.sigma == 0.0 {
+            return if x.ln() >= self.mu { 1.0 } else { 0.0 };
+        }
+        normal_cdf((x.ln() - self.mu) / self.sigma)
+    }
+
+    /// The `q` quantile.
+    pub fn quantile(&self, q: f64) -> f64 {
+        self.offset_ms + (self.mu + self.sigma * normal_quantile(q)).exp()
+    }
+
+    fn sample<R: Rng + ?Sized>(&self, rng: &mut R) -> f64 {
+        if self.sigma == 0.0 {
+            return self.offset_ms + self.mu.exp();
+        }
+        // Checked finite and in range in `check`, so construction cannot fail.
+        let dist = LogNormal::new(self.mu, self.sigma)
+            .unwrap_or_else(|_| LogNormal::new(0.0, 1.0).expect("standard lognormal is valid"));
+        self.offset_ms + dist.sample(rng)
+    }
+}
+
+/// In which order a trace's round-trip times are replayed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TraceOrder {
+    /// In file order, wrapping around at the end (reproduces the measured sequence,
+    /// bursts included).
+    #[default]
+    Sequential,
+    /// Uniformly at random with replacement (the empirical distribution).
+    Random,
+}
+
+/// A latency model as written in a scenario file (`kind = "..."`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum LatencyModel {
+    /// Always the same delay.
+    Fixed {
+        /// Delay, ms.
+        ms: f64,
+    },
+    /// `offset_ms + exp(N(mu, sigma^2))`.
+    Lognormal {
+        /// Constant part, ms.
+        offset_ms: f64,
+        /// Mean of ln(ms - offset).
+        mu: f64,
+        /// Standard deviation of ln(ms - offset).
+        sigma: f64,
+    },
+    /// A mixture of two lognormal components (Lambda-like: warm and fast paths).
+    Bimodal {
+        /// Probability of the `low` component.
+        weight_low: f64,
+        /// The lower mode.
+        low: Lognormal,
+        /// The upper mode.
+        high: Lognormal,
+    },
+    /// Replay of a measured trace: a CSV file with a header, one round trip per row
+    /// (as written by `harness probe`).
+    Trace {
+        /// CSV file; a relative path is taken relative to the scenario file.
+        file: PathBuf,
+        /// Column with the delays in ms (default `rtt_ms`).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        column: Option<String>,
+        /// Replay order (default sequential).
+        #[serde(default)]
+        order: TraceOrder,
+    },
+}
+
+impl LatencyModel {
+    /// No delay at all.
+    pub const ZERO: LatencyModel = LatencyModel::Fixed { ms: 0.0 };
+
+    /// The Lambda-like bimodal default (see the module docs): the paper's A as the
+    /// upper mode, `30 + LN(0.8, 0.5)` as the lower, equal weights.
+    pub fn lambda_bimodal() -> LatencyModel {
+        LatencyModel::Bimodal {
+            weight_low: 0.5,
+            low: Lognormal::LAMBDA_LOW,
+            high: Lognormal::PAPER_A,
+        }
+    }
+
+    /// A lognormal model from a component.
+    pub fn lognormal(c: Lognormal) -> LatencyModel {
+        LatencyModel::Lognormal {
+            offset_ms: c.offset_ms,
+            mu: c.mu,
+            sigma: c.sigma,
+        }
+    }
+
+    /// Checks the parameters and loads a trace (relative to `base_dir`).
+    pub fn sampler(&self, base_dir: &Path) -> Result<LatencySampler, LatencyError> {
+        let kind = match self {
+            LatencyModel::Fixed { ms } => {
+                if !(ms.is_finite() && *ms >= 0.0) {
+                    return Err(LatencyError::Invalid(format!(
+                        "fixed latency ms must be a finite number >= 0, got {ms}"
+                    )));
+                }
+                SamplerKind::Fixed(*ms)
+            }
+            LatencyModel::Lognormal {
+                offset_ms,
+                mu,
+                sigma,
+            } => {
+                let c = Lognormal {
+                    offset_ms: *offset_ms,
+                    mu: *mu,
+                    sigma: *sigma,
+                };
+                c.check("lognormal ")?;
+                SamplerKind::Lognormal(c)
+            }
+            LatencyModel::Bimodal {
+                weight_low,
+                low,
+                high,
+            } => {
+                if !(weight_low.is_finite() && (0.0..=1.0).contains(weight_low)) {
+                    return Err(LatencyError::Invalid(format!(
+                        "bimodal weight_low must be in [0, 1], got {weight_low}"
+                    )));
+                }
+                low.check("bimodal low.")?;
+                high.check("bimodal high.")?;
+                SamplerKind::Bimodal(*weight_low, *low, *high)
+            }
+            LatencyModel::Trace {
+                file,
+                column,
+                order,
+            } => {
+                let path = if file.is_absolute() {
+                    file.clone()
+                } else {
+                    base_dir.join(file)
+                };
+                let column = column.as_deref().unwrap_or(crate::trace::RTT_COLUMN);
+                let values = crate::trace::read_column(&path, column)?;
+                SamplerKind::Trace {
+                    values,
+                    order: *order,
+                    next: 0,
+                }
+            }
+        };
+        Ok(LatencySampler { kind })
+    }
+}
+
+/// Why a latency model cannot be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LatencyError {
+    /// A parameter out of range.
+    #[error("latency: {0}")]
+    Invalid(String),
+    /// The trace file could not be used.
+    #[error(transparent)]
+    Trace(#[from] crate::trace::TraceError),
+}
+
+#[derive(Debug, Clone)]
+enum SamplerKind {
+    Fixed(f64),
+    Lognormal(Lognormal),
+    Bimodal(f64, Lognormal, Lognormal),
+    Trace {
+        values: Vec<f64>,
+        order: TraceOrder,
+        next: usize,
+    },
+}
+
+/// A checked latency model, ready to draw from.
+#[derive(Debug, Clone)]
+pub struct LatencySampler {
+    kind: SamplerKind,
+}
+
+impl LatencySampler {
+    /// One delay in ms (finite and >= 0).
+    pub fn sample<R: Rng + ?Sized>(&mut self, rng: &mut R) -> f64 {
+        match &mut self.kind {
+            SamplerKind::Fixed(ms) => *ms,
+            SamplerKind::Lognormal(c) => c.sample(rng),
+            SamplerKind::Bimodal(w, low, high) => {
+                // Always draw the selector and the component so the stream advances the
+                // same way whichever component is chosen.
+                let pick_low = rng.random::<f64>() < *w;
+                if pick_low {
+                    low.sample(rng)
+                } else {
+                    high.sample(rng)
+                }
+            }
+            SamplerKind::Trace {
+                values,
+                order,
+                next,
+            } => match order {
+                TraceOrder::Sequential => {
+                    let v = values[*next % values.len()];
+                    *next = (*next + 1) % values.len();
+                    v
+                }
+                TraceOrder::Random => values[rng.random_range(0..values.len())],
+            },
+        }
+    }
+
+    /// P(draw <= ms) of the model (the empirical distribution for a trace).
+    pub fn cdf(&self, ms: f64) -> f64 {
+        match &self.kind {
+            SamplerKind::Fixed(v) => {
+                if ms >= *v {
+                    1.0
+                } else {
+                    0.0
+                }
+            }
+            SamplerKind::Lognormal(c) => c.cdf(ms),
+            SamplerKind::Bimodal(w, low, high) => w * low.cdf(ms) + (1.0 - w) * high.cdf(ms),
+            SamplerKind::Trace { values, .. } => {
+                values.iter().filter(|&&v| v <= ms).count() as f64 / values.len() as f64
+            }
+        }
+    }
+
+    /// The `q` quantile of the model (by bisection on [`Self::cdf`] where there is no
+    /// closed form), for `q` in (0, 1).
+    pub fn quantile(&self, q: f64) -> f64 {
+        match &self.kind {
+            SamplerKind::Fixed(v) => *v,
+            SamplerKind::Lognormal(c) => c.quantile(q),
+            SamplerKind::Bimodal(_, low, high) => {
+                let mut lo = low.offset_ms.min(high.offset_ms);
+                let mut hi = low.quantile(q.max(0.5)).max(high.quantile(q.max(0.5))) + 1.0;
+                while self.cdf(hi) < q {
+                    hi = 2.0 * hi + 1.0;
+                }
+                for _ in 0..200 {
+                    let mid = 0.5 * (lo + hi);
+                    if self.cdf(mid) < q {
+                        lo = mid;
+                    } else {
+                        hi = mid;
+                    }
+                }
+                0.5 * (lo + hi)
+            }
+            SamplerKind::Trace { values, .. } => {
+                let mut sorted = values.clone();
+                sorted.sort_by(f64::total_cmp);
+                crate::stats::quantile_sorted(&sorted, q)
+            }
+        }
+    }
+}
+
+/// Standard normal CDF, through [`erfc`].
+pub fn normal_cdf(z: f64) -> f64 {
+    0.5 * erfc(-z / std::f64::consts::SQRT_2)
+}
+
+/// Complementary error function: the Chebyshev fit of Numerical Recipes (3rd ed.,
+/// `Erf::erfccheb`), relative error about 1.2e-16.
+pub fn erfc(x: f64) -> f64 {
+    if x >= 0.0 {
+        erfc_cheb(x)
+    } else {
+        2.0 - erfc_cheb(-x)
+    }
+}
+
+fn erfc_cheb(z: f64) -> f64 {
+    const COF: [f64; 28] = [
+        -1.3026537197817094,
+        6.419_697_923_564_902e-1,
+        1.9476473204185836e-2,
+        -9.561_514_786_808_63e-3,
+        -9.46595344482036e-4,
+        3.66839497852761e-4,
+        4.2523324806907e-5,
+        -2.0278578112534e-5,
+        -1.624290004647e-6,
+        1.303655835580e-6,
+        1.5626441722e-8,
+        -8.5238095915e-8,
+        6.529054439e-9,
+        5.059343495e-9,
+        -9.91364156e-10,
+        -2.27365122e-10,
+        9.6467911e-11,
+        2.394038e-12,
+        -6.886027e-12,
+        8.94487e-13,
+        3.13092e-13,
+        -1.12708e-13,
+        3.81e-16,
+        7.106e-15,
+        -1.523e-15,
+        -9.4e-17,
+        1.21e-16,
+        -2.8e-17,
+    ];
+    let t = 2.0 / (2.0 + z);
+    let ty = 4.0 * t - 2.0;
+    let (mut d, mut dd) = (0.0_f64, 0.0_f64);
+    for &c in COF[1..].iter().rev() {
+        let tmp = d;
+        d = ty * d - dd + c;
+        dd = tmp;
+    }
+    t * (-z * z + 0.5 * (COF[0] + ty * d) - dd).exp()
+}
+
+/// Inverse of [`normal_cdf`] for `p` in (0, 1): Acklam's rational approximation
+/// refined by one Halley step on the exact CDF (error below 1e-12).
+pub fn normal_quantile(p: f64) -> f64 {
+    if p <= 0.0 {
+        return f64::NEG_INFINITY;
+    }
+    if p >= 1.0 {
+        return f64::INFINITY;
+    }
+    const A: [f64; 6] = [
+        -3.969683028665376e1,
+        2.209460984245205e2,
+        -2.759285104469687e2,
+        1.38357751867269e2,
+        -3.066479806614716e1,
+        2.506628277459239,
+    ];
+    const B: [f64; 5] = [
+        -5.447609879822406e1,
+        1.615858368580409e2,
+        -1.556989798598866e2,
+        6.680131188771972e1,
+        -1.328068155288572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784894002430293e-3,
+        -3.223964580411365e-1,
+        -2.400758277161838,
+        -2.549732539343734,
+        4.374664141464968,
+        2.938163982698783,
+    ];
+    const D: [f64; 4] = [
+        7.784695709041462e-3,
+        3.224671290700398e-1,
+        2.445134137142996,
+        3.754408661907416,
+    ];
+    let p_low = 0.02425;
+    let x = if p < p_low {
+        let q = (-2.0 * p.ln()).sqrt();
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    } else if p <= 1.0 - p_low {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    } else {
+        let q = (-2.0 * (1.0 - p).ln()).sqrt();
+        -(((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    };
+    // One Halley step against the accurate CDF.
+    let e = normal_cdf(x) - p;
+    let u = e * (2.0 * std::f64::consts::PI).sqrt() * (x * x / 2.0).exp();
+    x - u / (1.0 + x * u / 2.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::stats::quantile_sorted;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    const SAMPLES: usize = 100_000;
+    const QUANTILES: [f64; 7] = [0.01, 0.05, 0.25, 0.5, 0.75, 0.95, 0.99];
+
+    /// Draws 100k samples and compares empirical and model quantiles.
+    ///
+    /// The tolerance is in probability, where it means the same for every quantile:
+    /// the empirical q-quantile must lie between the model's (q - 0.006)- and
+    /// (q + 0.006)-quantiles, and the empirical CDF at the model's q-quantile within
+    /// 0.006 of q. The standard error at n = 100k is at most 0.0016, so 0.006 is
+    /// nearly four of them.
+    fn check_quantiles(model: &LatencyModel, seed: u64) {
+        const TOL: f64 = 0.006;
+        let mut sampler = model.sampler(Path::new(".")).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut draws: Vec<f64> = (0..SAMPLES).map(|_| sampler.sample(&mut rng)).collect();
+        assert!(draws.iter().all(|d| d.is_finite() && *d >= 0.0));
+        draws.sort_by(f64::total_cmp);
+        for q in QUANTILES {
+            let model_q = sampler.quantile(q);
+            let below = draws.partition_point(|&d| d <= model_q) as f64 / SAMPLES as f64;
+            assert!(
+                (below - q).abs() < TOL,
+                "{model:?}: q = {q}: model quantile {model_q:.3} ms has empirical CDF {below:.4}"
+            );
+            let emp = quantile_sorted(&draws, q);
+            let (lo, hi) = (sampler.quantile(q - TOL), sampler.quantile(q + TOL));
+            assert!(
+                lo <= emp && emp <= hi,
+                "{model:?}: q = {q}: empirical {emp:.3} ms outside [{lo:.3}, {hi:.3}]"
+            );
+        }
+    }
+
+    #[test]
+    fn paper_a_matches_its_distribution() {
+        check_quantiles(&LatencyModel::lognormal(Lognormal::PAPER_A), 11);
+    }
+
+    #[test]
+    fn paper_b_matches_its_distribution() {
+        check_quantiles(&LatencyModel::lognormal(Lognormal::PAPER_B), 12);
+    }
+
+    #[test]
+    fn bimodal_matches_its_mixture() {
+        check_quantiles(&LatencyModel::lambda_bimodal(), 13);
+        check_quantiles(
+            &LatencyModel::Bimodal {
+                weight_low: 0.8,
+                low: Lognormal::LAMBDA_LOW,
+                high: Lognormal::PAPER_B,
+            },
+            14,
+        );
+    }
+
+    #[test]
+    fn paper_b_loses_most_invocations_before_execution() {
+        // The paper: "all delays above 50 ms (more than 76 percent in this set)".
+        let s = LatencyModel::lognormal(Lognormal::PAPER_B)
+            .sampler(Path::new("."))
+            .unwrap();
+        let above = 1.0 - s.cdf(50.0);
+        assert!(above > 0.76 && above < 0.85, "{above}");
+        // And A arrives within the period but for its tail (about 1.8%).
+        let a = LatencyModel::lognormal(Lognormal::PAPER_A)
+            .sampler(Path::new("."))
+            .unwrap();
+        let late = 1.0 - a.cdf(50.0);
+        assert!(late > 0.01 && late < 0.03, "{late}");
+    }
+
+    #[test]
+    fn known_normal_values() {
+        assert!((normal_cdf(0.0) - 0.5).abs() < 1e-15);
+        assert!((normal_cdf(1.959963984540054) - 0.975).abs() < 1e-12);
+        assert!((normal_cdf(-3.0) - 0.0013498980316301).abs() < 1e-13);
+        for p in [1e-6, 0.001, 0.02, 0.3, 0.5, 0.8, 0.99, 0.999999] {
+            assert!((normal_cdf(normal_quantile(p)) - p).abs() < 1e-12 * p.max(1e-3) * 1e3);
+        }
+    }
+
+    #[test]
+    fn fixed_is_fixed_and_bad_parameters_are_rejected() {
+        let mut s = LatencyModel::Fixed { ms: 40.0 }
+            .sampler(Path::new("."))
+            .unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        assert!((0..100).all(|_| s.sample(&mut rng) == 40.0));
+        for bad in [
+            LatencyModel::Fixed { ms: -1.0 },
+            LatencyModel::Fixed { ms: f64::NAN },
+            LatencyModel::Lognormal {
+                offset_ms: 1.0,
+                mu: 0.0,
+                sigma: -0.5,
+            },
+            LatencyModel::Bimodal {
+                weight_low: 1.5,
+                low: Lognormal::PAPER_A,
+                high: Lognormal::PAPER_B,
+            },
+        ] {
+            let e = bad.sampler(Path::new(".")).unwrap_err();
+            assert!(e.to_string().starts_with("latency:"), "{e}");
+        }
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn draws_are_finite_and_above_the_offset(
+            offset in 0.0..100.0f64, mu in -2.0..5.0f64, sigma in 0.0..2.0f64, seed in 0u64..1000,
+        ) {
+            let model = LatencyModel::Lognormal { offset_ms: offset, mu, sigma };
+            let mut s = model.sampler(Path::new(".")).unwrap();
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            for _ in 0..200 {
+                let d = s.sample(&mut rng);
+                proptest::prop_assert!(d.is_finite() && d >= offset);
+            }
+            // Quantiles are increasing and invert the CDF.
+            let mut last = f64::NEG_INFINITY;
+            for q in [0.01, 0.1, 0.5, 0.9, 0.99] {
+                let x = s.quantile(q);
+                proptest::prop_assert!(x >= last);
+                last = x;
+                if sigma > 0.0 {
+                    proptest::prop_assert!((s.cdf(x) - q).abs() < 1e-9);
+                }
+            }
+        }
+
+        #[test]
+        fn bimodal_quantile_inverts_its_cdf(w in 0.05..0.95f64, q in 0.01..0.99f64) {
+            let s = LatencyModel::Bimodal { weight_low: w, low: Lognormal::LAMBDA_LOW, high: Lognormal::PAPER_B }
+                .sampler(Path::new("."))
+                .unwrap();
+            proptest::prop_assert!((s.cdf(s.quantile(q)) - q).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn scenario_syntax_parses() {
+        #[derive(Deserialize)]
+        struct Wrap {
+            latency: LatencyModel,
+        }
+        let w: Wrap = toml::from_str(
+            "latency = { kind = \"lognormal\", offset_ms = 14, mu = 4, sigma = 0.5 }",
+        )
+        .unwrap();
+        assert_eq!(w.latency, LatencyModel::lognormal(Lognormal::PAPER_B));
+        let w: Wrap = toml::from_str(
+            "[latency]\nkind = \"bimodal\"\nweight_low = 0.5\nlow = { offset_ms = 30, mu = 0.8, sigma = 0.5 }\nhigh = { offset_ms = 38, mu = 0.8, sigma = 0.8 }",
+        )
+        .unwrap();
+        assert_eq!(w.latency, LatencyModel::lambda_bimodal());
+        assert!(toml::from_str::<Wrap>("latency = { kind = \"gaussian\", ms = 1 }").is_err());
+    }
+}

@@ -1,0 +1,536 @@
+//! The `harness` command line. Every failure is one line on stderr: exit code 2 for
+//! bad input (arguments, unknown names, bad files), 1 when running failed (an endpoint
+//! unreachable, a file that cannot be written).
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use clap::{Args, Parser, Subcommand};
+use harness::backend::{Backend, Http, InProcess};
+use harness::paper::{PaperOptions, Progress};
+use harness::scenario::Scenario;
+use harness::sim::{Problems, RunOptions};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "harness",
+    version,
+    about = "Evaluate the cloud-assisted controller on a simulated clock",
+    long_about = "Evaluate the cloud-assisted controller (local LQR assisted by a cloud MPC) on a simulated \
+                  clock: the true plant, the same controller core as the FMU and the same MPC handler as the \
+                  HTTP function, with latency and fault models. `harness paper --out DIR` reproduces the paper."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+/// Where the MPC runs.
+#[derive(Debug, Args, Clone)]
+struct Endpoints {
+    /// A running MPC function (e.g. http://127.0.0.1:8080) for the cloud node instead of
+    /// the in-process one; the simulated latency is added to its measured round trips.
+    #[arg(long, value_name = "URL")]
+    function_url: Option<String>,
+    /// A running MPC function for the edge node (default: in process).
+    #[arg(long, value_name = "URL")]
+    edge_url: Option<String>,
+    /// API key sent to the endpoints as a bearer token.
+    #[arg(long, env = "MPC_API_KEY", hide_env_values = true, value_name = "KEY")]
+    api_key: Option<String>,
+    /// Pace the loop on the wall clock (hardware in the loop).
+    #[arg(long)]
+    realtime: bool,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Reproduce the paper's evaluation: Table I, Fig. 5-7, the section IV.E example and report.html.
+    Paper {
+        /// Output directory (created).
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+        /// Seed of every random draw.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[command(flatten)]
+        endpoints: Endpoints,
+        /// No progress output.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Run one scenario (a built-in name or a TOML file).
+    Run {
+        /// Built-in name (see `harness scenarios`) or scenario file.
+        scenario: String,
+        /// Output directory (created).
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+        /// Seed (default: the scenario's `seed`, else 1).
+        #[arg(long)]
+        seed: Option<u64>,
+        #[command(flatten)]
+        endpoints: Endpoints,
+    },
+    /// Run a scenario over many seeds and parameter values in parallel.
+    Sweep {
+        /// Built-in name or scenario file.
+        scenario: String,
+        /// Output directory (created).
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+        /// Number of seeds.
+        #[arg(long, default_value_t = 20)]
+        seeds: u64,
+        /// First seed.
+        #[arg(long, default_value_t = 1)]
+        first_seed: u64,
+        /// A scenario field and its values: PATH=V1,V2,... or PATH=start:end:step
+        /// (e.g. cloud.latency.offset_ms=0,10,14,20; split on ';' if present).
+        #[arg(long, value_name = "PATH=VALUES")]
+        param: Option<String>,
+        #[command(flatten)]
+        endpoints: Endpoints,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Print the control design (A, B, K, P, terminal set) of a problem.
+    Design {
+        /// A catalog name or a JSON/TOML spec file.
+        problem: String,
+        /// Print the JSON document of the contract instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Record round trips of a deployed function into a trace CSV (for the `trace` latency model).
+    Probe {
+        /// Base URL of the function.
+        url: String,
+        /// Output CSV.
+        #[arg(long, value_name = "FILE")]
+        out: PathBuf,
+        /// Number of probes.
+        #[arg(long, default_value_t = 200)]
+        count: usize,
+        /// Time between probes, ms.
+        #[arg(long, default_value_t = 50.0)]
+        interval_ms: f64,
+        /// Per-probe timeout, ms.
+        #[arg(long, default_value_t = 2000.0)]
+        timeout_ms: f64,
+        /// Problem to solve.
+        #[arg(long, default_value = "ball-and-beam")]
+        problem: String,
+        /// Horizons per probe.
+        #[arg(long, default_value = "6")]
+        horizons: String,
+        /// State sent (comma separated; default: the origin of the problem).
+        #[arg(long)]
+        state: Option<String>,
+        /// API key sent as a bearer token.
+        #[arg(long, env = "MPC_API_KEY", hide_env_values = true)]
+        api_key: Option<String>,
+    },
+    /// List the built-in scenarios, or print one as TOML.
+    Scenarios {
+        /// Print this scenario's file.
+        name: Option<String>,
+    },
+}
+
+/// Bad input: exit code 2.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+struct Usage(String);
+
+fn usage(e: impl std::fmt::Display) -> anyhow::Error {
+    Usage(e.to_string()).into()
+}
+
+struct Setup {
+    problems: Problems,
+    cloud: Arc<dyn Backend>,
+    edge: Arc<dyn Backend>,
+}
+
+fn setup(endpoints: &Endpoints) -> anyhow::Result<Setup> {
+    let engine = mpc_function::Engine::with_catalog(mpc_function::EngineConfig::default())
+        .context("starting the in-process MPC function")?;
+    let local: Arc<dyn Backend> = Arc::new(InProcess::new(engine.clone()));
+    let http = |url: &String| -> anyhow::Result<Arc<dyn Backend>> {
+        let http = Http::new(url, endpoints.api_key.clone()).map_err(usage)?;
+        // An endpoint that is down fails the run at once (exit 1) instead of turning
+        // every invocation into a lost one.
+        http.block_on(http.client().health())
+            .with_context(|| format!("{url} does not answer /health"))?;
+        Ok(Arc::new(http))
+    };
+    let cloud = endpoints
+        .function_url
+        .as_ref()
+        .map_or(Ok(Arc::clone(&local)), http)?;
+    let edge = endpoints
+        .edge_url
+        .as_ref()
+        .map_or(Ok(Arc::clone(&local)), http)?;
+    Ok(Setup {
+        problems: Problems::new(engine),
+        cloud,
+        edge,
+    })
+}
+
+/// A scenario whose problem or plant does not fit is bad input (exit 2); a controller
+/// failure while running is not.
+fn bad_scenario_is_usage(e: anyhow::Error) -> anyhow::Error {
+    let bad_input = e
+        .chain()
+        .filter_map(|c| c.downcast_ref::<harness::sim::SimError>())
+        .any(|s| !matches!(s, harness::sim::SimError::Controller { .. }));
+    if bad_input {
+        usage(format!("{e:#}"))
+    } else {
+        e
+    }
+}
+
+fn resolve_scenario(name: &str) -> anyhow::Result<Scenario> {
+    Scenario::resolve(name).map_err(usage)
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Design { problem, json } => {
+            let design = harness::design_doc::load_design(&problem).map_err(usage)?;
+            if json {
+                let doc = harness::design_doc::design_json(&design).map_err(usage)?;
+                println!(
+                    "{}",
+                    serde_json::to_string(&doc).context("encoding the design")?
+                );
+            } else {
+                print!(
+                    "{}",
+                    harness::design_doc::design_text(&design).map_err(usage)?
+                );
+            }
+            Ok(())
+        }
+        Command::Paper {
+            out,
+            seed,
+            endpoints,
+            quiet,
+        } => {
+            let start = Instant::now();
+            let s = setup(&endpoints)?;
+            let options = PaperOptions {
+                seed,
+                realtime: endpoints.realtime,
+                cloud: s.cloud,
+                edge: s.edge,
+            };
+            let progress = Progress::new(12, "paper", quiet);
+            let result = harness::paper::compute(&s.problems, &options, &progress)?;
+            let files = harness::paper::write_all(&result, &options, &out)?;
+            progress.finish();
+            if !quiet {
+                eprintln!(
+                    "harness: wrote {} files to {} in {:.1} s (simulation {:.1} s); open {}",
+                    files.len(),
+                    out.display(),
+                    start.elapsed().as_secs_f64(),
+                    result.elapsed_s,
+                    out.join("report.html").display()
+                );
+            }
+            print!(
+                "{}",
+                std::fs::read_to_string(out.join("table1.csv")).unwrap_or_default()
+            );
+            Ok(())
+        }
+        Command::Run {
+            scenario,
+            out,
+            seed,
+            endpoints,
+        } => {
+            let scenario = resolve_scenario(&scenario)?;
+            let s = setup(&endpoints)?;
+            let options = RunOptions {
+                seed: seed.or(scenario.file.seed).unwrap_or(1),
+                realtime: endpoints.realtime,
+                cloud: s.cloud,
+                edge: s.edge,
+            };
+            let outcome = harness::paper::run_one(&scenario, &s.problems, &options)
+                .map_err(bad_scenario_is_usage)?;
+            write_run(&outcome, &out)?;
+            if let Some(w) = harness::paper::endpoint_warning(&outcome.run) {
+                eprintln!("{w}");
+            }
+            let m = &outcome.metrics;
+            println!("{}", harness::output::TABLE1_HEADER);
+            println!("{}", harness::output::table1_line(m));
+            eprintln!(
+                "harness: {}: max |x1| {:.4}, IAE {:.3}, {} invocations ({} delivered, {} late); wrote {}",
+                m.scenario,
+                m.max_abs_x1,
+                m.iae,
+                m.invocations.total,
+                m.invocations.delivered,
+                m.invocations.late,
+                out.display()
+            );
+            Ok(())
+        }
+        Command::Sweep {
+            scenario,
+            out,
+            seeds,
+            first_seed,
+            param,
+            endpoints,
+            quiet,
+        } => {
+            let scenario = resolve_scenario(&scenario)?;
+            let param = param
+                .as_deref()
+                .map(harness::sweep::parse_param)
+                .transpose()
+                .map_err(usage)?;
+            if seeds == 0 {
+                return Err(usage(harness::sweep::SweepError::NoSeeds));
+            }
+            let seed_list: Vec<u64> = (0..seeds).map(|i| first_seed.saturating_add(i)).collect();
+            // Check every override and every variant's problem before the long run
+            // starts.
+            let mut variants = vec![scenario.clone()];
+            if let Some(p) = &param {
+                for v in &p.values {
+                    variants.push(
+                        scenario
+                            .with_override(&p.path, v.clone())
+                            .map_err(|e| usage(format!("--param {}: {e}", p.path)))?,
+                    );
+                }
+            }
+            let s = setup(&endpoints)?;
+            for variant in &variants {
+                s.problems
+                    .design(&variant.file.problem)
+                    .map_err(|e| usage(format!("{}: problem: {e}", variant.file.name)))?;
+            }
+            let base = RunOptions {
+                seed: first_seed,
+                realtime: endpoints.realtime,
+                cloud: s.cloud,
+                edge: s.edge,
+            };
+            let runs = seed_list.len() * param.as_ref().map_or(1, |p| p.values.len());
+            let progress = Progress::new(runs as u64, "sweep", quiet);
+            let result = harness::sweep::run(
+                &scenario,
+                param.as_ref(),
+                &seed_list,
+                &s.problems,
+                &base,
+                &progress,
+            )
+            .map_err(bad_scenario_is_usage)?;
+            progress.finish();
+            result.write(&out)?;
+            print!("{}", result.summary_csv());
+            if !quiet {
+                eprintln!(
+                    "harness: {runs} runs in {:.1} s; wrote sweep.csv, sweep_summary.csv, sweep.svg/png to {}",
+                    result.elapsed_s,
+                    out.display()
+                );
+            }
+            Ok(())
+        }
+        Command::Probe {
+            url,
+            out,
+            count,
+            interval_ms,
+            timeout_ms,
+            problem,
+            horizons,
+            state,
+            api_key,
+        } => {
+            let horizons = controller_fmu::core::parse_horizons(&horizons).map_err(usage)?;
+            for (name, v) in [("--interval-ms", interval_ms), ("--timeout-ms", timeout_ms)] {
+                if !(v.is_finite() && (0.0..=3.6e6).contains(&v)) {
+                    return Err(usage(format!(
+                        "{name} must be between 0 and 3600000, got {v}"
+                    )));
+                }
+            }
+            let state: Vec<f64> = match state {
+                Some(s) => s
+                    .split(',')
+                    .map(|p| p.trim().parse::<f64>())
+                    .collect::<Result<_, _>>()
+                    .map_err(|_| {
+                        usage(format!("--state {s:?}: expected comma-separated numbers"))
+                    })?,
+                None => {
+                    let spec = plant_model::catalog::resolve(&problem).map_err(|e| {
+                        usage(format!(
+                            "{e}; give --state for a problem that is not in the catalog"
+                        ))
+                    })?;
+                    vec![0.0; spec.states()]
+                }
+            };
+            let http = Http::new(&url, api_key).map_err(usage)?;
+            http.block_on(http.client().health())
+                .with_context(|| format!("{url} does not answer /health"))?;
+            let options = harness::probe::ProbeOptions {
+                count,
+                interval: Duration::from_secs_f64(interval_ms / 1000.0),
+                timeout: Duration::from_secs_f64(timeout_ms.max(1.0) / 1000.0),
+                request: mpc_protocol::SolveRequest {
+                    problem: Some(problem),
+                    state,
+                    horizons,
+                    ..Default::default()
+                },
+            };
+            let progress = Progress::new(count as u64, "probe", false);
+            let result =
+                harness::probe::probe(&http, &options, |i| progress.step(&format!("probe {i}")));
+            progress.finish();
+            std::fs::write(&out, &result.csv)
+                .with_context(|| format!("writing {}", out.display()))?;
+            println!("{}", result.summary());
+            Ok(())
+        }
+        Command::Scenarios { name } => {
+            match name {
+                None => {
+                    for n in harness::scenario::builtin_names() {
+                        let s = Scenario::builtin(n).context("built-in scenario")?;
+                        println!("{n:24} {}", s.file.description);
+                    }
+                }
+                Some(n) => {
+                    let text = harness::scenario::builtin_text(&n).ok_or_else(|| {
+                        usage(format!(
+                            "unknown scenario {n:?}: built-ins are {}",
+                            harness::scenario::builtin_names().join(", ")
+                        ))
+                    })?;
+                    print!("{text}");
+                }
+            }
+            Ok(())
+        }
+    }
+}
+
+fn write_run(outcome: &harness::paper::Outcome, out: &Path) -> anyhow::Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let inv = out.join("invocations");
+    std::fs::create_dir_all(&inv).with_context(|| format!("creating {}", inv.display()))?;
+    let name = &outcome.run.name;
+    harness::output::write(
+        out,
+        &format!("{name}.csv"),
+        &harness::output::trajectory_csv(&outcome.run),
+    )?;
+    harness::output::write(
+        &inv,
+        &format!("{name}.csv"),
+        &harness::output::invocations_csv(&outcome.run),
+    )?;
+    harness::output::write(
+        out,
+        "table1.csv",
+        &harness::output::table1_csv(&[&outcome.metrics]),
+    )?;
+    let mut summary = serde_json::to_string_pretty(&serde_json::json!({
+        "harness_version": env!("CARGO_PKG_VERSION"),
+        "seed": outcome.run.seed,
+        "transport": outcome.run.transport,
+        "reproducible": outcome.run.reproducible,
+        "scenario": outcome.run.name,
+        "description": outcome.run.description,
+        "metrics": outcome.metrics,
+    }))
+    .context("encoding summary.json")?;
+    summary.push('\n');
+    harness::output::write(out, "summary.json", &summary)?;
+    let plot = harness::plots::Fig5 {
+        bound: outcome.run.x_max.first().copied().unwrap_or(1.0),
+        panels: vec![harness::plots::TimePanel {
+            title: format!("{name}: x1 against time"),
+            lines: vec![harness::plots::TimeLine {
+                run: &outcome.run,
+                label: name.clone(),
+                color: harness::plots::color::RED,
+                dashed: false,
+            }],
+            shaded: outcome.run.outages.clone(),
+        }],
+    };
+    harness::plots::render(&plot, out, name)?;
+    Ok(())
+}
+
+/// One line: the error chain joined by ": ", with any newline inside flattened.
+fn one_line(e: &anyhow::Error) -> String {
+    format!("{e:#}").replace(['\n', '\r'], " ")
+}
+
+/// Help and version go to stdout with success; any other parse error is one line
+/// (clap's message up to its first blank line, joined) and exit code 2.
+fn usage_error(e: &clap::Error) -> ExitCode {
+    use clap::error::ErrorKind;
+    match e.kind() {
+        ErrorKind::DisplayHelp | ErrorKind::DisplayVersion => {
+            let _ = e.print();
+            ExitCode::SUCCESS
+        }
+        ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
+            eprintln!("error: a subcommand is required; see `harness --help`");
+            ExitCode::from(2)
+        }
+        _ => {
+            let rendered = e.render().to_string();
+            let summary: Vec<&str> = rendered
+                .lines()
+                .take_while(|l| !l.trim().is_empty())
+                .map(str::trim)
+                .collect();
+            eprintln!("{}", summary.join(" "));
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => return usage_error(&e),
+    };
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {}", one_line(&e));
+            if e.downcast_ref::<Usage>().is_some() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::from(1)
+            }
+        }
+    }
+}

@@ -1,0 +1,134 @@
+//! Files of a run: trajectory CSVs, `table1.csv`, invocation logs. Numbers are written
+//! with a fixed number of decimals (and `-0` as `0`), so the same run gives the same
+//! bytes.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use controller_fmu::core::Node;
+
+use crate::metrics::{GROUP_COLUMNS, Metrics};
+use crate::sim::RunResult;
+
+/// Header of `table1.csv` (CONTRACT.md section 4).
+pub const TABLE1_HEADER: &str = "scenario,closed_loop_pct,h6,h7_9,h10_12,h13_15,h16_18,h19_22";
+
+/// `x` with `decimals` decimals; negative zero written as zero.
+pub fn num(x: f64, decimals: usize) -> String {
+    let s = format!("{x:.decimals$}");
+    if s.starts_with('-') && s[1..].chars().all(|c| c == '0' || c == '.') {
+        s[1..].to_string()
+    } else {
+        s
+    }
+}
+
+/// The trajectory CSV: `t,r,x1..xn,u (u1..um),mode,horizon,beta`, one row per sample.
+/// `mode` is the FMU's integer: 0 local, 1 assisted, 2 transition.
+pub fn trajectory_csv(run: &RunResult) -> String {
+    let n = run.rows.first().map_or(0, |r| r.x.len());
+    let m = run.rows.first().map_or(0, |r| r.u.len());
+    let mut out = String::from("t,r");
+    for i in 1..=n {
+        let _ = write!(out, ",x{i}");
+    }
+    if m == 1 {
+        out.push_str(",u");
+    } else {
+        for j in 1..=m {
+            let _ = write!(out, ",u{j}");
+        }
+    }
+    out.push_str(",mode,horizon,beta\n");
+    for row in &run.rows {
+        let _ = write!(out, "{},{}", num(row.t_s, 3), num(row.r, 6));
+        for x in &row.x {
+            let _ = write!(out, ",{}", num(*x, 9));
+        }
+        for u in &row.u {
+            let _ = write!(out, ",{}", num(*u, 9));
+        }
+        let _ = writeln!(
+            out,
+            ",{},{},{}",
+            row.mode.as_i32(),
+            row.horizon,
+            num(row.beta, 6)
+        );
+    }
+    out
+}
+
+/// Every invocation: `node,seq,depart_s,latency_ms,exec_ms,rtt_ms,fate,horizons,statuses,iterations`.
+pub fn invocations_csv(run: &RunResult) -> String {
+    let mut out = String::from(
+        "node,seq,depart_s,latency_ms,cold_start,exec_ms,rtt_ms,fate,horizons,statuses,iterations\n",
+    );
+    for inv in &run.invocations {
+        let node = match inv.node {
+            Node::Cloud => "cloud",
+            Node::Edge => "edge",
+        };
+        let join = |f: &dyn Fn(&crate::sim::HorizonOutcome) -> String| {
+            inv.horizons.iter().map(f).collect::<Vec<_>>().join(";")
+        };
+        let _ = writeln!(
+            out,
+            "{node},{},{},{},{},{},{},{},{},{},{}",
+            inv.seq,
+            num(inv.depart_s, 3),
+            num(inv.latency_ms, 4),
+            u8::from(inv.cold_start),
+            inv.exec_ms.map_or(String::new(), |v| num(v, 4)),
+            inv.rtt_ms.map_or(String::new(), |v| num(v, 3)),
+            inv.fate.as_str(),
+            join(&|h| h.horizon.to_string()),
+            join(&|h| h.status.as_str().to_string()),
+            join(&|h| h.iterations.to_string()),
+        );
+    }
+    out
+}
+
+/// One `table1.csv` line.
+pub fn table1_line(m: &Metrics) -> String {
+    let mut line = format!("{},{}", m.scenario, num(m.closed_loop_pct, 2));
+    for col in GROUP_COLUMNS {
+        let _ = write!(
+            line,
+            ",{}",
+            num(m.horizon_groups.get(col).copied().unwrap_or(0.0), 4)
+        );
+    }
+    line
+}
+
+/// `table1.csv` for a set of runs, in the order given.
+pub fn table1_csv(metrics: &[&Metrics]) -> String {
+    let mut out = format!("{TABLE1_HEADER}\n");
+    for m in metrics {
+        out.push_str(&table1_line(m));
+        out.push('\n');
+    }
+    out
+}
+
+/// Writes `text` to `dir/name`, naming the file on failure.
+pub fn write(dir: &Path, name: &str, text: &str) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let path = dir.join(name);
+    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_are_fixed_and_unsigned_zero() {
+        assert_eq!(num(-0.0, 3), "0.000");
+        assert_eq!(num(-1e-12, 6), "0.000000");
+        assert_eq!(num(-0.5, 2), "-0.50");
+        assert_eq!(num(0.15000000000000002, 3), "0.150");
+    }
+}

@@ -1,0 +1,358 @@
+//! `harness sweep`: one scenario over many seeds and values of one parameter, in
+//! parallel on all cores, with the mean and 95% confidence interval of each metric.
+//!
+//! A parameter is any field of the scenario file, named by its dotted path, with a list
+//! of values: `--param cloud.latency.offset_ms=0,10,14,20`, `--param
+//! cloud.request_loss=0:0.5:0.1` (start:end:step, end included), or `--param
+//! controller.horizons="6-22;6-10;6"` (values are split on `;` when there is one,
+//! else on `,`; each is read as a TOML value, falling back to a string).
+//!
+//! Files: `sweep.csv` (one row per run), `sweep_summary.csv` (mean and 95% CI per
+//! value), `sweep.svg`/`sweep.png` (closed-loop share and max |x1| against the value).
+
+use std::fmt::Write as _;
+use std::path::Path;
+use std::sync::Arc;
+
+use anyhow::Context;
+use rayon::prelude::*;
+
+use crate::metrics::Metrics;
+use crate::output::num;
+use crate::paper::Progress;
+use crate::plots::{self, SweepPlot};
+use crate::scenario::Scenario;
+use crate::sim::{Problems, RunOptions};
+use crate::stats::{MeanCi, mean_ci};
+
+/// Why a sweep specification is unusable.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SweepError {
+    /// `--param` is not `PATH=VALUES`.
+    #[error("--param {0:?}: expected PATH=V1,V2,... (e.g. cloud.latency.offset_ms=10,14,20)")]
+    Syntax(String),
+    /// A range `a:b:step` is malformed.
+    #[error("--param range {0:?}: expected start:end:step with step > 0 and at most 1000 values")]
+    Range(String),
+    /// No seeds.
+    #[error("--seeds must be at least 1")]
+    NoSeeds,
+}
+
+/// A parsed `--param`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Param {
+    /// Dotted path into the scenario.
+    pub path: String,
+    /// Values, as TOML.
+    pub values: Vec<toml::Value>,
+}
+
+fn parse_value(s: &str) -> toml::Value {
+    let s = s.trim();
+    toml::from_str::<toml::Table>(&format!("v = {s}"))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(s.trim_matches('"').to_string()))
+}
+
+/// Parses `PATH=VALUES`.
+pub fn parse_param(text: &str) -> Result<Param, SweepError> {
+    let (path, values) = text
+        .split_once('=')
+        .ok_or_else(|| SweepError::Syntax(text.to_string()))?;
+    let path = path.trim();
+    let values = values.trim().trim_matches('"');
+    if path.is_empty() || values.is_empty() {
+        return Err(SweepError::Syntax(text.to_string()));
+    }
+    let parts: Vec<&str> = if values.contains(';') {
+        values.split(';').collect()
+    } else if values.matches(':').count() == 2 && !values.contains(',') {
+        let nums: Vec<f64> = values
+            .split(':')
+            .map(|p| p.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|_| SweepError::Range(values.to_string()))?;
+        let (a, b, step) = (nums[0], nums[1], nums[2]);
+        if !(a.is_finite() && b.is_finite() && step.is_finite() && step > 0.0 && b >= a)
+            || (b - a) / step > 1000.0
+        {
+            return Err(SweepError::Range(values.to_string()));
+        }
+        let n = ((b - a) / step + 1e-9).floor() as usize;
+        let values = (0..=n)
+            .map(|i| toml::Value::Float(((a + step * i as f64) * 1e12).round() / 1e12))
+            .collect();
+        return Ok(Param {
+            path: path.to_string(),
+            values,
+        });
+    } else {
+        values.split(',').collect()
+    };
+    let values: Vec<toml::Value> = parts
+        .iter()
+        .filter(|p| !p.trim().is_empty())
+        .map(|p| parse_value(p))
+        .collect();
+    if values.is_empty() {
+        return Err(SweepError::Syntax(text.to_string()));
+    }
+    Ok(Param {
+        path: path.to_string(),
+        values,
+    })
+}
+
+fn value_text(v: &toml::Value) -> String {
+    match v {
+        toml::Value::String(s) => s.clone(),
+        other => other.to_string(),
+    }
+}
+
+/// One run of a sweep.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepRow {
+    /// Index of the parameter value.
+    pub value_index: usize,
+    /// The value as text.
+    pub value: String,
+    /// Seed.
+    pub seed: u64,
+    /// Metrics.
+    pub metrics: Metrics,
+}
+
+/// Metrics summarized per value.
+pub const SWEEP_METRICS: [&str; 6] = [
+    "closed_loop_pct",
+    "max_abs_x1",
+    "time_outside_s",
+    "iae",
+    "late",
+    "lost",
+];
+
+fn metric(m: &Metrics, name: &str) -> f64 {
+    match name {
+        "closed_loop_pct" => m.closed_loop_pct,
+        "max_abs_x1" => m.max_abs_x1,
+        "time_outside_s" => m.time_outside_s,
+        "iae" => m.iae,
+        "late" => m.invocations.late as f64,
+        "lost" => {
+            (m.invocations.lost_request + m.invocations.lost_response + m.invocations.lost_outage)
+                as f64
+        }
+        _ => f64::NAN,
+    }
+}
+
+/// The result of a sweep.
+#[derive(Debug, Clone)]
+pub struct SweepResult {
+    /// Parameter path (`seed` without `--param`).
+    pub parameter: String,
+    /// Parameter values as text.
+    pub values: Vec<String>,
+    /// Every run, in (value, seed) order.
+    pub rows: Vec<SweepRow>,
+    /// Wall time, s.
+    pub elapsed_s: f64,
+}
+
+/// Runs the sweep.
+pub fn run(
+    scenario: &Scenario,
+    param: Option<&Param>,
+    seeds: &[u64],
+    problems: &Problems,
+    base: &RunOptions,
+    progress: &Progress,
+) -> anyhow::Result<SweepResult> {
+    if seeds.is_empty() {
+        return Err(SweepError::NoSeeds.into());
+    }
+    let start = std::time::Instant::now();
+    let variants: Vec<(String, Scenario)> = match param {
+        None => vec![("-".to_string(), scenario.clone())],
+        Some(p) => p
+            .values
+            .iter()
+            .map(|v| {
+                scenario
+                    .with_override(&p.path, v.clone())
+                    .map(|s| (value_text(v), s))
+                    .with_context(|| format!("--param {}={}", p.path, value_text(v)))
+            })
+            .collect::<anyhow::Result<_>>()?,
+    };
+    let jobs: Vec<(usize, u64)> = (0..variants.len())
+        .flat_map(|i| seeds.iter().map(move |&s| (i, s)))
+        .collect();
+    let rows: Vec<anyhow::Result<SweepRow>> = jobs
+        .par_iter()
+        .map(|&(i, seed)| {
+            let options = RunOptions {
+                seed,
+                realtime: base.realtime,
+                cloud: Arc::clone(&base.cloud),
+                edge: Arc::clone(&base.edge),
+            };
+            let outcome = crate::paper::run_one(&variants[i].1, problems, &options)?;
+            progress.step(&format!("{} seed {seed}", variants[i].0));
+            Ok(SweepRow {
+                value_index: i,
+                value: variants[i].0.clone(),
+                seed,
+                metrics: outcome.metrics,
+            })
+        })
+        .collect();
+    let rows = rows.into_iter().collect::<anyhow::Result<Vec<_>>>()?;
+    Ok(SweepResult {
+        parameter: param.map_or("seed".to_string(), |p| p.path.clone()),
+        values: variants.into_iter().map(|(v, _)| v).collect(),
+        rows,
+        elapsed_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+impl SweepResult {
+    /// Mean and 95% CI of `metric` per value.
+    pub fn summary(&self, metric_name: &str) -> Vec<MeanCi> {
+        (0..self.values.len())
+            .map(|i| {
+                let xs: Vec<f64> = self
+                    .rows
+                    .iter()
+                    .filter(|r| r.value_index == i)
+                    .map(|r| metric(&r.metrics, metric_name))
+                    .collect();
+                mean_ci(&xs)
+            })
+            .collect()
+    }
+
+    /// `sweep.csv`.
+    pub fn rows_csv(&self) -> String {
+        let mut out = format!("parameter,value,seed,{}\n", SWEEP_METRICS.join(","));
+        for r in &self.rows {
+            let _ = write!(out, "{},{},{}", self.parameter, csv_cell(&r.value), r.seed);
+            for m in SWEEP_METRICS {
+                let _ = write!(out, ",{}", num(metric(&r.metrics, m), 6));
+            }
+            out.push('\n');
+        }
+        out
+    }
+
+    /// `sweep_summary.csv`.
+    pub fn summary_csv(&self) -> String {
+        let mut out = String::from("parameter,value,n");
+        for m in SWEEP_METRICS {
+            let _ = write!(out, ",{m}_mean,{m}_ci95");
+        }
+        out.push('\n');
+        let summaries: Vec<Vec<MeanCi>> = SWEEP_METRICS.iter().map(|m| self.summary(m)).collect();
+        for (i, v) in self.values.iter().enumerate() {
+            let _ = write!(
+                out,
+                "{},{},{}",
+                self.parameter,
+                csv_cell(v),
+                summaries[0][i].n
+            );
+            for s in &summaries {
+                let _ = write!(out, ",{},{}", num(s[i].mean, 6), num(s[i].ci95, 6));
+            }
+            out.push('\n');
+        }
+        out
+    }
+
+    /// Writes the CSVs and the plot.
+    pub fn write(&self, out: &Path) -> anyhow::Result<()> {
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        crate::output::write(out, "sweep.csv", &self.rows_csv())?;
+        crate::output::write(out, "sweep_summary.csv", &self.summary_csv())?;
+        let numeric: Option<Vec<f64>> = self.values.iter().map(|v| v.parse::<f64>().ok()).collect();
+        let per_seed = self.parameter == "seed";
+        let (xs, labels): (Vec<f64>, Vec<String>) = if per_seed {
+            (Vec::new(), Vec::new())
+        } else {
+            match numeric {
+                Some(xs) => (xs, Vec::new()),
+                None => (
+                    (0..self.values.len()).map(|i| i as f64).collect(),
+                    self.values.clone(),
+                ),
+            }
+        };
+        let panel = |m: &str, label: &str| -> (String, plots::SweepSeries) {
+            let pts = if per_seed {
+                self.rows
+                    .iter()
+                    .map(|r| (r.seed as f64, metric(&r.metrics, m), 0.0))
+                    .collect()
+            } else {
+                self.summary(m)
+                    .iter()
+                    .zip(&xs)
+                    .map(|(s, &x)| (x, s.mean, s.ci95))
+                    .collect()
+            };
+            (label.to_string(), pts)
+        };
+        let plot = SweepPlot {
+            parameter: self.parameter.clone(),
+            labels,
+            panels: vec![
+                panel("closed_loop_pct", "closed loop % (mean, 95% CI)"),
+                panel("max_abs_x1", "max |x1| (m, mean, 95% CI)"),
+            ],
+        };
+        plots::render(&plot, out, "sweep")?;
+        Ok(())
+    }
+}
+
+fn csv_cell(s: &str) -> String {
+    if s.contains(',') || s.contains('"') {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn params_parse_lists_ranges_and_strings() {
+        let p = parse_param("cloud.latency.offset_ms=10,14,20").unwrap();
+        assert_eq!(p.path, "cloud.latency.offset_ms");
+        assert_eq!(
+            p.values,
+            vec![
+                toml::Value::Integer(10),
+                toml::Value::Integer(14),
+                toml::Value::Integer(20)
+            ]
+        );
+        let p = parse_param("cloud.request_loss=0:0.3:0.1").unwrap();
+        assert_eq!(p.values.len(), 4);
+        assert_eq!(p.values[3], toml::Value::Float(0.3));
+        let p = parse_param("controller.horizons=6-22;6-10;6").unwrap();
+        assert_eq!(p.values[1], toml::Value::String("6-10".into()));
+        let p = parse_param("controller.selection=shortest,longest").unwrap();
+        assert_eq!(p.values[1], toml::Value::String("longest".into()));
+        assert!(parse_param("nothing").is_err());
+        assert!(parse_param("a=").is_err());
+        assert!(parse_param("a=1:0:1").is_err());
+        assert!(parse_param("a=0:1:0").is_err());
+    }
+}

@@ -1,0 +1,211 @@
+//! `harness run`, `sweep` and `scenarios` end to end, and their one-line errors.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn harness(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_harness"))
+        .args(args)
+        .output()
+        .expect("the harness binary runs")
+}
+
+fn tempdir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("harness-cmd-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn assert_one_line_error(out: &Output, code: i32, needle: &str) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(code), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "not one line: {err:?}");
+    assert!(
+        err.starts_with("error:") && err.contains(needle),
+        "{needle:?} not in {err:?}"
+    );
+}
+
+#[test]
+fn run_writes_the_trajectory_table_summary_and_plot() {
+    let dir = tempdir("run");
+    let out = harness(&["run", "lqr-limited", "--out", dir.to_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.starts_with("scenario,closed_loop_pct,"), "{stdout}");
+    assert!(stdout.contains("\nlqr-limited,0.00,"), "{stdout}");
+    for f in [
+        "lqr-limited.csv",
+        "table1.csv",
+        "summary.json",
+        "lqr-limited.svg",
+        "lqr-limited.png",
+        "invocations/lqr-limited.csv",
+    ] {
+        assert!(dir.join(f).is_file(), "{f} missing");
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["scenario"], "lqr-limited");
+    assert_eq!(summary["metrics"]["samples"], 241);
+}
+
+#[test]
+fn run_takes_a_scenario_file_relative_to_itself() {
+    let dir = tempdir("file");
+    std::fs::write(
+        dir.join("tiny.json"),
+        r#"{"name":"tiny","dt":0.1,"A":[[1.0]],"B":[[0.1]],"Q":[[1]],"R":[[1]],"x_min":[-1],"x_max":[1],"u_min":[-1],"u_max":[1]}"#,
+    )
+    .unwrap();
+    std::fs::write(
+        dir.join("mine.toml"),
+        "name = \"mine\"\nproblem = \"tiny.json\"\nduration_s = 1.0\n[plant]\nx0 = [0.5]\n[controller]\nhorizons = \"3,5\"\n[cloud]\nlatency = { kind = \"fixed\", ms = 20.0 }\n",
+    )
+    .unwrap();
+    let out_dir = dir.join("out");
+    let out = harness(&[
+        "run",
+        dir.join("mine.toml").to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let csv = std::fs::read_to_string(out_dir.join("mine.csv")).unwrap();
+    assert_eq!(csv.lines().next(), Some("t,r,x1,u,mode,horizon,beta"));
+    assert_eq!(csv.lines().count(), 12);
+}
+
+#[test]
+fn sweep_writes_its_files() {
+    let dir = tempdir("sweep");
+    let out = harness(&[
+        "sweep",
+        "lqr-limited",
+        "--seeds",
+        "2",
+        "--param",
+        "controller.setpoint_limit=0.2,0.4",
+        "--quiet",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary = std::fs::read_to_string(dir.join("sweep_summary.csv")).unwrap();
+    assert_eq!(summary.lines().count(), 3, "{summary}");
+    assert!(
+        summary
+            .lines()
+            .nth(1)
+            .unwrap()
+            .starts_with("controller.setpoint_limit,0.2,2,")
+    );
+    assert_eq!(
+        std::fs::read_to_string(dir.join("sweep.csv"))
+            .unwrap()
+            .lines()
+            .count(),
+        5
+    );
+    assert!(dir.join("sweep.png").is_file() && dir.join("sweep.svg").is_file());
+}
+
+#[test]
+fn bad_input_is_one_line_and_exit_2() {
+    let dir = tempdir("bad");
+    let d = dir.to_str().unwrap();
+    assert_one_line_error(
+        &harness(&["run", "no-such-scenario", "--out", d]),
+        2,
+        "unknown scenario \"no-such-scenario\"",
+    );
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "name = \"bad\"\nproblem = \"ball-and-beam\"\nduration_s = 1.0\n[controller]\nhorizons = \"0-3\"\n").unwrap();
+    assert_one_line_error(
+        &harness(&["run", bad.to_str().unwrap(), "--out", d]),
+        2,
+        "controller.horizons",
+    );
+    let unknown_problem = dir.join("p.toml");
+    std::fs::write(
+        &unknown_problem,
+        "name = \"p\"\nproblem = \"nope\"\nduration_s = 1.0\n",
+    )
+    .unwrap();
+    assert_one_line_error(
+        &harness(&["run", unknown_problem.to_str().unwrap(), "--out", d]),
+        2,
+        "nope",
+    );
+    assert_one_line_error(
+        &harness(&["sweep", unknown_problem.to_str().unwrap(), "--out", d]),
+        2,
+        "nope",
+    );
+    assert_one_line_error(
+        &harness(&[
+            "sweep",
+            "lqr-limited",
+            "--param",
+            "problem=ball-and-beam,nope",
+            "--out",
+            d,
+        ]),
+        2,
+        "nope",
+    );
+    assert_one_line_error(
+        &harness(&["sweep", "lqr-limited", "--param", "bogus", "--out", d]),
+        2,
+        "--param",
+    );
+    assert_one_line_error(
+        &harness(&[
+            "sweep",
+            "assisted-badnet-b",
+            "--param",
+            "cloud.request_loss=2",
+            "--out",
+            d,
+        ]),
+        2,
+        "request_loss",
+    );
+    assert_one_line_error(
+        &harness(&["sweep", "lqr-limited", "--seeds", "0", "--out", d]),
+        2,
+        "--seeds",
+    );
+    assert_one_line_error(&harness(&["scenarios", "nope"]), 2, "unknown scenario");
+    assert_one_line_error(&harness(&["paper"]), 2, "--out");
+    assert_one_line_error(
+        &harness(&["run", "lqr-full", "--out", d, "--function-url", "not a url"]),
+        2,
+        "not a url",
+    );
+}
+
+#[test]
+fn scenarios_lists_the_builtins() {
+    let out = harness(&["scenarios"]);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    for name in harness::scenario::builtin_names() {
+        assert!(text.contains(name), "{name}");
+    }
+    let out = harness(&["scenarios", "assisted-netdown"]);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("start_s = 3.2"));
+}
