@@ -106,12 +106,12 @@ fn bad_spec_file_names_the_field() {
     )
     .unwrap();
     let out = harness(&["design", bad.to_str().unwrap(), "--json"]);
-    assert_one_line_error(&out, &["error:", "x_min"]);
+    assert_one_line_error(&out, &["error:", "bad.json", "x_min"]);
 
     let garbage = dir.join("garbage.json");
     std::fs::write(&garbage, "{ not json").unwrap();
     let out = harness(&["design", garbage.to_str().unwrap(), "--json"]);
-    assert_one_line_error(&out, &["error:", "cannot parse spec"]);
+    assert_one_line_error(&out, &["error:", "garbage.json", "cannot parse spec"]);
 }
 
 #[test]

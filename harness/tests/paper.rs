@@ -253,3 +253,44 @@ fn report_opens_in_headless_chromium_and_shows_the_figures() {
         "figures not shown: only {colored} colored pixels"
     );
 }
+
+/// The same seed gives byte-identical outputs: a second `harness paper` run writes the
+/// same CSVs, `summary.json` and figures (only report.html differs, by its wall time).
+#[test]
+fn a_second_run_writes_identical_files() {
+    let first = paper_dir();
+    let second = std::env::temp_dir().join(format!("harness-paper-again-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&second);
+    let out = Command::new(env!("CARGO_BIN_EXE_harness"))
+        .args(["paper", "--quiet", "--out"])
+        .arg(&second)
+        .output()
+        .expect("harness runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut compared = 0;
+    let mut stack = vec![PathBuf::new()];
+    while let Some(rel) = stack.pop() {
+        // The files of the fresh run (the shared first directory also gets the
+        // screenshot of another test).
+        for entry in std::fs::read_dir(second.join(&rel)).unwrap() {
+            let entry = entry.unwrap();
+            let name = rel.join(entry.file_name());
+            if entry.file_type().unwrap().is_dir() {
+                stack.push(name);
+            } else if name != Path::new("report.html") {
+                let a = std::fs::read(first.join(&name))
+                    .unwrap_or_else(|e| panic!("{}: {e}", name.display()));
+                let b = std::fs::read(second.join(&name)).unwrap();
+                assert!(a == b, "{} differs between two runs", name.display());
+                compared += 1;
+            }
+        }
+    }
+    // table1, summary, 8 trajectories, their invocations and the figures.
+    assert!(compared > 20, "only {compared} files");
+    let _ = std::fs::remove_dir_all(&second);
+}

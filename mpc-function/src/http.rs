@@ -466,6 +466,16 @@ pub fn parse_solve_request(bytes: &[u8]) -> Result<SolveRequest, ApiError> {
     };
     if err.is_data() {
         let message = err.to_string();
+        // A horizon that is a number but not a u32 (negative, fractional, or beyond
+        // 2^32 - 1) is out of range like one above the maximum: 422, not a type error.
+        let numeric = message.contains("integer `") || message.contains("floating point `");
+        if path.starts_with("horizons[") && numeric {
+            return Err(ApiError::new(
+                422,
+                mpc_protocol::code::INVALID_HORIZON,
+                format!("{at}{message}; a horizon is an integer N >= 1"),
+            ));
+        }
         return Err(if message.starts_with("missing field") {
             ApiError::new(
                 400,
@@ -567,6 +577,21 @@ mod tests {
     fn valid_request_parses() {
         let r = parse_solve_request(br#"{"problem":"p","state":[1,2],"horizons":[3]}"#).unwrap();
         assert_eq!(r.state, [1.0, 2.0]);
+    }
+
+    #[test]
+    fn numeric_horizons_out_of_u32_range_are_422() {
+        for body in [
+            r#"{"problem":"p","state":[0],"horizons":[4294967296]}"#,
+            r#"{"problem":"p","state":[0],"horizons":[3, -1]}"#,
+            r#"{"problem":"p","state":[0],"horizons":[2.5]}"#,
+        ] {
+            let (status, code, message) = rejection(body);
+            assert_eq!((status, code.as_str()), (422, "invalid_horizon"), "{body}");
+            assert!(message.starts_with("horizons["), "{message}");
+        }
+        let (status, code, _) = rejection(r#"{"problem":"p","state":[0],"horizons":["6"]}"#);
+        assert_eq!((status, code.as_str()), (400, "invalid_field"));
     }
 
     #[test]

@@ -206,9 +206,15 @@ async fn wrong_type_is_400_naming_the_field() {
     let body = r#"{"problem":"paper-example","state":[0,"x"],"horizons":[5]}"#;
     let message = rejected(router(quiet()), solve_json(body), 400, "invalid_field").await;
     assert!(message.starts_with("state[1]"), "{message}");
-    let body = r#"{"problem":"paper-example","state":[0,0],"horizons":[-5]}"#;
+    let body = r#"{"problem":"paper-example","state":[0,0],"horizons":["5"]}"#;
     let message = rejected(router(quiet()), solve_json(body), 400, "invalid_field").await;
     assert!(message.starts_with("horizons[0]"), "{message}");
+    // A number that is no horizon is out of range, like N = 0: 422.
+    for horizon in ["-5", "2.5", "4294967296"] {
+        let body = format!(r#"{{"problem":"paper-example","state":[0,0],"horizons":[{horizon}]}}"#);
+        let message = rejected(router(quiet()), solve_json(&body), 422, "invalid_horizon").await;
+        assert!(message.starts_with("horizons[0]"), "{message}");
+    }
 }
 
 #[tokio::test]

@@ -105,8 +105,13 @@ pub enum ResolveError {
         known: String,
     },
     /// A file that is not a valid spec.
-    #[error(transparent)]
-    Spec(#[from] SpecError),
+    #[error("{path}: {source}")]
+    Spec {
+        /// The file as given.
+        path: String,
+        /// What is wrong with it (naming the field).
+        source: SpecError,
+    },
 }
 
 /// Resolves a catalog name or a path to a JSON/TOML spec file.
@@ -116,7 +121,10 @@ pub fn resolve(name_or_path: &str) -> Result<ProblemSpec, ResolveError> {
     }
     let path = Path::new(name_or_path);
     if path.is_file() {
-        return Ok(ProblemSpec::from_path(path)?);
+        return ProblemSpec::from_path(path).map_err(|source| ResolveError::Spec {
+            path: name_or_path.to_string(),
+            source,
+        });
     }
     Err(ResolveError::Unknown {
         name: name_or_path.to_string(),

@@ -2,7 +2,7 @@
 //! discretization, the discrete algebraic Riccati equation, definiteness and
 //! stabilizability tests, and null spaces.
 
-use nalgebra::{Complex, DMatrix};
+use nalgebra::{Complex, DMatrix, DVector, Schur, SymmetricEigen};
 
 /// Zero-order-hold discretization of `x' = Ac x + Bc u` at period `dt_s`.
 ///
@@ -168,22 +168,52 @@ pub fn dare_residual(
     res.norm()
 }
 
-/// Largest eigenvalue modulus.
-pub fn spectral_radius(m: &DMatrix<f64>) -> f64 {
-    m.complex_eigenvalues()
-        .iter()
-        .map(|c| c.norm())
-        .fold(0.0, f64::max)
+/// QR sweeps allowed per eigenvalue decomposition. nalgebra's own `eigenvalues` and
+/// `complex_eigenvalues` iterate without limit, and some inputs (e.g. companion
+/// matrices, nalgebra issue 611) make them loop forever; a spec is user input, so
+/// every decomposition here is bounded and reports failure instead.
+const MAX_QR_SWEEPS: usize = 10_000;
+
+/// The eigenvalues of `m`, or `None` when the QR iteration does not converge within
+/// [`MAX_QR_SWEEPS`] (or `m` has non-finite entries).
+pub fn eigenvalues(m: &DMatrix<f64>) -> Option<DVector<Complex<f64>>> {
+    if !m.iter().all(|x| x.is_finite()) {
+        return None;
+    }
+    Schur::try_new(m.clone(), f64::EPSILON, MAX_QR_SWEEPS).map(|s| s.complex_eigenvalues())
 }
 
-/// Smallest eigenvalue of the symmetric part of `m`.
+/// The eigenvalues of the Hermitian `m`, bounded as [`eigenvalues`].
+fn hermitian_eigenvalues(m: DMatrix<Complex<f64>>) -> Option<DVector<f64>> {
+    if !m.iter().all(|x| x.re.is_finite() && x.im.is_finite()) {
+        return None;
+    }
+    SymmetricEigen::try_new(m, f64::EPSILON, MAX_QR_SWEEPS).map(|e| e.eigenvalues)
+}
+
+/// Largest eigenvalue modulus; NaN when the eigenvalues cannot be computed.
+pub fn spectral_radius(m: &DMatrix<f64>) -> f64 {
+    eigenvalues(m).map_or(f64::NAN, |ev| {
+        ev.iter().map(|c| c.norm()).fold(0.0, f64::max)
+    })
+}
+
+/// Smallest eigenvalue of the symmetric part of `m`; NaN when it cannot be computed.
 pub fn min_symmetric_eigenvalue(m: &DMatrix<f64>) -> f64 {
     let sym = (m + m.transpose()) * 0.5;
-    sym.symmetric_eigenvalues()
-        .iter()
-        .copied()
-        .fold(f64::INFINITY, f64::min)
+    if !sym.iter().all(|x| x.is_finite()) {
+        return f64::NAN;
+    }
+    SymmetricEigen::try_new(sym, f64::EPSILON, MAX_QR_SWEEPS).map_or(f64::NAN, |e| {
+        e.eigenvalues.iter().copied().fold(f64::INFINITY, f64::min)
+    })
 }
+
+/// The eigenvalues of a matrix could not be computed (the bounded QR iteration did
+/// not converge).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("its eigenvalues could not be computed (the QR iteration did not converge)")]
+pub struct EigenError;
 
 /// True when `m` equals its transpose to a relative tolerance.
 pub fn is_symmetric(m: &DMatrix<f64>) -> bool {
@@ -194,11 +224,18 @@ pub fn is_symmetric(m: &DMatrix<f64>) -> bool {
 /// Popov-Belevitch-Hautus test: every eigenvalue with modulus >= 1 must be
 /// controllable, i.e. `rank [A - λI, B] = n`. Returns the first uncontrollable
 /// unstable eigenvalue, if any.
-pub fn uncontrollable_unstable_mode(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Option<Complex<f64>> {
+///
+/// # Errors
+///
+/// [`EigenError`] when the eigenvalues of `A` or a rank test cannot be computed.
+pub fn uncontrollable_unstable_mode(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+) -> Result<Option<Complex<f64>>, EigenError> {
     let n = a.nrows();
     let m = b.ncols();
     let scale = a.amax().max(b.amax()).max(1.0);
-    for lambda in a.complex_eigenvalues().iter() {
+    for lambda in eigenvalues(a).ok_or(EigenError)?.iter() {
         if lambda.norm() < 1.0 - 1e-9 {
             continue;
         }
@@ -218,16 +255,16 @@ pub fn uncontrollable_unstable_mode(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Optio
         // rank via the smallest singular value of the n x (n+m) matrix (take the
         // n x n Gram matrix, whose eigenvalues are the squared singular values).
         let gram = &pbh * pbh.adjoint();
-        let min_sv2 = gram
-            .symmetric_eigenvalues()
+        let min_sv2 = hermitian_eigenvalues(gram)
+            .ok_or(EigenError)?
             .iter()
             .copied()
             .fold(f64::INFINITY, f64::min);
         if min_sv2.max(0.0).sqrt() <= 1e-9 * scale {
-            return Some(*lambda);
+            return Ok(Some(*lambda));
         }
     }
-    None
+    Ok(None)
 }
 
 /// Orthonormal basis (as columns) of the null space of `m`, with a deterministic
@@ -304,10 +341,10 @@ mod tests {
     fn pbh_finds_uncontrollable_unstable_mode() {
         let a = DMatrix::from_row_slice(2, 2, &[1.5, 0.0, 0.0, 0.5]);
         let b = DMatrix::from_row_slice(2, 1, &[0.0, 1.0]);
-        let mode = uncontrollable_unstable_mode(&a, &b).unwrap();
+        let mode = uncontrollable_unstable_mode(&a, &b).unwrap().unwrap();
         assert!((mode.re - 1.5).abs() < 1e-12);
         let b_ok = DMatrix::from_row_slice(2, 1, &[1.0, 0.0]);
-        assert!(uncontrollable_unstable_mode(&a, &b_ok).is_none());
+        assert!(uncontrollable_unstable_mode(&a, &b_ok).unwrap().is_none());
     }
 
     #[test]
@@ -318,5 +355,39 @@ mod tests {
         assert_eq!(ns.ncols(), 1);
         assert!((ns[(0, 0)] - 1.0).abs() < 1e-12);
         assert_eq!(ns[(1, 0)], 0.0);
+    }
+
+    /// nalgebra issue 611: this companion matrix (x^11 = c) makes an unbounded Schur
+    /// iteration loop forever. The bounded one returns: its eigenvalues, all of modulus
+    /// c^(1/11), or a failure the spec check turns into an error naming `A`.
+    #[test]
+    fn eigenvalues_of_a_companion_matrix_terminate() {
+        let n = 11;
+        let c = 1.774_809_211_101_797_7;
+        let mut a = DMatrix::zeros(n, n);
+        a[(0, n - 1)] = c;
+        for i in 1..n {
+            a[(i, i - 1)] = 1.0;
+        }
+        match eigenvalues(&a) {
+            Some(ev) => {
+                assert_eq!(ev.len(), n);
+                for z in ev.iter() {
+                    assert!((z.norm() - c.powf(1.0 / 11.0)).abs() < 1e-6, "{z}");
+                }
+            }
+            None => assert!(spectral_radius(&a).is_nan()),
+        }
+        let b = DMatrix::from_fn(n, 1, |i, _| if i == 0 { 1.0 } else { 0.0 });
+        // Either answer is fine; hanging is not.
+        let _ = uncontrollable_unstable_mode(&a, &b);
+    }
+
+    #[test]
+    fn non_finite_matrices_have_no_eigenvalues() {
+        let a = DMatrix::from_row_slice(2, 2, &[1.0, f64::NAN, 0.0, 1.0]);
+        assert!(eigenvalues(&a).is_none());
+        assert!(spectral_radius(&a).is_nan());
+        assert!(min_symmetric_eigenvalue(&a).is_nan());
     }
 }

@@ -312,6 +312,9 @@ impl ProblemSpec {
             return Err(SpecError::field("Q", "must be symmetric"));
         }
         let q_min = linalg::min_symmetric_eigenvalue(&q);
+        if q_min.is_nan() {
+            return Err(SpecError::field("Q", linalg::EigenError.to_string()));
+        }
         if q_min < -1e-10 * q.amax().max(1.0) {
             return Err(SpecError::field(
                 "Q",
@@ -342,7 +345,9 @@ impl ProblemSpec {
                 ));
             }
         };
-        if let Some(mode) = linalg::uncontrollable_unstable_mode(&a, &b) {
+        let mode = linalg::uncontrollable_unstable_mode(&a, &b)
+            .map_err(|e| SpecError::field("A", e.to_string()))?;
+        if let Some(mode) = mode {
             return Err(SpecError::field(
                 "B",
                 format!(
