@@ -30,6 +30,25 @@ fn pe<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKind<E>) -> String 
 
 const FONT: &str = "sans-serif";
 
+/// The legend of every figure: framed, on a translucent white box.
+fn legend<'a, DB, CT>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+) -> Result<(), String>
+where
+    DB: DrawingBackend + 'a,
+    CT: CoordTranslate,
+{
+    chart
+        .configure_series_labels()
+        .position(position)
+        .label_font((FONT, 12))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(pe)
+}
+
 /// Registers the embedded font once per process.
 fn ensure_font() {
     static ONCE: Once = Once::new();
@@ -229,14 +248,7 @@ impl Figure for Fig5<'_> {
                     Some(&line.label),
                 )?;
             }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::MiddleRight)
-                .label_font((FONT, 12))
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .draw()
-                .map_err(pe)?;
+            legend(&mut chart, SeriesLabelPosition::MiddleRight)?;
         }
         Ok(())
     }
@@ -422,14 +434,7 @@ impl Figure for Fig7 {
                     Some("sample period"),
                 )?;
             }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .label_font((FONT, 12))
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .draw()
-                .map_err(pe)?;
+            legend(&mut chart, SeriesLabelPosition::UpperRight)?;
         }
         Ok(())
     }
@@ -599,14 +604,7 @@ impl Figure for PhasePlane {
                     + Text::new(label.clone(), (8, -16), (FONT, 14))])
                 .map_err(pe)?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerLeft)
-            .label_font((FONT, 12))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(pe)?;
+        legend(&mut chart, SeriesLabelPosition::LowerLeft)?;
         Ok(())
     }
 }

@@ -205,3 +205,22 @@ def test_freeing_an_instance_with_a_transport_then_going_on(make_fmu, mpc_functi
     survivor = make_fmu("survivor")
     survivor.init()
     survivor.step([0.1, 0.0], 0.0)
+
+
+def test_two_instances_have_their_own_connections(make_fmu, mpc_function):
+    """One instance talks to the live function, the other to a dead port: each keeps
+    its own mode, and freeing the assisted one leaves the other running."""
+    live = make_fmu("live")
+    dead = make_fmu("dead")
+    live.init(strings={"cloud_url": mpc_function, "horizons": "6-10"})
+    dead.init(strings={"cloud_url": _refused_url(), "horizons": "6-10"})
+    for _ in range(10):
+        live.step([0.1, 0.0], 0.3)
+        dead.step([0.1, 0.0], 0.3)
+        assert live.integer("mode") == 1
+        assert dead.integer("mode") == 0
+    live.free()
+    for _ in range(5):
+        dead.step([0.1, 0.0], 0.3)
+        assert dead.integer("mode") == 0
+    assert abs(dead.real("u[1]")) <= 10.0
