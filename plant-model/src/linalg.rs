@@ -357,11 +357,11 @@ mod tests {
         assert_eq!(ns[(1, 0)], 0.0);
     }
 
-    /// nalgebra issue 611: this companion matrix (x^11 = c) makes an unbounded Schur
-    /// iteration loop forever. The bounded one returns: its eigenvalues, all of modulus
-    /// c^(1/11), or a failure the spec check turns into an error naming `A`.
+    /// nalgebra issue 611: this companion matrix (x^11 = c) made nalgebra's unbounded
+    /// Schur iteration loop forever. The bounded one converges on it (nalgebra 0.34)
+    /// to eigenvalues of modulus c^(1/11), and the PBH test answers.
     #[test]
-    fn eigenvalues_of_a_companion_matrix_terminate() {
+    fn eigenvalues_of_a_companion_matrix() {
         let n = 11;
         let c = 1.774_809_211_101_797_7;
         let mut a = DMatrix::zeros(n, n);
@@ -369,18 +369,14 @@ mod tests {
         for i in 1..n {
             a[(i, i - 1)] = 1.0;
         }
-        match eigenvalues(&a) {
-            Some(ev) => {
-                assert_eq!(ev.len(), n);
-                for z in ev.iter() {
-                    assert!((z.norm() - c.powf(1.0 / 11.0)).abs() < 1e-6, "{z}");
-                }
-            }
-            None => assert!(spectral_radius(&a).is_nan()),
+        let ev = eigenvalues(&a).expect("converges within the bound");
+        assert_eq!(ev.len(), n);
+        for z in ev.iter() {
+            assert!((z.norm() - c.powf(1.0 / 11.0)).abs() < 1e-9, "{z}");
         }
+        // Controllable from the first state (a companion form).
         let b = DMatrix::from_fn(n, 1, |i, _| if i == 0 { 1.0 } else { 0.0 });
-        // Either answer is fine; hanging is not.
-        let _ = uncontrollable_unstable_mode(&a, &b);
+        assert_eq!(uncontrollable_unstable_mode(&a, &b), Ok(None));
     }
 
     #[test]
