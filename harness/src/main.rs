@@ -151,6 +151,16 @@ fn usage(e: impl std::fmt::Display) -> anyhow::Error {
     Usage(e.to_string()).into()
 }
 
+/// A client for a deployed function that answers `/health`: a bad URL is bad input
+/// (exit 2), an endpoint that is down fails at once (exit 1) instead of turning every
+/// invocation into a lost one.
+fn connect(url: &str, api_key: Option<String>) -> anyhow::Result<Http> {
+    let http = Http::new(url, api_key).map_err(usage)?;
+    http.block_on(http.client().health())
+        .with_context(|| format!("{url} does not answer /health"))?;
+    Ok(http)
+}
+
 struct Setup {
     problems: Problems,
     cloud: Arc<dyn Backend>,
@@ -162,12 +172,7 @@ fn setup(endpoints: &Endpoints) -> anyhow::Result<Setup> {
         .context("starting the in-process MPC function")?;
     let local: Arc<dyn Backend> = Arc::new(InProcess::new(engine.clone()));
     let http = |url: &String| -> anyhow::Result<Arc<dyn Backend>> {
-        let http = Http::new(url, endpoints.api_key.clone()).map_err(usage)?;
-        // An endpoint that is down fails the run at once (exit 1) instead of turning
-        // every invocation into a lost one.
-        http.block_on(http.client().health())
-            .with_context(|| format!("{url} does not answer /health"))?;
-        Ok(Arc::new(http))
+        Ok(Arc::new(connect(url, endpoints.api_key.clone())?))
     };
     let cloud = endpoints
         .function_url
@@ -308,24 +313,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 return Err(usage(harness::sweep::SweepError::NoSeeds));
             }
             let seed_list: Vec<u64> = (0..seeds).map(|i| first_seed.saturating_add(i)).collect();
-            // Check every override and every variant's problem before the long run
-            // starts.
-            let mut variants = vec![scenario.clone()];
+            // Check every override before the long run starts (sweep::run checks
+            // every variant's problem before its first run).
             if let Some(p) = &param {
                 for v in &p.values {
-                    variants.push(
-                        scenario
-                            .with_override(&p.path, v.clone())
-                            .map_err(|e| usage(format!("--param {}: {e}", p.path)))?,
-                    );
+                    scenario
+                        .with_override(&p.path, v.clone())
+                        .map_err(|e| usage(format!("--param {}: {e}", p.path)))?;
                 }
             }
             let s = setup(&endpoints)?;
-            for variant in &variants {
-                s.problems
-                    .design(&variant.file.problem)
-                    .map_err(|e| usage(format!("{}: problem: {e}", variant.file.name)))?;
-            }
             let base = RunOptions {
                 seed: first_seed,
                 realtime: endpoints.realtime,
@@ -391,9 +388,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     vec![0.0; spec.states()]
                 }
             };
-            let http = Http::new(&url, api_key).map_err(usage)?;
-            http.block_on(http.client().health())
-                .with_context(|| format!("{url} does not answer /health"))?;
+            let http = connect(&url, api_key)?;
             let options = harness::probe::ProbeOptions {
                 count,
                 interval: Duration::from_secs_f64(interval_ms / 1000.0),

@@ -189,6 +189,16 @@ pub fn run(
             })
             .collect::<anyhow::Result<_>>()?,
     };
+    // A variant whose problem cannot be loaded fails before any run, not after all.
+    for (_, variant) in &variants {
+        problems.design(&variant.file.problem).map_err(|message| {
+            crate::sim::SimError::Problem {
+                scenario: variant.file.name.clone(),
+                problem: variant.file.problem.clone(),
+                message,
+            }
+        })?;
+    }
     let jobs: Vec<(usize, u64)> = (0..variants.len())
         .flat_map(|i| seeds.iter().map(move |&s| (i, s)))
         .collect();

@@ -183,9 +183,13 @@ pub fn eigenvalues(m: &DMatrix<f64>) -> Option<DVector<Complex<f64>>> {
     Schur::try_new(m.clone(), f64::EPSILON, MAX_QR_SWEEPS).map(|s| s.complex_eigenvalues())
 }
 
-/// The eigenvalues of the Hermitian `m`, bounded as [`eigenvalues`].
-fn hermitian_eigenvalues(m: DMatrix<Complex<f64>>) -> Option<DVector<f64>> {
-    if !m.iter().all(|x| x.re.is_finite() && x.im.is_finite()) {
+/// The eigenvalues of the Hermitian (or real symmetric) `m`, bounded as
+/// [`eigenvalues`].
+fn hermitian_eigenvalues<T>(m: DMatrix<T>) -> Option<DVector<f64>>
+where
+    T: nalgebra::ComplexField<RealField = f64>,
+{
+    if !m.iter().all(|x| x.is_finite()) {
         return None;
     }
     SymmetricEigen::try_new(m, f64::EPSILON, MAX_QR_SWEEPS).map(|e| e.eigenvalues)
@@ -200,12 +204,8 @@ pub fn spectral_radius(m: &DMatrix<f64>) -> f64 {
 
 /// Smallest eigenvalue of the symmetric part of `m`; NaN when it cannot be computed.
 pub fn min_symmetric_eigenvalue(m: &DMatrix<f64>) -> f64 {
-    let sym = (m + m.transpose()) * 0.5;
-    if !sym.iter().all(|x| x.is_finite()) {
-        return f64::NAN;
-    }
-    SymmetricEigen::try_new(sym, f64::EPSILON, MAX_QR_SWEEPS).map_or(f64::NAN, |e| {
-        e.eigenvalues.iter().copied().fold(f64::INFINITY, f64::min)
+    hermitian_eigenvalues((m + m.transpose()) * 0.5).map_or(f64::NAN, |ev| {
+        ev.iter().copied().fold(f64::INFINITY, f64::min)
     })
 }
 

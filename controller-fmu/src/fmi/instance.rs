@@ -451,7 +451,7 @@ impl Instance {
         let mut config = Config::new(design.spec.name.clone());
         // A spec file: the function gets the spec with every request, so it need not
         // have the file loaded (and cannot answer for a different problem of that name).
-        config.inline_spec = plant_model::catalog::raw(&problem).is_none();
+        config.inline_spec = !plant_model::catalog::NAMES.contains(&problem.as_str());
         config.horizons = parse_horizons(params.str(Param::Horizons)).map_err(|e| e.to_string())?;
         config.selection = params
             .str(Param::Selection)
