@@ -71,6 +71,8 @@ pub mod engine;
 pub mod http;
 pub mod lambda;
 pub mod mpc;
+pub mod riccati;
+pub mod solvers;
 
 pub use engine::{ApiError, Engine, EngineConfig, EngineError};
 pub use http::{ApiKey, AppOptions, AppState, app, serve};

@@ -173,48 +173,48 @@ impl SolverSettings {
 
 /// One finite box bound on a state or input entry.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct BoundRow {
+pub(crate) struct BoundRow {
     /// Entry of the state or input vector.
-    index: usize,
+    pub(crate) index: usize,
     /// `true` for `<= max`, `false` for `>= min`.
-    upper: bool,
+    pub(crate) upper: bool,
 }
 
 /// The horizon-independent data of a design's MPC: model, costs and the rows that the
 /// QP of every horizon is assembled from. Built once per problem.
 #[derive(Debug, Clone)]
 pub struct QpShape {
-    n: usize,
-    m: usize,
+    pub(crate) n: usize,
+    pub(crate) m: usize,
     /// Row-major `A` (n x n), `B` (n x m), `Q`, `R`, `P`.
-    a: Vec<f64>,
-    b: Vec<f64>,
-    q: Vec<f64>,
-    r: Vec<f64>,
-    p: Vec<f64>,
+    pub(crate) a: Vec<f64>,
+    pub(crate) b: Vec<f64>,
+    pub(crate) q: Vec<f64>,
+    pub(crate) r: Vec<f64>,
+    pub(crate) p: Vec<f64>,
     /// Row-major LQR gain `K` (m x n).
-    k: Vec<f64>,
+    pub(crate) k: Vec<f64>,
     /// Whether the design has a terminal set (as opposed to `terminal: none`).
-    has_terminal: bool,
-    x_min: Vec<f64>,
-    x_max: Vec<f64>,
-    u_min: Vec<f64>,
-    u_max: Vec<f64>,
-    state_rows: Vec<BoundRow>,
-    input_rows: Vec<BoundRow>,
+    pub(crate) has_terminal: bool,
+    pub(crate) x_min: Vec<f64>,
+    pub(crate) x_max: Vec<f64>,
+    pub(crate) u_min: Vec<f64>,
+    pub(crate) u_max: Vec<f64>,
+    pub(crate) state_rows: Vec<BoundRow>,
+    pub(crate) input_rows: Vec<BoundRow>,
     /// Terminal rows that involve `e`: `H` (row-major, rows x n), `h`, `G` (row-major,
     /// rows x p).
-    terminal_h_e: Vec<f64>,
-    terminal_h: Vec<f64>,
-    terminal_g: Vec<f64>,
+    pub(crate) terminal_h_e: Vec<f64>,
+    pub(crate) terminal_h: Vec<f64>,
+    pub(crate) terminal_g: Vec<f64>,
     /// Euclidean norm of each terminal row of `H`, to measure slacks as distances.
-    terminal_norms: Vec<f64>,
+    pub(crate) terminal_norms: Vec<f64>,
     /// Terminal rows that only involve `θ`: `0 <= h - G θ` says the reference is
     /// admissible.
-    theta_h: Vec<f64>,
-    theta_g: Vec<f64>,
+    pub(crate) theta_h: Vec<f64>,
+    pub(crate) theta_g: Vec<f64>,
     /// Dimension of `θ`.
-    theta_dim: usize,
+    pub(crate) theta_dim: usize,
 }
 
 fn row_major(m: &nalgebra::DMatrix<f64>) -> Vec<f64> {
@@ -228,7 +228,7 @@ fn row_major(m: &nalgebra::DMatrix<f64>) -> Vec<f64> {
 }
 
 /// `out = M x` for a row-major `M` with `x.len()` columns.
-fn mat_vec(m: &[f64], x: &[f64], out: &mut [f64]) {
+pub(crate) fn mat_vec(m: &[f64], x: &[f64], out: &mut [f64]) {
     let cols = x.len();
     for (i, o) in out.iter_mut().enumerate() {
         *o = m[i * cols..(i + 1) * cols]
@@ -448,16 +448,16 @@ impl QpShape {
 /// The reference-dependent data of one request: equilibrium and right-hand sides.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Target {
-    x_r: Vec<f64>,
-    u_r: Vec<f64>,
+    pub(crate) x_r: Vec<f64>,
+    pub(crate) u_r: Vec<f64>,
     /// `x_max - x_r` or `x_r - x_min` per finite state bound row.
-    state_rhs: Vec<f64>,
+    pub(crate) state_rhs: Vec<f64>,
     /// `u_max - u_r` or `u_r - u_min` per finite input bound row.
-    input_rhs: Vec<f64>,
+    pub(crate) input_rhs: Vec<f64>,
     /// `h - G θ` of the terminal rows that involve `e`.
-    terminal_rhs: Vec<f64>,
+    pub(crate) terminal_rhs: Vec<f64>,
     /// Whether the rows of the terminal set that only involve `θ` hold.
-    admissible: bool,
+    pub(crate) admissible: bool,
 }
 
 impl Target {
@@ -779,7 +779,7 @@ impl HorizonSolver {
 /// The optimal outcome of a plan: the states predicted by the model from `x0` under
 /// `inputs`, the cost of eq. (1) of that plan, and whether its terminal constraint is
 /// inactive; `failed` if anything is not finite.
-fn plan_outcome(
+pub(crate) fn plan_outcome(
     shape: &QpShape,
     target: &Target,
     x0: &[f64],
