@@ -270,7 +270,7 @@ impl RiccatiSolver {
     /// outcome, as is a solve that neither converges nor proves infeasibility within
     /// `max_iter` iterations.
     pub fn solve(&mut self, shape: &QpShape, x0: &[f64], target: &Target) -> Outcome {
-        let (n, m, horizon) = (self.n, self.m, self.horizon);
+        let (n, m) = (self.n, self.m);
         let fits = shape.n == n
             && shape.m == m
             && x0.len() == n
@@ -292,7 +292,21 @@ impl RiccatiSolver {
         if let Some(outcome) = precheck(shape, x0, target) {
             return outcome;
         }
+        // The common small sizes get kernels with the dimensions known at compile time
+        // (unrolled loops); any other size runs the same code with runtime dimensions.
+        match (n, m) {
+            (1, 1) => self.run(Fixed::<1, 1>, shape, x0, target),
+            (2, 1) => self.run(Fixed::<2, 1>, shape, x0, target),
+            (3, 1) => self.run(Fixed::<3, 1>, shape, x0, target),
+            (4, 1) => self.run(Fixed::<4, 1>, shape, x0, target),
+            (2, 2) => self.run(Fixed::<2, 2>, shape, x0, target),
+            (4, 2) => self.run(Fixed::<4, 2>, shape, x0, target),
+            _ => self.run(Dynamic { n, m }, shape, x0, target),
+        }
+    }
 
+    fn run<D: Dims>(&mut self, d: D, shape: &QpShape, x0: &[f64], target: &Target) -> Outcome {
+        let (n, horizon) = (d.n(), self.horizon);
         // Data: e_0 and the right-hand sides.
         for i in 0..n {
             self.e[i] = x0[i] - target.x_r[i];
@@ -311,8 +325,8 @@ impl RiccatiSolver {
 
         // Start: zero input deviations, their rollout, slacks at least 1, λ = 1.
         self.v.fill(0.0);
-        self.rollout(shape);
-        self.compute_gz(shape);
+        self.rollout(d, shape);
+        self.compute_gz(d, shape);
         for i in 0..self.rows {
             self.s[i] = (self.g[i] - self.gz[i]).max(1.0);
             self.lam[i] = 1.0;
@@ -321,11 +335,16 @@ impl RiccatiSolver {
         let settings = self.settings.clone();
         let rows = self.rows as f64;
         for iteration in 0..=settings.max_iter {
-            self.compute_gz(shape);
-            for i in 0..self.rows {
-                self.rp[i] = self.gz[i] + self.s[i] - self.g[i];
+            self.compute_gz(d, shape);
+            for ((rp, gz), (s, g)) in self
+                .rp
+                .iter_mut()
+                .zip(&self.gz)
+                .zip(self.s.iter().zip(&self.g))
+            {
+                *rp = gz + s - g;
             }
-            let dual_scale = self.dual_residual(shape);
+            let dual_scale = self.dual_residual(d, shape);
             let gap: f64 = dot(&self.s, &self.lam);
             let rp_inf = inf_norm(&self.rp);
             let rv_inf = inf_norm(&self.rv);
@@ -337,7 +356,7 @@ impl RiccatiSolver {
             }
             if self.rows > 0
                 && rp_inf > settings.tol * (1.0 + g_inf)
-                && self.certify_infeasible(shape, target)
+                && self.certify_infeasible(d, shape, target)
             {
                 return Outcome::without_plan(
                     Status::Infeasible,
@@ -353,10 +372,17 @@ impl RiccatiSolver {
             }
             let mu = if self.rows > 0 { gap / rows } else { 0.0 };
 
-            for i in 0..self.rows {
-                self.w[i] = self.lam[i] / self.s[i];
+            // W = λ/s and the predictor's (affine scaling, r_c = s∘λ) t = λ∘r_p/s - λ.
+            for ((w, t), ((l, s), rp)) in self
+                .w
+                .iter_mut()
+                .zip(self.t.iter_mut())
+                .zip(self.lam.iter().zip(&self.s).zip(&self.rp))
+            {
+                *w = l / s;
+                *t = *w * rp - l;
             }
-            if !self.factor(shape) {
+            if !self.factor(d, shape) {
                 return Outcome::without_plan(
                     Status::Failed,
                     iteration + 1,
@@ -364,18 +390,18 @@ impl RiccatiSolver {
                 );
             }
 
-            // Predictor (affine scaling): r_c = s∘λ, so t = λ∘r_p/s - λ.
-            for i in 0..self.rows {
-                self.t[i] = self.lam[i] * self.rp[i] / self.s[i] - self.lam[i];
-            }
-            self.step(shape);
+            self.step(d, shape);
             let alpha_aff = self.max_step().min(1.0);
             let mut sigma = 0.0;
             if self.rows > 0 && mu > 0.0 {
                 let mut mu_aff = 0.0;
-                for i in 0..self.rows {
-                    mu_aff += (self.s[i] + alpha_aff * self.ds[i])
-                        * (self.lam[i] + alpha_aff * self.dlam[i]);
+                for ((s, ds), (l, dl)) in self
+                    .s
+                    .iter()
+                    .zip(&self.ds)
+                    .zip(self.lam.iter().zip(&self.dlam))
+                {
+                    mu_aff += (s + alpha_aff * ds) * (l + alpha_aff * dl);
                 }
                 mu_aff /= rows;
                 sigma = (mu_aff / mu).clamp(0.0, 1.0).powi(3);
@@ -385,12 +411,17 @@ impl RiccatiSolver {
             if self.rows > 0 {
                 std::mem::swap(&mut self.ds, &mut self.ds_aff);
                 std::mem::swap(&mut self.dlam, &mut self.dlam_aff);
-                for i in 0..self.rows {
-                    let rc =
-                        self.s[i] * self.lam[i] + self.ds_aff[i] * self.dlam_aff[i] - sigma * mu;
-                    self.t[i] = (self.lam[i] * self.rp[i] - rc) / self.s[i];
+                let target_mu = sigma * mu;
+                for ((t, (s, l)), ((ds, dl), rp)) in self
+                    .t
+                    .iter_mut()
+                    .zip(self.s.iter().zip(&self.lam))
+                    .zip(self.ds_aff.iter().zip(&self.dlam_aff).zip(&self.rp))
+                {
+                    let rc = s * l + ds * dl - target_mu;
+                    *t = (l * rp - rc) / s;
                 }
-                self.step(shape);
+                self.step(d, shape);
             }
             let fraction = STEP_FRACTION.max(1.0 - mu);
             let alpha = (fraction * self.max_step()).min(1.0);
@@ -399,12 +430,17 @@ impl RiccatiSolver {
             for (v, dv) in self.v.iter_mut().zip(&self.du) {
                 *v += alpha * dv;
             }
-            self.rollout(shape);
+            self.rollout(d, shape);
             // Floored, so that the weights λ/s stay finite when a step lands (almost)
             // on the boundary.
-            for i in 0..self.rows {
-                self.s[i] = (self.s[i] + alpha * self.ds[i]).max(POSITIVE_FLOOR);
-                self.lam[i] = (self.lam[i] + alpha * self.dlam[i]).max(POSITIVE_FLOOR);
+            for ((s, ds), (l, dl)) in self
+                .s
+                .iter_mut()
+                .zip(&self.ds)
+                .zip(self.lam.iter_mut().zip(&self.dlam))
+            {
+                *s = (*s + alpha * ds).max(POSITIVE_FLOOR);
+                *l = (*l + alpha * dl).max(POSITIVE_FLOOR);
             }
             if !(self.v.iter().all(|x| x.is_finite()) && self.lam.iter().all(|x| x.is_finite())) {
                 return Outcome::without_plan(
@@ -453,10 +489,13 @@ impl RiccatiSolver {
     }
 
     /// `e_{k+1} = A e_k + B v_k` from `e_0`.
-    fn rollout(&mut self, shape: &QpShape) {
-        let (n, m) = (self.n, self.m);
-        for k in 0..self.horizon {
-            let (head, tail) = self.e.split_at_mut((k + 1) * n);
+    fn rollout<D: Dims>(&mut self, d: D, shape: &QpShape) {
+        let horizon = self.horizon;
+        let Self { e, v, .. } = &mut *self;
+
+        let (n, m) = (d.n(), d.m());
+        for k in 0..horizon {
+            let (head, tail) = e.split_at_mut((k + 1) * n);
             let ek = &head[k * n..];
             let next = &mut tail[..n];
             for i in 0..n {
@@ -465,7 +504,7 @@ impl RiccatiSolver {
                     acc += shape.a[i * n + j] * ek[j];
                 }
                 for j in 0..m {
-                    acc += shape.b[i * m + j] * self.v[k * m + j];
+                    acc += shape.b[i * m + j] * v[k * m + j];
                 }
                 next[i] = acc;
             }
@@ -473,135 +512,184 @@ impl RiccatiSolver {
     }
 
     /// `G z` into `gz`.
-    fn compute_gz(&mut self, shape: &QpShape) {
-        let (n, m) = (self.n, self.m);
-        for k in 0..self.horizon {
-            let o = self.off_u(k);
+    fn compute_gz<D: Dims>(&mut self, d: D, shape: &QpShape) {
+        let horizon = self.horizon;
+        let (off_t, niu, nix, nt, first_state_row) = (
+            self.off_t(),
+            self.niu,
+            self.nix,
+            self.nt,
+            self.horizon * self.niu,
+        );
+        let Self { gz, v, e, .. } = &mut *self;
+
+        let (n, m) = (d.n(), d.m());
+        for k in 0..horizon {
+            let o = k * niu;
             for (i, row) in shape.input_rows.iter().enumerate() {
-                let x = self.v[k * m + row.index];
-                self.gz[o + i] = if row.upper { x } else { -x };
+                let x = v[k * m + row.index];
+                gz[o + i] = if row.upper { x } else { -x };
             }
         }
-        for k in 1..self.horizon {
-            let o = self.off_x(k);
+        for k in 1..horizon {
+            let o = first_state_row + (k - 1) * nix;
             for (i, row) in shape.state_rows.iter().enumerate() {
-                let x = self.e[k * n + row.index];
-                self.gz[o + i] = if row.upper { x } else { -x };
+                let x = e[k * n + row.index];
+                gz[o + i] = if row.upper { x } else { -x };
             }
         }
-        let o = self.off_t();
-        let e_n = &self.e[self.horizon * n..];
-        for r in 0..self.nt {
-            self.gz[o + r] = dot(&shape.terminal_h_e[r * n..(r + 1) * n], e_n);
+        let o = off_t;
+        let e_n = &e[horizon * n..];
+        for r in 0..nt {
+            gz[o + r] = dot(&shape.terminal_h_e[r * n..(r + 1) * n], e_n);
         }
     }
 
     /// `G Δz` into `gdz`, for the step in `du`, `dx`.
-    fn compute_gdz(&mut self, shape: &QpShape) {
-        let (n, m) = (self.n, self.m);
-        for k in 0..self.horizon {
-            let o = self.off_u(k);
+    fn compute_gdz<D: Dims>(&mut self, d: D, shape: &QpShape) {
+        let horizon = self.horizon;
+        let (off_t, niu, nix, nt, first_state_row) = (
+            self.off_t(),
+            self.niu,
+            self.nix,
+            self.nt,
+            self.horizon * self.niu,
+        );
+        let Self { gdz, du, dx, .. } = &mut *self;
+
+        let (n, m) = (d.n(), d.m());
+        for k in 0..horizon {
+            let o = k * niu;
             for (i, row) in shape.input_rows.iter().enumerate() {
-                let x = self.du[k * m + row.index];
-                self.gdz[o + i] = if row.upper { x } else { -x };
+                let x = du[k * m + row.index];
+                gdz[o + i] = if row.upper { x } else { -x };
             }
         }
-        for k in 1..self.horizon {
-            let o = self.off_x(k);
+        for k in 1..horizon {
+            let o = first_state_row + (k - 1) * nix;
             for (i, row) in shape.state_rows.iter().enumerate() {
-                let x = self.dx[k * n + row.index];
-                self.gdz[o + i] = if row.upper { x } else { -x };
+                let x = dx[k * n + row.index];
+                gdz[o + i] = if row.upper { x } else { -x };
             }
         }
-        let o = self.off_t();
-        let dx_n = &self.dx[self.horizon * n..];
-        for r in 0..self.nt {
-            self.gdz[o + r] = dot(&shape.terminal_h_e[r * n..(r + 1) * n], dx_n);
+        let o = off_t;
+        let dx_n = &dx[horizon * n..];
+        for r in 0..nt {
+            gdz[o + r] = dot(&shape.terminal_h_e[r * n..(r + 1) * n], dx_n);
         }
     }
 
     /// The costates and the dual residual `r_k` into `rv`; returns the scale of the
     /// terms that make it up (for the relative tolerance).
-    fn dual_residual(&mut self, shape: &QpShape) -> f64 {
-        let (n, m, horizon) = (self.n, self.m, self.horizon);
+    fn dual_residual<D: Dims>(&mut self, d: D, shape: &QpShape) -> f64 {
+        let horizon = self.horizon;
+        let (off_t, niu, nix, nt, first_state_row) = (
+            self.off_t(),
+            self.niu,
+            self.nix,
+            self.nt,
+            self.horizon * self.niu,
+        );
+        let Self {
+            vec_n,
+            vec_n2,
+            e,
+            lam,
+            rv,
+            v,
+            ..
+        } = &mut *self;
+
+        let (n, m, horizon) = (d.n(), d.m(), horizon);
         let mut scale = 0.0f64;
         // ν_{N-1} = P e_N + H'λ_N.
-        let e_n = &self.e[horizon * n..];
+        let e_n = &e[horizon * n..];
         for i in 0..n {
-            self.vec_n[i] = dot(&shape.p[i * n..(i + 1) * n], e_n);
+            vec_n[i] = dot(&shape.p[i * n..(i + 1) * n], e_n);
         }
-        let o = self.off_t();
-        for r in 0..self.nt {
-            let l = self.lam[o + r];
+        let o = off_t;
+        for r in 0..nt {
+            let l = lam[o + r];
             for i in 0..n {
-                self.vec_n[i] += shape.terminal_h_e[r * n + i] * l;
+                vec_n[i] += shape.terminal_h_e[r * n + i] * l;
             }
         }
         for k in (0..horizon).rev() {
             // r_k = R v_k + C_k'λ + B'ν_k.
             for a in 0..m {
-                let rv_a = dot(&shape.r[a * m..(a + 1) * m], &self.v[k * m..(k + 1) * m]);
+                let rv_a = dot(&shape.r[a * m..(a + 1) * m], &v[k * m..(k + 1) * m]);
                 let mut btn = 0.0;
                 for i in 0..n {
-                    btn += shape.b[i * m + a] * self.vec_n[i];
+                    btn += shape.b[i * m + a] * vec_n[i];
                 }
                 scale = scale.max(rv_a.abs()).max(btn.abs());
-                self.rv[k * m + a] = rv_a + btn;
+                rv[k * m + a] = rv_a + btn;
             }
-            let ou = self.off_u(k);
+            let ou = k * niu;
             for (i, row) in shape.input_rows.iter().enumerate() {
-                let l = self.lam[ou + i];
-                self.rv[k * m + row.index] += if row.upper { l } else { -l };
+                let l = lam[ou + i];
+                rv[k * m + row.index] += if row.upper { l } else { -l };
             }
             if k >= 1 {
                 // ν_{k-1} = Q e_k + S_k'λ + A'ν_k.
-                let ek = &self.e[k * n..(k + 1) * n];
+                let ek = &e[k * n..(k + 1) * n];
                 for i in 0..n {
                     let mut acc = dot(&shape.q[i * n..(i + 1) * n], ek);
                     for l in 0..n {
-                        acc += shape.a[l * n + i] * self.vec_n[l];
+                        acc += shape.a[l * n + i] * vec_n[l];
                     }
-                    self.vec_n2[i] = acc;
+                    vec_n2[i] = acc;
                 }
-                let ox = self.off_x(k);
+                let ox = first_state_row + (k - 1) * nix;
                 for (i, row) in shape.state_rows.iter().enumerate() {
-                    let l = self.lam[ox + i];
-                    self.vec_n2[row.index] += if row.upper { l } else { -l };
+                    let l = lam[ox + i];
+                    vec_n2[row.index] += if row.upper { l } else { -l };
                 }
-                std::mem::swap(&mut self.vec_n, &mut self.vec_n2);
+                std::mem::swap(vec_n, vec_n2);
             }
         }
         scale
     }
 
     /// The Farkas test of the module docs on the current multipliers.
-    fn certify_infeasible(&mut self, shape: &QpShape, target: &Target) -> bool {
-        let (n, m, horizon) = (self.n, self.m, self.horizon);
+    fn certify_infeasible<D: Dims>(&mut self, d: D, shape: &QpShape, target: &Target) -> bool {
+        let (horizon, rows) = (self.horizon, self.rows);
+        let (off_t, niu, nix, nt) = (self.off_t(), self.niu, self.nix, self.nt);
+        let Self {
+            vec_n,
+            vec_n2,
+            e,
+            lam,
+            g,
+            ..
+        } = &mut *self;
+
+        let (n, m, horizon) = (d.n(), d.m(), horizon);
         let mut magnitude = 0.0;
         // λ'g over the state and terminal rows.
         let mut lam_g = 0.0;
-        let first_state_row = self.horizon * self.niu;
-        for i in first_state_row..self.rows {
-            lam_g += self.lam[i] * self.g[i];
-            magnitude += (self.lam[i] * self.g[i]).abs();
+        let first_state_row = horizon * niu;
+        for i in first_state_row..rows {
+            lam_g += lam[i] * g[i];
+            magnitude += (lam[i] * g[i]).abs();
         }
         // μ_{N-1} = H'λ_N.
-        self.vec_n.fill(0.0);
-        let o = self.off_t();
-        for r in 0..self.nt {
-            let l = self.lam[o + r];
+        vec_n.fill(0.0);
+        let o = off_t;
+        for r in 0..nt {
+            let l = lam[o + r];
             for i in 0..n {
-                self.vec_n[i] += shape.terminal_h_e[r * n + i] * l;
+                vec_n[i] += shape.terminal_h_e[r * n + i] * l;
             }
         }
         let mut bound = 0.0;
-        let mut lam_max = inf_norm(&self.lam[first_state_row..]);
+        let mut lam_max = inf_norm(&lam[first_state_row..]);
         lam_max = lam_max.max(f64::MIN_POSITIVE);
         for k in (0..horizon).rev() {
             for j in 0..m {
                 let mut rho = 0.0;
                 for i in 0..n {
-                    rho += shape.b[i * m + j] * self.vec_n[i];
+                    rho += shape.b[i * m + j] * vec_n[i];
                 }
                 let lo = shape.u_min[j] - target.u_r[j];
                 let hi = shape.u_max[j] - target.u_r[j];
@@ -619,97 +707,129 @@ impl RiccatiSolver {
                 for i in 0..n {
                     let mut acc = 0.0;
                     for l in 0..n {
-                        acc += shape.a[l * n + i] * self.vec_n[l];
+                        acc += shape.a[l * n + i] * vec_n[l];
                     }
-                    self.vec_n2[i] = acc;
+                    vec_n2[i] = acc;
                 }
-                let ox = self.off_x(k);
+                let ox = first_state_row + (k - 1) * nix;
                 for (i, row) in shape.state_rows.iter().enumerate() {
-                    let l = self.lam[ox + i];
-                    self.vec_n2[row.index] += if row.upper { l } else { -l };
+                    let l = lam[ox + i];
+                    vec_n2[row.index] += if row.upper { l } else { -l };
                 }
-                std::mem::swap(&mut self.vec_n, &mut self.vec_n2);
+                std::mem::swap(vec_n, vec_n2);
             }
         }
         // + μ_0'A e_0.
-        let e0 = &self.e[..n];
+        let e0 = &e[..n];
         for l in 0..n {
             let ae = dot(&shape.a[l * n..(l + 1) * n], e0);
-            bound += self.vec_n[l] * ae;
-            magnitude += (self.vec_n[l] * ae).abs();
+            bound += vec_n[l] * ae;
+            magnitude += (vec_n[l] * ae).abs();
         }
         lam_g < bound - 1e-9 * magnitude - f64::MIN_POSITIVE
     }
 
     /// Backward Riccati factorization with the barrier weights `w`; `false` if a pivot
     /// is not positive.
-    fn factor(&mut self, shape: &QpShape) -> bool {
-        let (n, m, horizon) = (self.n, self.m, self.horizon);
+    fn factor<D: Dims>(&mut self, d: D, shape: &QpShape) -> bool {
+        let (n, m, horizon) = (d.n(), d.m(), self.horizon);
+        let (off_t, niu, nix) = (self.off_t(), self.niu, self.nix);
+        let first_state_row = horizon * niu;
+        // Local slices, so that the compiler sees they do not alias.
+        let Self {
+            p_next,
+            p_cur,
+            pa,
+            pb,
+            bpa,
+            acl,
+            chol,
+            gain,
+            vec_m,
+            w,
+            ..
+        } = self;
+        let (a, b, q, r) = (
+            &shape.a[..n * n],
+            &shape.b[..n * m],
+            &shape.q[..n * n],
+            &shape.r[..m * m],
+        );
+        let (pa, pb, bpa, acl, vec_m) = (
+            &mut pa[..n * n],
+            &mut pb[..n * m],
+            &mut bpa[..m * n],
+            &mut acl[..n * n],
+            &mut vec_m[..m],
+        );
         // P_N = P + H'WH.
-        self.p_next.copy_from_slice(&shape.p);
-        let o = self.off_t();
-        for r in 0..self.nt {
-            let wr = self.w[o + r];
-            let h = &shape.terminal_h_e[r * n..(r + 1) * n];
+        p_next.copy_from_slice(&shape.p);
+        for (h, &wr) in shape
+            .terminal_h_e
+            .chunks_exact(n)
+            .zip(&w[off_t..off_t + self.nt])
+        {
+            let pn = &mut p_next[..n * n];
             for i in 0..n {
                 let whi = wr * h[i];
                 for j in 0..n {
-                    self.p_next[i * n + j] += whi * h[j];
+                    pn[i * n + j] += whi * h[j];
                 }
             }
         }
         for k in (0..horizon).rev() {
+            let pn = &p_next[..n * n];
             // PB = P B (n x m), PA = P A (n x n).
             for i in 0..n {
                 for j in 0..m {
                     let mut acc = 0.0;
                     for l in 0..n {
-                        acc += self.p_next[i * n + l] * shape.b[l * m + j];
+                        acc += pn[i * n + l] * b[l * m + j];
                     }
-                    self.pb[i * m + j] = acc;
+                    pb[i * m + j] = acc;
                 }
                 for j in 0..n {
                     let mut acc = 0.0;
                     for l in 0..n {
-                        acc += self.p_next[i * n + l] * shape.a[l * n + j];
+                        acc += pn[i * n + l] * a[l * n + j];
                     }
-                    self.pa[i * n + j] = acc;
+                    pa[i * n + j] = acc;
                 }
             }
             // M = R + C'WC + B'PB into the Cholesky slot, B'PA.
-            let chol = &mut self.chol[k * m * m..(k + 1) * m * m];
-            for a in 0..m {
-                for b in 0..m {
-                    let mut acc = shape.r[a * m + b];
-                    for i in 0..n {
-                        acc += shape.b[i * m + a] * self.pb[i * m + b];
+            let ck = &mut chol[k * m * m..(k + 1) * m * m];
+            for i in 0..m {
+                for j in 0..m {
+                    let mut acc = r[i * m + j];
+                    for l in 0..n {
+                        acc += b[l * m + i] * pb[l * m + j];
                     }
-                    chol[a * m + b] = acc;
+                    ck[i * m + j] = acc;
                 }
                 for j in 0..n {
                     let mut acc = 0.0;
-                    for i in 0..n {
-                        acc += shape.b[i * m + a] * self.pa[i * n + j];
+                    for l in 0..n {
+                        acc += b[l * m + i] * pa[l * n + j];
                     }
-                    self.bpa[a * n + j] = acc;
+                    bpa[i * n + j] = acc;
                 }
             }
-            let ou = k * self.niu;
-            for (i, row) in shape.input_rows.iter().enumerate() {
-                chol[row.index * m + row.index] += self.w[ou + i];
+            let wu = &w[k * niu..(k + 1) * niu];
+            for (row, &wi) in shape.input_rows.iter().zip(wu) {
+                ck[row.index * m + row.index] += wi;
             }
-            if !cholesky(chol, m) {
+            if !cholesky(ck, m) {
                 return false;
             }
             // K = -M⁻¹ B'PA, column by column.
-            let gain = &mut self.gain[k * m * n..(k + 1) * m * n];
+            let gk = &mut gain[k * m * n..(k + 1) * m * n];
             for j in 0..n {
-                for a in 0..m {
-                    self.vec_m[a] = -self.bpa[a * n + j];
+                for i in 0..m {
+                    vec_m[i] = -bpa[i * n + j];
                 }
-                cholesky_solve(chol, m, &mut self.vec_m);
-                for a in 0..m {
-                    gain[a * n + j] = self.vec_m[a];
+                cholesky_solve(ck, m, vec_m);
+                for i in 0..m {
+                    gk[i * n + j] = vec_m[i];
                 }
             }
             if k == 0 {
@@ -719,157 +839,195 @@ impl RiccatiSolver {
             // positive semidefinite terms, so rounding cannot make it indefinite).
             for i in 0..n {
                 for j in 0..n {
-                    let mut acc = shape.a[i * n + j];
-                    for a in 0..m {
-                        acc += shape.b[i * m + a] * gain[a * n + j];
+                    let mut acc = a[i * n + j];
+                    for l in 0..m {
+                        acc += b[i * m + l] * gk[l * n + j];
                     }
-                    self.acl[i * n + j] = acc;
+                    acl[i * n + j] = acc;
                 }
             }
             for i in 0..n {
                 for j in 0..n {
                     let mut acc = 0.0;
                     for l in 0..n {
-                        acc += self.p_next[i * n + l] * self.acl[l * n + j];
+                        acc += pn[i * n + l] * acl[l * n + j];
                     }
-                    self.pa[i * n + j] = acc;
+                    pa[i * n + j] = acc;
                 }
             }
-            for a in 0..m {
+            // bpa := R̂ K.
+            for i in 0..m {
                 for j in 0..n {
                     let mut acc = 0.0;
-                    for b in 0..m {
-                        acc += shape.r[a * m + b] * gain[b * n + j];
+                    for l in 0..m {
+                        acc += r[i * m + l] * gk[l * n + j];
                     }
-                    self.bpa[a * n + j] = acc;
+                    bpa[i * n + j] = acc;
                 }
             }
-            for (i, row) in shape.input_rows.iter().enumerate() {
-                let w = self.w[ou + i];
+            for (row, &wi) in shape.input_rows.iter().zip(wu) {
                 for j in 0..n {
-                    self.bpa[row.index * n + j] += w * gain[row.index * n + j];
+                    bpa[row.index * n + j] += wi * gk[row.index * n + j];
                 }
             }
+            let pc = &mut p_cur[..n * n];
             for i in 0..n {
                 for j in i..n {
-                    let mut acc = shape.q[i * n + j];
+                    let mut acc = q[i * n + j];
                     for l in 0..n {
-                        acc += self.acl[l * n + i] * self.pa[l * n + j];
+                        acc += acl[l * n + i] * pa[l * n + j];
                     }
-                    for a in 0..m {
-                        acc += gain[a * n + i] * self.bpa[a * n + j];
+                    for l in 0..m {
+                        acc += gk[l * n + i] * bpa[l * n + j];
                     }
-                    self.p_cur[i * n + j] = acc;
-                    self.p_cur[j * n + i] = acc;
+                    pc[i * n + j] = acc;
+                    pc[j * n + i] = acc;
                 }
             }
-            let ox = self.off_x(k);
-            for (i, row) in shape.state_rows.iter().enumerate() {
-                self.p_cur[row.index * n + row.index] += self.w[ox + i];
+            let ws = &w[first_state_row + (k - 1) * nix..first_state_row + k * nix];
+            for (row, &wi) in shape.state_rows.iter().zip(ws) {
+                pc[row.index * n + row.index] += wi;
             }
-            std::mem::swap(&mut self.p_next, &mut self.p_cur);
+            std::mem::swap(p_next, p_cur);
         }
         true
     }
 
     /// One Newton step for the linear terms `rv + G't` with the current factorization:
     /// `du`, `dx`, then `dlam = W G Δz + t` and `ds = -r_p - G Δz`.
-    fn step(&mut self, shape: &QpShape) {
-        let (n, m, horizon) = (self.n, self.m, self.horizon);
-        // Linear terms.
-        self.lin_u.copy_from_slice(&self.rv);
-        self.lin_x.fill(0.0);
-        for k in 0..horizon {
-            let o = self.off_u(k);
-            for (i, row) in shape.input_rows.iter().enumerate() {
-                let t = self.t[o + i];
-                self.lin_u[k * m + row.index] += if row.upper { t } else { -t };
-            }
-        }
-        for k in 1..horizon {
-            let o = self.off_x(k);
-            for (i, row) in shape.state_rows.iter().enumerate() {
-                let t = self.t[o + i];
-                self.lin_x[k * n + row.index] += if row.upper { t } else { -t };
-            }
-        }
-        let o = self.off_t();
-        for r in 0..self.nt {
-            let t = self.t[o + r];
-            for i in 0..n {
-                self.lin_x[horizon * n + i] += shape.terminal_h_e[r * n + i] * t;
-            }
-        }
-        // Backward: p = p̂_N; κ_k = -M⁻¹ (r̂_k + B'p); p_k = q̂_k + A'p + K'(r̂_k + B'p).
-        // κ_k is kept in du (overwritten by the forward pass).
-        self.vec_n
-            .copy_from_slice(&self.lin_x[horizon * n..(horizon + 1) * n]);
-        for k in (0..horizon).rev() {
-            for a in 0..m {
-                let mut acc = self.lin_u[k * m + a];
-                for i in 0..n {
-                    acc += shape.b[i * m + a] * self.vec_n[i];
+    fn step<D: Dims>(&mut self, d: D, shape: &QpShape) {
+        let (n, m, horizon) = (d.n(), d.m(), self.horizon);
+        let (off_t, niu, nix, nt) = (self.off_t(), self.niu, self.nix, self.nt);
+        let first_state_row = horizon * niu;
+        {
+            let Self {
+                lin_u,
+                lin_x,
+                rv,
+                t,
+                du,
+                dx,
+                gain,
+                chol,
+                vec_n,
+                vec_n2,
+                vec_m,
+                ..
+            } = &mut *self;
+            let (a, b) = (&shape.a[..n * n], &shape.b[..n * m]);
+            // Linear terms.
+            lin_u.copy_from_slice(rv);
+            lin_x.fill(0.0);
+            for k in 0..horizon {
+                let tk = &t[k * niu..(k + 1) * niu];
+                let lu = &mut lin_u[k * m..(k + 1) * m];
+                for (row, &ti) in shape.input_rows.iter().zip(tk) {
+                    lu[row.index] += if row.upper { ti } else { -ti };
                 }
-                self.vec_m[a] = acc;
             }
-            if k >= 1 {
-                let gain = &self.gain[k * m * n..(k + 1) * m * n];
-                for i in 0..n {
-                    let mut acc = self.lin_x[k * n + i];
+            for k in 1..horizon {
+                let o = first_state_row + (k - 1) * nix;
+                let tk = &t[o..o + nix];
+                let lx = &mut lin_x[k * n..(k + 1) * n];
+                for (row, &ti) in shape.state_rows.iter().zip(tk) {
+                    lx[row.index] += if row.upper { ti } else { -ti };
+                }
+            }
+            {
+                let lx = &mut lin_x[horizon * n..(horizon + 1) * n];
+                for (h, &ti) in shape
+                    .terminal_h_e
+                    .chunks_exact(n)
+                    .zip(&t[off_t..off_t + nt])
+                {
+                    for i in 0..n {
+                        lx[i] += h[i] * ti;
+                    }
+                }
+            }
+            // Backward: p = p̂_N; κ_k = -M⁻¹ (r̂_k + B'p); p_k = q̂_k + A'p + K'(r̂_k + B'p).
+            // κ_k is kept in du (completed by the forward pass).
+            let (p, p2, wm) = (&mut vec_n[..n], &mut vec_n2[..n], &mut vec_m[..m]);
+            p.copy_from_slice(&lin_x[horizon * n..(horizon + 1) * n]);
+            for k in (0..horizon).rev() {
+                let lu = &lin_u[k * m..(k + 1) * m];
+                for i in 0..m {
+                    let mut acc = lu[i];
                     for l in 0..n {
-                        acc += shape.a[l * n + i] * self.vec_n[l];
+                        acc += b[l * m + i] * p[l];
                     }
-                    for a in 0..m {
-                        acc += gain[a * n + i] * self.vec_m[a];
-                    }
-                    self.vec_n2[i] = acc;
+                    wm[i] = acc;
                 }
-                std::mem::swap(&mut self.vec_n, &mut self.vec_n2);
+                if k >= 1 {
+                    let gk = &gain[k * m * n..(k + 1) * m * n];
+                    let lx = &lin_x[k * n..(k + 1) * n];
+                    for i in 0..n {
+                        let mut acc = lx[i];
+                        for l in 0..n {
+                            acc += a[l * n + i] * p[l];
+                        }
+                        for l in 0..m {
+                            acc += gk[l * n + i] * wm[l];
+                        }
+                        p2[i] = acc;
+                    }
+                    p.copy_from_slice(p2);
+                }
+                cholesky_solve(&chol[k * m * m..(k + 1) * m * m], m, wm);
+                let duk = &mut du[k * m..(k + 1) * m];
+                for i in 0..m {
+                    duk[i] = -wm[i];
+                }
             }
-            let chol = &self.chol[k * m * m..(k + 1) * m * m];
-            cholesky_solve(chol, m, &mut self.vec_m);
-            for a in 0..m {
-                self.du[k * m + a] = -self.vec_m[a];
+            // Forward: Δe_0 = 0, Δv_k = K_k Δe_k + κ_k, Δe_{k+1} = A Δe_k + B Δv_k.
+            dx[..n].fill(0.0);
+            for k in 0..horizon {
+                let gk = &gain[k * m * n..(k + 1) * m * n];
+                let (head, tail) = dx.split_at_mut((k + 1) * n);
+                let dxk = &head[k * n..];
+                let duk = &mut du[k * m..(k + 1) * m];
+                for i in 0..m {
+                    let mut acc = duk[i];
+                    for l in 0..n {
+                        acc += gk[i * n + l] * dxk[l];
+                    }
+                    duk[i] = acc;
+                }
+                let next = &mut tail[..n];
+                for i in 0..n {
+                    let mut acc = 0.0;
+                    for l in 0..n {
+                        acc += a[i * n + l] * dxk[l];
+                    }
+                    for l in 0..m {
+                        acc += b[i * m + l] * duk[l];
+                    }
+                    next[i] = acc;
+                }
             }
         }
-        // Forward: Δe_0 = 0, Δv_k = K_k Δe_k + κ_k, Δe_{k+1} = A Δe_k + B Δv_k.
-        self.dx[..n].fill(0.0);
-        for k in 0..horizon {
-            let gain = &self.gain[k * m * n..(k + 1) * m * n];
-            for a in 0..m {
-                self.du[k * m + a] += dot(&gain[a * n..(a + 1) * n], &self.dx[k * n..(k + 1) * n]);
-            }
-            for i in 0..n {
-                let mut acc = 0.0;
-                for j in 0..n {
-                    acc += shape.a[i * n + j] * self.dx[k * n + j];
-                }
-                for j in 0..m {
-                    acc += shape.b[i * m + j] * self.du[k * m + j];
-                }
-                self.dx[(k + 1) * n + i] = acc;
-            }
-        }
-        self.compute_gdz(shape);
-        for i in 0..self.rows {
-            self.dlam[i] = self.w[i] * self.gdz[i] + self.t[i];
-            self.ds[i] = -self.rp[i] - self.gdz[i];
+        self.compute_gdz(d, shape);
+        for ((dl, ds), ((w, gdz), (t, rp))) in self.dlam.iter_mut().zip(self.ds.iter_mut()).zip(
+            self.w
+                .iter()
+                .zip(&self.gdz)
+                .zip(self.t.iter().zip(&self.rp)),
+        ) {
+            *dl = w * gdz + t;
+            *ds = -rp - gdz;
         }
     }
 
     /// Longest step (possibly above 1) that keeps `s + α Δs` and `λ + α Δλ`
     /// non-negative.
     fn max_step(&self) -> f64 {
-        let mut alpha = f64::INFINITY;
-        for i in 0..self.rows {
-            if self.ds[i] < 0.0 {
-                alpha = alpha.min(-self.s[i] / self.ds[i]);
-            }
-            if self.dlam[i] < 0.0 {
-                alpha = alpha.min(-self.lam[i] / self.dlam[i]);
-            }
-        }
-        alpha
+        let ratio = |x: &[f64], dx: &[f64]| {
+            x.iter()
+                .zip(dx)
+                .filter(|&(_, &d)| d < 0.0)
+                .fold(f64::INFINITY, |acc, (&x, &d)| acc.min(-x / d))
+        };
+        ratio(&self.s, &self.ds).min(ratio(&self.lam, &self.dlam))
     }
 }
 
@@ -899,6 +1057,42 @@ fn plan_violation(shape: &QpShape, target: &Target, states: &[Vec<f64>]) -> Opti
         }
     }
     None
+}
+
+/// The state and input dimensions, as compile-time constants ([`Fixed`]) or runtime
+/// values ([`Dynamic`]).
+trait Dims: Copy {
+    fn n(self) -> usize;
+    fn m(self) -> usize;
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Fixed<const N: usize, const M: usize>;
+
+impl<const N: usize, const M: usize> Dims for Fixed<N, M> {
+    #[inline(always)]
+    fn n(self) -> usize {
+        N
+    }
+    #[inline(always)]
+    fn m(self) -> usize {
+        M
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Dynamic {
+    n: usize,
+    m: usize,
+}
+
+impl Dims for Dynamic {
+    fn n(self) -> usize {
+        self.n
+    }
+    fn m(self) -> usize {
+        self.m
+    }
 }
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
