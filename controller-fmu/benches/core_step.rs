@@ -76,6 +76,7 @@ fn assisted(c: &mut Criterion) {
                             request_id: o.request.request_id.clone(),
                             seq: o.request.seq,
                             problem: "ball-and-beam".into(),
+                            fingerprint: None,
                             results: vec![rollout(
                                 &d,
                                 &o.request.state,

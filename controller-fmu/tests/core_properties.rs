@@ -1,11 +1,14 @@
 //! Invariants of the controller under arbitrary measurements, set-points and answers:
-//! the output is always finite and within the input bounds, the gradual shift is a
-//! monotone blend of the LQR and the plan, and a saved state restores exactly.
+//! the output is always finite and within the input bounds, a plan is used exactly when
+//! an independent check certifies it, the gradual shift is a monotone blend of the LQR
+//! and the plan unless the one-step guard keeps the next state inside the bounds, and a
+//! saved state restores exactly.
 
 use std::sync::{Arc, OnceLock};
 
 use controller_fmu::core::{
-    Arrived, Config, Controller, GradualConfig, Mode, Node, Outgoing, Selection,
+    Arrived, Config, Controller, DiscardReason, FIRST_STATE_TOL, GradualConfig, INPUT_BOUND_TOL,
+    MODEL_TOL, Mode, Node, Outgoing, STATE_BOUND_TOL, Selection, TERMINAL_TOL,
 };
 use mpc_protocol::{HorizonResult, SolveResponse, Status};
 use nalgebra::DVector;
@@ -24,8 +27,17 @@ fn ball() -> Arc<Design> {
         .clone()
 }
 
-/// A plan with the given inputs (clamped to the bounds) from the request's state,
-/// states predicted by the model: valid in every respect.
+/// The real MPC function, in process: its optimal plans are certified.
+fn engine() -> &'static mpc_function::Engine {
+    static E: OnceLock<mpc_function::Engine> = OnceLock::new();
+    E.get_or_init(|| {
+        mpc_function::Engine::with_catalog(mpc_function::EngineConfig::default()).unwrap()
+    })
+}
+
+/// A plan with the given inputs (within the bounds) from the request's state, states
+/// predicted by the model: well formed and honest, but it may leave the state bounds or
+/// end outside the terminal set.
 fn plan(design: &Design, state: &[f64], horizon: u32, draw: &[f64]) -> HorizonResult {
     let spec = &design.spec;
     let m = spec.inputs();
@@ -68,6 +80,61 @@ enum Answer {
         draw: Vec<f64>,
     },
     WrongSeq(u64, Vec<f64>),
+    /// The real MPC's answer.
+    Mpc,
+    /// Anything at all in the result's fields.
+    Arbitrary(ArbitraryResult),
+}
+
+#[derive(Debug, Clone)]
+struct ArbitraryResult {
+    horizon: u32,
+    status: Status,
+    cost: Option<f64>,
+    inputs: Option<Vec<Vec<f64>>>,
+    states: Option<Vec<Vec<f64>>>,
+    fingerprint: Option<String>,
+}
+
+fn any_number() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        4 => -3.0..3.0f64,
+        1 => Just(f64::NAN),
+        1 => Just(f64::INFINITY),
+        1 => Just(f64::NEG_INFINITY),
+        1 => any::<f64>(),
+    ]
+}
+
+fn arbitrary_result() -> impl Strategy<Value = ArbitraryResult> {
+    let rows = || {
+        prop::option::of(prop::collection::vec(
+            prop::collection::vec(any_number(), 0..4),
+            0..12,
+        ))
+    };
+    (
+        prop_oneof![Just(0u32), 1..12u32, Just(u32::MAX)],
+        prop_oneof![
+            4 => Just(Status::Optimal),
+            1 => Just(Status::Infeasible),
+            1 => Just(Status::Failed),
+        ],
+        prop::option::of(any_number()),
+        rows(),
+        rows(),
+        prop::option::of("[a-z0-9:]{0,71}"),
+    )
+        .prop_map(
+            |(horizon, status, cost, inputs, states, fingerprint)| ArbitraryResult {
+                horizon,
+                status,
+                cost,
+                inputs,
+                states,
+                fingerprint,
+            },
+        )
 }
 
 fn answer_strategy() -> impl Strategy<Value = Answer> {
@@ -91,6 +158,8 @@ fn answer_strategy() -> impl Strategy<Value = Answer> {
         2 => (0..200usize, weird, draw.clone())
             .prop_map(|(at, value, draw)| Answer::Corrupt { at, value, draw }),
         1 => (any::<u64>(), draw).prop_map(|(s, d)| Answer::WrongSeq(s, d)),
+        2 => Just(Answer::Mpc),
+        2 => arbitrary_result().prop_map(Answer::Arbitrary),
     ]
 }
 
@@ -101,6 +170,7 @@ fn respond(design: &Design, out: &Outgoing, answer: &Answer) -> Option<Arrived> 
         request_id: req.request_id.clone(),
         seq: req.seq,
         problem: req.problem.clone().unwrap(),
+        fingerprint: None,
         results: Vec::new(),
         total_time_us: 1,
     };
@@ -131,6 +201,25 @@ fn respond(design: &Design, out: &Outgoing, answer: &Answer) -> Option<Arrived> 
         Answer::WrongSeq(seq, draw) => {
             response.seq = Some(*seq);
             plan(design, &req.state, h, draw)
+        }
+        Answer::Mpc => {
+            return Some(Arrived {
+                node: out.node,
+                response: engine().solve(req).unwrap(),
+            });
+        }
+        Answer::Arbitrary(a) => {
+            response.fingerprint = a.fingerprint.clone();
+            HorizonResult {
+                horizon: if a.horizon == 0 { h } else { a.horizon },
+                status: a.status,
+                cost: a.cost,
+                inputs: a.inputs.clone(),
+                states: a.states.clone(),
+                iterations: 1,
+                solve_time_us: 1,
+                message: None,
+            }
         }
     };
     response.results.push(result);
@@ -219,13 +308,14 @@ proptest! {
     }
 
     #[test]
-    fn gradual_shift_is_a_monotone_blend_of_lqr_and_plan(
-        draw in prop::collection::vec(0.0..=1.0f64, 1..12),
+    fn gradual_shift_is_a_monotone_blend_of_lqr_and_plan_unless_the_guard_keeps_the_bounds(
         tau in prop_oneof![Just(0.0), 0.1..20.0f64, Just(f64::INFINITY)],
         y0 in prop::collection::vec(-2.0..2.0f64, 2..=2),
+        r in -1.0..1.0f64,
         ys in prop::collection::vec(prop::collection::vec(-4.0..4.0f64, 2..=2), 12),
     ) {
         let design = paper();
+        let spec = &design.spec;
         let mut c = Controller::new(
             Arc::clone(&design),
             Config {
@@ -233,25 +323,19 @@ proptest! {
                 ..config("paper-example", vec![10], Selection::Shortest, 0.0, false)
             },
         ).unwrap();
-        let out = c.begin_step(&y0, 0.0).unwrap();
-        let result = plan(&design, &out[0].request.state, 10, &draw);
-        let inputs = result.inputs.clone().unwrap();
-        let arrived = Arrived {
-            node: Node::Cloud,
-            response: SolveResponse {
-                request_id: None,
-                seq: out[0].request.seq,
-                problem: "paper-example".into(),
-                results: vec![result],
-                total_time_us: 1,
-            },
-        };
+        let out = c.begin_step(&y0, r).unwrap();
+        let response = engine().solve(&out[0].request).unwrap();
+        prop_assume!(response.results[0].status == Status::Optimal);
+        let inputs = response.results[0].inputs.clone().unwrap();
+        let arrived = Arrived { node: Node::Cloud, response };
         let o = c.finish_step(vec![arrived]).clone();
         prop_assert_eq!(o.mode, Mode::Assisted);
         prop_assert_eq!(&o.u, &inputs[0]);
+        let eq = design.equilibrium_for_first_state(r).unwrap();
         let mut last_beta = 0.0;
         for (j, y) in ys.iter().enumerate().map(|(i, y)| (i + 1, y)) {
-            c.begin_step(y, 0.0).unwrap();
+            let guarded = c.stats().guarded;
+            c.begin_step(y, r).unwrap();
             let o = c.finish_step(Vec::new()).clone();
             if j >= 10 {
                 prop_assert_eq!(o.mode, Mode::Local);
@@ -262,14 +346,63 @@ proptest! {
             prop_assert!(o.beta >= last_beta, "beta fell from {} to {}", last_beta, o.beta);
             last_beta = o.beta;
             let x = DVector::from_column_slice(&o.x_hat);
-            let u_lqr = design.saturate(&design.lqr_input(&x, &design.origin()))[0];
+            let u_lqr = design.saturate(&design.lqr_input(&x, &eq))[0];
             let u_mpc = inputs[j][0];
-            let (lo, hi) = (u_lqr.min(u_mpc), u_lqr.max(u_mpc));
-            prop_assert!(o.u[0] >= lo - 1e-12 && o.u[0] <= hi + 1e-12,
-                "u = {} not between lqr {} and mpc {}", o.u[0], u_lqr, u_mpc);
-            let want = o.beta * u_lqr + (1.0 - o.beta) * u_mpc;
-            prop_assert!((o.u[0] - want).abs() < 1e-12);
+            let blend = o.beta * u_lqr + (1.0 - o.beta) * u_mpc;
+            let next = |u: f64| &spec.a * &x + &spec.b * DVector::from_column_slice(&[u]);
+            if c.stats().guarded == guarded {
+                // The blend of eq. (gradual), exactly.
+                let (lo, hi) = (u_lqr.min(u_mpc), u_lqr.max(u_mpc));
+                prop_assert!(o.u[0] >= lo - 1e-12 && o.u[0] <= hi + 1e-12,
+                    "u = {} not between lqr {} and mpc {}", o.u[0], u_lqr, u_mpc);
+                prop_assert!((o.u[0] - blend).abs() < 1e-12);
+            } else {
+                // The blend would have left the bounds; the input applied keeps them.
+                prop_assert!(!design.state_admissible(&next(blend), 0.0));
+                prop_assert!(design.state_admissible(&next(o.u[0]), 0.0),
+                    "guarded u = {} leaves the bounds: {}", o.u[0], next(o.u[0]));
+            }
         }
+    }
+
+    #[test]
+    fn a_plan_is_used_exactly_when_an_independent_check_certifies_it(
+        paper_example in any::<bool>(),
+        y in prop::collection::vec(-0.6..0.6f64, 3..=3),
+        r in -0.5..0.5f64,
+        horizon in 1..12u32,
+        draw in prop::collection::vec(0.0..=1.0f64, 1..12),
+        lie in prop_oneof![3 => Just(None), 1 => (0..40usize, -1e-3..1e-3f64).prop_map(Some)],
+    ) {
+        let (design, name) = if paper_example { (paper(), "paper-example") } else { (ball(), "ball-and-beam") };
+        let y: Vec<f64> = y[..design.spec.outputs()].iter().map(|v| v * if paper_example { 5.0 } else { 1.0 }).collect();
+        let mut c = Controller::new(
+            Arc::clone(&design),
+            config(name, vec![horizon], Selection::Shortest, 0.0, false),
+        ).unwrap();
+        let Ok(out) = c.begin_step(&y, r) else { return Ok(()); };
+        let req = &out[0].request;
+        // Honest random inputs, scaled towards the LQR's range so that some plans pass.
+        let mut result = plan(&design, &req.state, horizon, &draw.iter().map(|t| 0.5 + 0.2 * (t - 0.5)).collect::<Vec<_>>());
+        if let Some((at, by)) = lie {
+            let states = result.states.as_mut().unwrap();
+            let n = states[0].len();
+            let at = at % (states.len() * n);
+            states[at / n][at % n] += by;
+        }
+        let want = reference_verdict(&design, &req.state, r, &result);
+        let response = SolveResponse {
+            request_id: None,
+            seq: req.seq,
+            problem: name.into(),
+            fingerprint: Some(design.spec.fingerprint()),
+            results: vec![result],
+            total_time_us: 1,
+        };
+        let o = c.finish_step(vec![Arrived { node: Node::Cloud, response }]).clone();
+        let got = c.step_discards().first().map(|d| d.reason);
+        prop_assert_eq!(got, want);
+        prop_assert_eq!(o.mode == Mode::Assisted, want.is_none());
     }
 
     #[test]
@@ -287,7 +420,14 @@ proptest! {
                 Vec::new()
             } else {
                 out.iter()
-                    .filter_map(|o| respond(&design, o, &Answer::Valid(draws[k % draws.len()].clone())))
+                    .filter_map(|o| {
+                        let answer = if draws[k % draws.len()][0] < 0.5 {
+                            Answer::Mpc
+                        } else {
+                            Answer::Valid(draws[k % draws.len()].clone())
+                        };
+                        respond(&design, o, &answer)
+                    })
                     .collect()
             };
             c.finish_step(arrived).clone()
@@ -314,8 +454,9 @@ proptest! {
         let design = paper();
         let mut a = Controller::new(Arc::clone(&design), config("paper-example", vec![3], Selection::Shortest, 0.0, false)).unwrap();
         let out = a.begin_step(&[1.0, 0.1], 0.0).unwrap();
-        let arrived: Vec<Arrived> = out.iter().filter_map(|o| respond(&design, o, &Answer::Valid(vec![0.3, 0.7]))).collect();
+        let arrived: Vec<Arrived> = out.iter().filter_map(|o| respond(&design, o, &Answer::Mpc)).collect();
         a.finish_step(arrived);
+        prop_assert_eq!(a.output().mode, Mode::Assisted);
         a.begin_step(&[1.0, 0.1], 0.0).unwrap();
         let mut bytes = a.save_state();
         for (i, v) in flips {
@@ -339,4 +480,62 @@ proptest! {
             }
         }
     }
+}
+
+/// The certification rules, written out again independently of the controller: which
+/// rule (in the documented order) the result breaks, or `None`.
+fn reference_verdict(
+    design: &Design,
+    x_req: &[f64],
+    r: f64,
+    result: &HorizonResult,
+) -> Option<DiscardReason> {
+    let spec = &design.spec;
+    let (n, m) = (spec.states(), spec.inputs());
+    let h = result.horizon as usize;
+    let inputs = result.inputs.as_ref()?;
+    let states = result.states.as_ref()?;
+    let finite = |rows: &Vec<Vec<f64>>, len| {
+        rows.iter()
+            .all(|r: &Vec<f64>| r.len() == len && r.iter().all(|v| v.is_finite()))
+    };
+    if inputs.len() != h || states.len() != h + 1 || !finite(inputs, m) || !finite(states, n) {
+        return Some(DiscardReason::Malformed);
+    }
+    let tol = |tol: f64, b: f64| tol * (1.0 + b.abs());
+    for u in inputs {
+        for i in 0..m {
+            if u[i] < spec.u_min[i] - tol(INPUT_BOUND_TOL, spec.u_min[i])
+                || u[i] > spec.u_max[i] + tol(INPUT_BOUND_TOL, spec.u_max[i])
+            {
+                return Some(DiscardReason::InputBound);
+            }
+        }
+    }
+    for i in 0..n {
+        if (states[0][i] - x_req[i]).abs() > tol(FIRST_STATE_TOL, x_req[i]) {
+            return Some(DiscardReason::FirstState);
+        }
+    }
+    let mut x = DVector::from_column_slice(x_req);
+    for k in 0..h {
+        x = &spec.a * &x + &spec.b * DVector::from_column_slice(&inputs[k]);
+        for i in 0..n {
+            if (states[k + 1][i] - x[i]).abs() > tol(MODEL_TOL, x[i]) {
+                return Some(DiscardReason::Model);
+            }
+            if x[i] < spec.x_min[i] - tol(STATE_BOUND_TOL, spec.x_min[i])
+                || x[i] > spec.x_max[i] + tol(STATE_BOUND_TOL, spec.x_max[i])
+            {
+                return Some(DiscardReason::StateBound);
+            }
+        }
+    }
+    let eq = design.equilibrium_for_first_state(r).unwrap();
+    let set = design.terminal.as_ref().unwrap();
+    let rhs = set.rhs(&eq.theta);
+    let lhs = &set.h_e * (x - &eq.x);
+    (0..rhs.len())
+        .any(|i| lhs[i] - rhs[i] > TERMINAL_TOL * (1.0 + rhs[i].abs()))
+        .then_some(DiscardReason::Terminal)
 }

@@ -160,6 +160,7 @@ fn infeasible(request: &SolveRequest) -> String {
         request_id: request.request_id.clone(),
         seq: request.seq,
         problem: request.problem.clone().unwrap_or_default(),
+        fingerprint: None,
         results: request
             .horizons
             .iter()

@@ -253,7 +253,7 @@ fn assisted_mode_tracks_faster_within_the_constraints() {
         "assisted {t_assisted} s, local {t_local} s"
     );
     let stats = fmu.inst.stats().unwrap();
-    assert!(stats.valid > 0 && stats.discarded_invalid == 0, "{stats:?}");
+    assert!(stats.valid > 0 && stats.discarded.total() == 0, "{stats:?}");
 }
 
 /// Answers the first `answer_steps` samples, then nothing (a lost connection).

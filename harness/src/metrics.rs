@@ -80,7 +80,7 @@ pub struct InvocationCounts {
 /// What the controller saw in the responses handed to it.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct ResultCounts {
-    /// Optimal results that passed validation.
+    /// Optimal results that the controller certified.
     pub valid: u64,
     /// Results with status infeasible.
     pub infeasible: u64,
@@ -88,8 +88,14 @@ pub struct ResultCounts {
     pub skipped: u64,
     /// Results with status failed.
     pub failed: u64,
-    /// Results the controller discarded as invalid.
-    pub discarded_invalid: u64,
+    /// Results the controller discarded (wrong problem or spec, horizon not asked, a
+    /// plan that failed certification).
+    pub discarded: u64,
+    /// [`ResultCounts::discarded`] by reason (`model`, `terminal`, ...; the reasons of
+    /// `controller_fmu::core::DiscardReason`), the reasons that occurred only.
+    pub discarded_by_reason: std::collections::BTreeMap<String, u64>,
+    /// Transition samples whose blended input the one-step guard moved.
+    pub guarded: u64,
     /// Responses for another sample.
     pub stale_seq: u64,
     /// Assisted samples whose plan came from the edge.
@@ -309,7 +315,13 @@ pub fn compute(run: &RunResult) -> Metrics {
             infeasible: st.infeasible,
             skipped: st.skipped,
             failed: st.failed,
-            discarded_invalid: st.discarded_invalid,
+            discarded: st.discarded.total(),
+            discarded_by_reason: st
+                .discarded
+                .nonzero()
+                .map(|(reason, count)| (reason.as_str().to_owned(), count))
+                .collect(),
+            guarded: st.guarded,
             stale_seq: st.stale_seq,
             edge_used: st.edge_used,
         },

@@ -336,6 +336,7 @@ mod tests {
             request_id: None,
             seq: Some(1),
             problem: "p".into(),
+            fingerprint: None,
             results: vec![result(10, 8, 100), result(22, 10, 300)],
             total_time_us: 500,
         };

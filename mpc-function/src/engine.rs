@@ -197,6 +197,8 @@ type SpecializedCell = Arc<OnceLock<Arc<Specialized>>>;
 /// A loaded problem: its design and its specializations by reference.
 struct Problem {
     name: String,
+    /// [`plant_model::ProblemSpec::fingerprint`], echoed in every response.
+    fingerprint: String,
     design: Arc<Design>,
     dims: ProblemDims,
     max_horizon: u32,
@@ -213,6 +215,7 @@ impl Problem {
         };
         Self {
             name: design.spec.name.clone(),
+            fingerprint: design.spec.fingerprint(),
             design: Arc::new(design),
             dims,
             max_horizon,
@@ -637,6 +640,7 @@ impl Engine {
             request_id: valid.request_id().map(str::to_owned),
             seq: valid.seq(),
             problem: problem.name.clone(),
+            fingerprint: Some(problem.fingerprint.clone()),
             results,
             total_time_us: micros(received.elapsed()),
         })

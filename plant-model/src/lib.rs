@@ -33,6 +33,7 @@
 
 pub mod catalog;
 pub mod design;
+pub mod fingerprint;
 pub mod linalg;
 pub mod plant;
 pub mod polytope;

@@ -31,11 +31,13 @@
 //!    returns the requests for `x̂_{k+1}` with `seq = k+1` (sample indices count from
 //!    0, so the first requests carry `seq = 1`).
 //! 2. The driver (FMU or harness) sends them and collects what arrives in time.
-//! 3. [`Controller::finish_step`] validates the responses and decides `u_{k+1}`:
-//!    * **assisted** (mode 1): the selected valid plan's first input, `β = 0`;
-//!    * **transition** (mode 2): no valid response, but the last plan still has inputs:
-//!      `u = β(j) sat(u_lqr) + (1 - β(j)) u_mpc[j]`, `j` samples after the plan's first
-//!      input, with `β(j) = 1 - exp(-j/τ)` ([`GradualConfig`]);
+//! 3. [`Controller::finish_step`] certifies the responses and decides `u_{k+1}`:
+//!    * **assisted** (mode 1): the selected certified plan's first input, `β = 0`;
+//!    * **transition** (mode 2): no certified plan this sample, but the last one still
+//!      has inputs: `u = β(j) sat(u_lqr) + (1 - β(j)) u_mpc[j]`, `j` samples after the
+//!      plan's first input, with `β(j) = 1 - exp(-j/τ)` ([`GradualConfig`]), unless
+//!      the model's next state from that blend leaves the state bounds: then the
+//!      nearest input that keeps it inside ([the one-step guard](guard));
 //!    * **local** (mode 0): `u = sat(u_r - K (x̂_{k+1} - x_r))`, `β = 1`.
 //!
 //! The LQR part (local and transition) tracks the set-point limited to
@@ -50,16 +52,22 @@
 //! longest configured horizon otherwise (transition, local, start), because the edge
 //! is the fallback that must stay feasible when the cloud is gone.
 //!
-//! # Validation
+//! # Certification: no plan is applied that the controller has not certified
 //!
 //! A response counts only if its `seq` is the one asked this sample (else
-//! [`Stats::stale_seq`]), its `problem` is [`Config::problem_name`] and each result's
-//! horizon was asked of that node. An `optimal` result is used only with `N` inputs of
-//! length `m` within the input bounds ([`INPUT_BOUND_TOL`]), `N + 1` finite states of
-//! length `n` and a first state equal to the requested one ([`FIRST_STATE_TOL`]);
-//! the requested state is the prediction, with violations of a state bound smaller than
-//! [`STATE_SNAP_TOL`] (solver rounding in the previous plan) snapped to the bound;
-//! everything else is discarded and counted ([`Stats`]).
+//! [`Stats::stale_seq`]), its `problem` is [`Config::problem_name`], its
+//! `fingerprint`, when it has one, is the controller's own
+//! ([`plant_model::ProblemSpec::fingerprint`]; every request carries it), and each
+//! result's horizon was asked of that node. An `optimal` result, from the cloud or the
+//! edge, is used only once [certified](certify) with the controller's own model and
+//! design: well formed, its inputs within the input bounds, its first state the one
+//! asked about, its states the model's roll-out of its inputs, that roll-out within
+//! the state bounds and ending in the terminal set of the request's reference. The
+//! state asked about is the prediction, with violations of a state bound smaller than
+//! [`STATE_SNAP_TOL`] (solver rounding in the previous plan) snapped to the bound.
+//! Everything else is discarded and counted by reason ([`Stats::discarded`]); the
+//! discards of the last sample are in [`Controller::step_discards`]. The certificate's
+//! guarantee, and what it does not cover, is in [`certify`]'s docs.
 //!
 //! # Observer
 //!
@@ -67,10 +75,11 @@
 //! noise model of [`ObserverConfig`], started from `C⁺ y_0`. The observer always uses
 //! the input actually applied (the previous output).
 
+pub mod certify;
 mod config;
+pub mod guard;
 mod observer;
 mod state;
-mod validate;
 
 #[cfg(test)]
 mod tests;
@@ -81,12 +90,18 @@ use mpc_protocol::{ProblemDims, SolveRequest, SolveResponse, Status};
 use nalgebra::DVector;
 use plant_model::{Design, Equilibrium, ReferenceError};
 
+pub use certify::{
+    Discard, DiscardCounts, DiscardReason, FIRST_STATE_TOL, INPUT_BOUND_TOL, MODEL_TOL,
+    STATE_BOUND_TOL, TERMINAL_TOL,
+};
 pub use config::{
     Config, ConfigError, Fanout, GradualConfig, MAX_HORIZON, MAX_HORIZONS, Mode, Node,
     ObserverConfig, Selection, parse_horizons,
 };
 pub use state::StateError;
-pub use validate::{FIRST_STATE_TOL, INPUT_BOUND_TOL};
+
+use certify::{Claim, Scratch};
+use guard::Guarded;
 
 use observer::Observer;
 
@@ -134,10 +149,11 @@ pub struct Stats {
     pub requests: u64,
     /// Responses handed to [`Controller::finish_step`].
     pub responses: u64,
-    /// `optimal` results that passed validation.
+    /// `optimal` results that were certified.
     pub valid: u64,
-    /// Results discarded by validation (bad plan, wrong problem, horizon not asked).
-    pub discarded_invalid: u64,
+    /// Results discarded, by reason (wrong problem or spec, horizon not asked, a plan
+    /// that failed certification).
+    pub discarded: DiscardCounts,
     /// Responses whose `seq` is not the one asked this sample.
     pub stale_seq: u64,
     /// Results with status `infeasible`.
@@ -154,6 +170,9 @@ pub struct Stats {
     pub transition: u64,
     /// Assisted samples whose plan came from the edge node.
     pub edge_used: u64,
+    /// Transition samples whose blended input the one-step guard moved to keep the next
+    /// state inside the bounds.
+    pub guarded: u64,
 }
 
 /// Why [`Controller::begin_step`] rejected a sample; the output stays as it was.
@@ -198,6 +217,10 @@ struct Pending {
     eq_local: Equilibrium,
     /// The horizon asked of the edge node (0: none).
     edge_horizon: u32,
+    /// `x_r` of the cloud's set-point `r`.
+    x_ref: DVector<f64>,
+    /// `h - G θ` of the cloud's set-point (empty without a terminal set).
+    terminal_rhs: DVector<f64>,
 }
 
 /// The open-loop sequence of the last valid plan.
@@ -217,6 +240,8 @@ pub struct Controller {
     config: Config,
     /// The spec sent inline with every request ([`Config::inline_spec`]).
     spec_json: Option<serde_json::Value>,
+    /// The spec's fingerprint, sent with every request and compared with every answer's.
+    fingerprint: String,
     observer: Observer,
     dims: ProblemDims,
     outputs: usize,
@@ -228,7 +253,9 @@ pub struct Controller {
     plan: Option<Plan>,
     output: Output,
     stats: Stats,
-    last_discard: Option<String>,
+    /// The discards of the last [`Controller::finish_step`].
+    discards: Vec<Discard>,
+    scratch: Scratch,
 }
 
 impl Controller {
@@ -274,10 +301,13 @@ impl Controller {
             beta: 1.0,
             x_hat: vec![0.0; dims.states],
         };
+        let fingerprint = spec.fingerprint();
         Ok(Controller {
+            scratch: Scratch::new(dims),
             design,
             config,
             spec_json,
+            fingerprint,
             observer,
             dims,
             outputs,
@@ -287,7 +317,7 @@ impl Controller {
             plan: None,
             output,
             stats: Stats::default(),
-            last_discard: None,
+            discards: Vec::new(),
         })
     }
 
@@ -373,6 +403,10 @@ impl Controller {
             longest
         };
         let x_req = snap_to_bounds(&self.design, &x_pred);
+        let terminal_rhs = match &self.design.terminal {
+            Some(set) => set.rhs(&eq_cloud.theta),
+            None => DVector::zeros(0),
+        };
         let outgoing = self.requests(seq, &x_req, &eq_cloud.x, edge_horizon);
         self.stats.requests += outgoing.len() as u64;
         self.pending = Some(Pending {
@@ -383,6 +417,8 @@ impl Controller {
             r_local,
             eq_local,
             edge_horizon,
+            x_ref: eq_cloud.x,
+            terminal_rhs,
         });
         Ok(outgoing)
     }
@@ -422,6 +458,7 @@ impl Controller {
             deadline_ms: Some(self.config.deadline_ms),
             request_id: Some(format!("{seq}-{tag}")),
             seq: Some(seq),
+            fingerprint: Some(self.fingerprint.clone()),
         };
         if self.config.cloud {
             match self.config.fanout {
@@ -451,6 +488,7 @@ impl Controller {
     /// nothing (the responses are counted as stale).
     pub fn finish_step(&mut self, arrived: Vec<Arrived>) -> &Output {
         self.stats.responses += arrived.len() as u64;
+        self.discards.clear();
         let Some(pending) = self.pending.take() else {
             self.stats.stale_seq += arrived.len() as u64;
             return &self.output;
@@ -461,17 +499,18 @@ impl Controller {
             self.design
                 .saturate(&self.design.lqr_input(&pending.x_pred, &pending.eq_local))
         };
-        let (u, mode, horizon, beta) = if let Some((node, horizon, inputs)) = best {
+        let (u, mode, horizon, beta) = if let Some((node, plan)) = best {
+            let horizon = plan.horizon();
             let u = self
                 .design
-                .saturate(&DVector::from_column_slice(&inputs[..m]));
+                .saturate(&DVector::from_column_slice(&plan.inputs()[..m]));
             if node == Node::Edge {
                 self.stats.edge_used += 1;
             }
             self.plan = Some(Plan {
                 horizon,
                 first_seq: pending.seq,
-                inputs,
+                inputs: plan.into_inputs(),
             });
             (u, Mode::Assisted, horizon, 0.0)
         } else if let Some((plan, j)) = self.plan.as_ref().and_then(|plan| {
@@ -482,10 +521,18 @@ impl Controller {
         }) {
             let u_mpc = DVector::from_column_slice(&plan.inputs[j * m..(j + 1) * m]);
             let beta = self.config.gradual.beta(j);
-            let u = self
+            let blend = self
                 .design
                 .saturate(&(lqr() * beta + self.design.saturate(&u_mpc) * (1.0 - beta)));
-            (u, Mode::Transition, plan.horizon, beta)
+            let horizon = plan.horizon;
+            let u = match guard::guard(&self.design, &pending.x_pred, &blend) {
+                Guarded::Kept | Guarded::Impossible => blend,
+                Guarded::Moved(u) => {
+                    self.stats.guarded += 1;
+                    u
+                }
+            };
+            (u, Mode::Transition, horizon, beta)
         } else {
             self.plan = None;
             (lqr(), Mode::Local, 0, 1.0)
@@ -512,26 +559,49 @@ impl Controller {
         &self.output
     }
 
-    /// Validates every arrived response and returns the selected plan:
-    /// `(node, horizon, inputs row-major)`.
+    /// Certifies every arrived result and returns the selected certified plan and the
+    /// node it came from.
     fn select(
         &mut self,
         pending: &Pending,
         arrived: Vec<Arrived>,
-    ) -> Option<(Node, u32, Vec<f64>)> {
-        let mut best: Option<(Node, u32, Vec<f64>)> = None;
+    ) -> Option<(Node, certify::CertifiedPlan)> {
+        let mut best: Option<(Node, certify::CertifiedPlan)> = None;
+        let claim = Claim {
+            x_req: &pending.x_req,
+            x_ref: &pending.x_ref,
+            terminal_rhs: &pending.terminal_rhs,
+        };
         for Arrived { node, response } in arrived {
             if response.seq != Some(pending.seq) {
                 self.stats.stale_seq += 1;
                 continue;
             }
+            let whole = response.results.len().max(1) as u64;
             if response.problem != self.config.problem_name {
-                self.stats.discarded_invalid += response.results.len().max(1) as u64;
-                self.last_discard = Some(format!(
-                    "response for problem {:?}, expected {:?}",
-                    response.problem, self.config.problem_name
-                ));
+                self.discard(
+                    DiscardReason::Problem,
+                    whole,
+                    format!(
+                        "{node:?} node answered for problem {:?}, this controller's is {:?}",
+                        response.problem, self.config.problem_name
+                    ),
+                );
                 continue;
+            }
+            if let Some(theirs) = &response.fingerprint {
+                if *theirs != self.fingerprint {
+                    self.discard(
+                        DiscardReason::Fingerprint,
+                        whole,
+                        format!(
+                            "{node:?} node answered for another spec of {:?}: its fingerprint \
+                             is {theirs}, this controller's is {}",
+                            response.problem, self.fingerprint
+                        ),
+                    );
+                    continue;
+                }
             }
             for result in response.results {
                 let asked = match node {
@@ -544,11 +614,14 @@ impl Controller {
                     }
                 };
                 if !asked {
-                    self.stats.discarded_invalid += 1;
-                    self.last_discard = Some(format!(
-                        "horizon {} was not asked of the {node:?} node",
-                        result.horizon
-                    ));
+                    self.discard(
+                        DiscardReason::Horizon,
+                        1,
+                        format!(
+                            "horizon {} was not asked of the {node:?} node",
+                            result.horizon
+                        ),
+                    );
                     continue;
                 }
                 match result.status {
@@ -556,31 +629,38 @@ impl Controller {
                     Status::Skipped => self.stats.skipped += 1,
                     Status::Failed => self.stats.failed += 1,
                     Status::Optimal => {
-                        if let Err(why) = validate::check_optimal(
-                            &self.design,
-                            self.dims,
-                            &pending.x_req,
-                            &result,
-                        ) {
-                            self.stats.discarded_invalid += 1;
-                            self.last_discard = Some(why);
-                            continue;
-                        }
-                        self.stats.valid += 1;
                         let better = match (&best, self.config.selection) {
                             (None, _) => true,
-                            (Some((_, h, _)), Selection::Shortest) => result.horizon < *h,
-                            (Some((_, h, _)), Selection::Longest) => result.horizon > *h,
+                            (Some((_, p)), Selection::Shortest) => result.horizon < p.horizon(),
+                            (Some((_, p)), Selection::Longest) => result.horizon > p.horizon(),
                         };
-                        if better {
-                            let inputs = result.inputs.unwrap_or_default().concat();
-                            best = Some((node, result.horizon, inputs));
+                        match certify::certify(
+                            &self.design,
+                            self.dims,
+                            &claim,
+                            &result,
+                            &mut self.scratch,
+                        ) {
+                            Ok(plan) => {
+                                self.stats.valid += 1;
+                                if better {
+                                    best = Some((node, plan));
+                                }
+                            }
+                            Err((reason, why)) => {
+                                self.discard(reason, 1, format!("{node:?} node: {why}"));
+                            }
                         }
                     }
                 }
             }
         }
         best
+    }
+
+    fn discard(&mut self, reason: DiscardReason, count: u64, message: String) {
+        self.stats.discarded.add(reason, count);
+        self.discards.push(Discard { reason, message });
     }
 
     /// The output for the coming sample: always finite and within the input bounds.
@@ -595,10 +675,18 @@ impl Controller {
         &self.stats
     }
 
-    /// Why the last discarded result was discarded, for logs.
+    /// What the last [`Controller::finish_step`] discarded, and why, in the order the
+    /// results arrived (empty when it used or ignored everything for other reasons).
     #[must_use]
-    pub fn last_discard(&self) -> Option<&str> {
-        self.last_discard.as_deref()
+    pub fn step_discards(&self) -> &[Discard] {
+        &self.discards
+    }
+
+    /// The fingerprint of the controller's spec, sent with every request
+    /// ([`plant_model::ProblemSpec::fingerprint`]).
+    #[must_use]
+    pub fn fingerprint(&self) -> &str {
+        &self.fingerprint
     }
 
     /// The controller's dynamic state (estimate, pending request, plan, output,

@@ -17,11 +17,11 @@
 use nalgebra::DVector;
 
 use super::config::MAX_HORIZON;
-use super::{Controller, Mode, Pending, Plan, Stats};
+use super::{Controller, DiscardCounts, Mode, Pending, Plan, Stats};
 
 const MAGIC: &[u8; 4] = b"ACST";
-const VERSION: u16 = 1;
-const STATS_FIELDS: usize = 14;
+const VERSION: u16 = 2;
+const STATS_FIELDS: usize = 23;
 
 /// Why bytes could not be restored as a controller state.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -54,13 +54,13 @@ pub enum StateError {
 }
 
 fn stats_fields(s: &Stats) -> [u64; STATS_FIELDS] {
+    let d = &s.discarded;
     [
         s.steps,
         s.step_errors,
         s.requests,
         s.responses,
         s.valid,
-        s.discarded_invalid,
         s.stale_seq,
         s.infeasible,
         s.skipped,
@@ -69,6 +69,16 @@ fn stats_fields(s: &Stats) -> [u64; STATS_FIELDS] {
         s.assisted,
         s.transition,
         s.edge_used,
+        s.guarded,
+        d.problem,
+        d.fingerprint,
+        d.horizon,
+        d.malformed,
+        d.input_bound,
+        d.first_state,
+        d.model,
+        d.state_bound,
+        d.terminal,
     ]
 }
 
@@ -79,15 +89,26 @@ fn stats_from(f: [u64; STATS_FIELDS]) -> Stats {
         requests: f[2],
         responses: f[3],
         valid: f[4],
-        discarded_invalid: f[5],
-        stale_seq: f[6],
-        infeasible: f[7],
-        skipped: f[8],
-        failed: f[9],
-        local: f[10],
-        assisted: f[11],
-        transition: f[12],
-        edge_used: f[13],
+        stale_seq: f[5],
+        infeasible: f[6],
+        skipped: f[7],
+        failed: f[8],
+        local: f[9],
+        assisted: f[10],
+        transition: f[11],
+        edge_used: f[12],
+        guarded: f[13],
+        discarded: DiscardCounts {
+            problem: f[14],
+            fingerprint: f[15],
+            horizon: f[16],
+            malformed: f[17],
+            input_bound: f[18],
+            first_state: f[19],
+            model: f[20],
+            state_bound: f[21],
+            terminal: f[22],
+        },
     }
 }
 
@@ -279,7 +300,17 @@ pub(super) fn restore(c: &mut Controller, bytes: &[u8]) -> Result<(), StateError
             .equilibrium_for_first_state(r_local)
             .map_err(|_| StateError::Invalid("pending.r_local"))?;
         let x_req = super::snap_to_bounds(&c.design, &x_pred);
+        let eq_cloud = c
+            .design
+            .equilibrium_for_first_state(r_cloud)
+            .map_err(|_| StateError::Invalid("pending.r"))?;
+        let terminal_rhs = match &c.design.terminal {
+            Some(set) => set.rhs(&eq_cloud.theta),
+            None => DVector::zeros(0),
+        };
         Some(Pending {
+            x_ref: eq_cloud.x,
+            terminal_rhs,
             seq,
             x_req,
             x_pred,
@@ -340,6 +371,6 @@ pub(super) fn restore(c: &mut Controller, bytes: &[u8]) -> Result<(), StateError
     c.pending = pending;
     c.plan = plan;
     c.stats = stats_from(fields);
-    c.last_discard = None;
+    c.discards.clear();
     Ok(())
 }

@@ -73,6 +73,7 @@ fn answer(design: &Design, out: &Outgoing) -> Arrived {
             request_id: req.request_id.clone(),
             seq: req.seq,
             problem: req.problem.clone().unwrap(),
+            fingerprint: req.fingerprint.clone(),
             results: req
                 .horizons
                 .iter()
@@ -81,6 +82,22 @@ fn answer(design: &Design, out: &Outgoing) -> Arrived {
             total_time_us: 500,
         },
     }
+}
+
+/// Answers every request with the real MPC function (in process): optimal plans are
+/// certified, infeasible horizons say so.
+fn mpc_answer_all(outgoing: &[Outgoing]) -> Vec<Arrived> {
+    static ENGINE: OnceLock<mpc_function::Engine> = OnceLock::new();
+    let engine = ENGINE.get_or_init(|| {
+        mpc_function::Engine::with_catalog(mpc_function::EngineConfig::default()).unwrap()
+    });
+    outgoing
+        .iter()
+        .map(|o| Arrived {
+            node: o.node,
+            response: engine.solve(&o.request).unwrap(),
+        })
+        .collect()
 }
 
 fn answer_all(design: &Design, outgoing: &[Outgoing]) -> Vec<Arrived> {
@@ -227,13 +244,13 @@ fn infeasible_skipped_and_failed_results_are_counted_not_used() {
 fn every_invalid_response_is_discarded_and_counted() {
     let d = design("paper-example");
     type Corrupt = fn(&mut Arrived);
-    let cases: Vec<(&str, Corrupt, bool)> = vec![
-        ("stale seq", |a| a.response.seq = Some(99), true),
-        ("no seq", |a| a.response.seq = None, true),
+    let cases: Vec<(&str, Corrupt, Option<DiscardReason>)> = vec![
+        ("stale seq", |a| a.response.seq = Some(99), None),
+        ("no seq", |a| a.response.seq = None, None),
         (
             "other problem",
             |a| a.response.problem = "ball-and-beam".into(),
-            false,
+            Some(DiscardReason::Problem),
         ),
         (
             "horizon not asked",
@@ -241,58 +258,72 @@ fn every_invalid_response_is_discarded_and_counted() {
                 let r = rollout(&design("paper-example"), &[0.0, 0.0], None, 3);
                 a.response.results[0] = r;
             },
-            false,
+            Some(DiscardReason::Horizon),
         ),
         (
             "from the edge, which was not asked",
             |a| a.node = Node::Edge,
-            false,
+            Some(DiscardReason::Horizon),
         ),
         (
             "input above bound",
             |a| a.response.results[0].inputs.as_mut().unwrap()[2][0] = 1.76,
-            false,
+            Some(DiscardReason::InputBound),
         ),
         (
             "input below bound",
             |a| a.response.results[0].inputs.as_mut().unwrap()[0][0] = -2.0,
-            false,
+            Some(DiscardReason::InputBound),
         ),
         (
             "first state differs",
             |a| a.response.results[0].states.as_mut().unwrap()[0][1] += 1e-3,
-            false,
+            Some(DiscardReason::FirstState),
         ),
         (
             "NaN state",
             |a| a.response.results[0].states.as_mut().unwrap()[3][0] = f64::NAN,
-            false,
+            Some(DiscardReason::Malformed),
         ),
         (
             "infinite input",
             |a| a.response.results[0].inputs.as_mut().unwrap()[1][0] = f64::INFINITY,
-            false,
+            Some(DiscardReason::Malformed),
         ),
         (
             "short plan",
             |a| {
                 a.response.results[0].inputs.as_mut().unwrap().pop();
             },
-            false,
+            Some(DiscardReason::Malformed),
         ),
         (
             "wide row",
             |a| a.response.results[0].states.as_mut().unwrap()[2].push(0.0),
-            false,
+            Some(DiscardReason::Malformed),
         ),
-        ("no inputs", |a| a.response.results[0].inputs = None, false),
+        (
+            "no inputs",
+            |a| a.response.results[0].inputs = None,
+            Some(DiscardReason::Malformed),
+        ),
         (
             "NaN cost",
             |a| a.response.results[0].cost = Some(f64::NAN),
-            false,
+            Some(DiscardReason::Malformed),
+        ),
+        (
+            "states that lie",
+            |a| a.response.results[0].states.as_mut().unwrap()[3][1] += 1e-3,
+            Some(DiscardReason::Model),
+        ),
+        (
+            "fingerprint of another spec",
+            |a| a.response.fingerprint = Some(format!("sha256:{}", "0".repeat(64))),
+            Some(DiscardReason::Fingerprint),
         ),
     ];
-    for (name, corrupt, stale) in cases {
+    for (name, corrupt, reason) in cases {
         let mut c = paper(|_| {});
         let out = c.begin_step(&[1.0, 0.1], 0.0).unwrap();
         // The shortest (5) is corrupted; the valid 8 must be used instead.
@@ -302,11 +333,16 @@ fn every_invalid_response_is_discarded_and_counted() {
         assert_eq!((o.mode, o.horizon), (Mode::Assisted, 8), "{name}");
         let s = *c.stats();
         assert_eq!(s.valid, 2, "{name}");
-        if stale {
-            assert_eq!((s.stale_seq, s.discarded_invalid), (1, 0), "{name}");
-        } else {
-            assert_eq!((s.stale_seq, s.discarded_invalid), (0, 1), "{name}");
-            assert!(c.last_discard().is_some(), "{name}");
+        match reason {
+            None => assert_eq!((s.stale_seq, s.discarded.total()), (1, 0), "{name}"),
+            Some(reason) => {
+                assert_eq!((s.stale_seq, s.discarded.total()), (0, 1), "{name}");
+                assert_eq!(s.discarded.get(reason), 1, "{name}: {:?}", s.discarded);
+                let discards = c.step_discards();
+                assert_eq!(discards.len(), 1, "{name}");
+                assert_eq!(discards[0].reason, reason, "{name}");
+                assert!(!discards[0].message.is_empty(), "{name}");
+            }
         }
     }
 }
@@ -314,43 +350,38 @@ fn every_invalid_response_is_discarded_and_counted() {
 #[test]
 fn inputs_within_the_tolerance_are_accepted_and_saturated() {
     let d = design("paper-example");
-    let mut c = paper(|_| {});
-    let out = c.begin_step(&[3.0, 0.15], 0.0).unwrap();
-    let mut arrived = answer_all(&d, &out);
+    let mut c = paper(|c| c.horizons = vec![10]);
+    // Measured where the prediction (u = 0) is (3, 0.15): there the MPC's first input is
+    // the bound.
+    let out = c.begin_step(&[2.695, 0.25564], 0.0).unwrap();
+    let mut arrived = mpc_answer_all(&out);
+    let first = &mut arrived[0].response.results[0].inputs.as_mut().unwrap()[0][0];
+    assert!((*first + 1.75).abs() < 1e-7, "premise: u0 = {first}");
     // A QP solver meets its bounds to ~1e-8: still valid, applied as the bound itself.
-    arrived[0].response.results[0].inputs.as_mut().unwrap()[0][0] = -1.75 - 1e-8;
+    *first = -1.75 - 1e-8;
     let o = c.finish_step(arrived);
-    assert_eq!((o.mode, o.horizon, o.u[0]), (Mode::Assisted, 5, -1.75));
+    assert_eq!((o.mode, o.horizon, o.u[0]), (Mode::Assisted, 10, -1.75));
 }
 
 #[test]
 fn gradual_shift_walks_the_plan_then_falls_back_to_local() {
     let d = design("paper-example");
-    let mut c = paper(|c| c.horizons = vec![6]);
-    let y = [1.0, 0.1];
-    let out = c.begin_step(&y, 0.0).unwrap();
-    let plan = rollout(&d, &out[0].request.state, None, 6);
-    let inputs = plan.inputs.clone().unwrap();
-    // A plan with inputs that differ from what the LQR would do now.
-    let mut skewed = answer(&d, &out[0]);
-    let skew = |j: usize| inputs[j][0] * 0.5 + 0.1;
-    for (j, row) in skewed.response.results[0]
-        .inputs
-        .as_mut()
-        .unwrap()
-        .iter_mut()
-        .enumerate()
-    {
-        row[0] = skew(j);
-    }
-    let o = c.finish_step(vec![skewed]).clone();
+    let mut c = paper(|c| c.horizons = vec![10]);
+    // The MPC's plan from (3, 0.15), then measurements of (1, 0.1): the plan's inputs
+    // differ from what the LQR would do there.
+    let out = c.begin_step(&[3.0, 0.15], 0.0).unwrap();
+    let arrived = mpc_answer_all(&out);
+    let inputs = arrived[0].response.results[0].inputs.clone().unwrap();
+    let skew = |j: usize| inputs[j][0];
+    let o = c.finish_step(arrived).clone();
     assert_eq!(
         (o.mode, o.horizon, o.beta, o.u[0]),
-        (Mode::Assisted, 6, 0.0, skew(0))
+        (Mode::Assisted, 10, 0.0, skew(0))
     );
+    let y = [1.0, 0.1];
     let gradual = GradualConfig::default();
     let mut last_beta = 0.0;
-    for j in 1..6 {
+    for j in 1..10 {
         c.begin_step(&y, 0.0).unwrap();
         let x_pred = vec(&c
             .pending
@@ -363,7 +394,7 @@ fn gradual_shift_walks_the_plan_then_falls_back_to_local() {
         let u_lqr = d.saturate(&d.lqr_input(&x_pred, &d.origin()))[0];
         let o = c.finish_step(Vec::new()).clone();
         let beta = gradual.beta(j);
-        assert_eq!((o.mode, o.horizon), (Mode::Transition, 6), "j = {j}");
+        assert_eq!((o.mode, o.horizon), (Mode::Transition, 10), "j = {j}");
         assert_eq!(o.beta, beta);
         assert!(beta > last_beta);
         last_beta = beta;
@@ -380,7 +411,12 @@ fn gradual_shift_walks_the_plan_then_falls_back_to_local() {
     assert_eq!((o.mode, o.horizon, o.beta), (Mode::Local, 0, 1.0));
     assert_eq!(
         (c.stats().assisted, c.stats().transition, c.stats().local),
-        (1, 5, 1)
+        (1, 9, 1)
+    );
+    assert_eq!(
+        c.stats().guarded,
+        0,
+        "the blend stays inside the bounds here"
     );
 }
 
@@ -417,7 +453,7 @@ fn open_loop_gradual_config_follows_the_plan_exactly() {
         c.gradual = GradualConfig::OPEN_LOOP;
     });
     let out = c.begin_step(&[2.0, 0.1], 0.0).unwrap();
-    let arrived = answer_all(&d, &out);
+    let arrived = mpc_answer_all(&out);
     let inputs = arrived[0].response.results[0].inputs.clone().unwrap();
     let mut applied = vec![c.finish_step(arrived).u[0]];
     for _ in 1..5 {
@@ -468,7 +504,7 @@ fn edge_gets_the_horizon_in_use_and_the_longest_otherwise() {
     let mut wrong = answer(&d, out.iter().find(|o| o.node == Node::Edge).unwrap());
     wrong.response.results[0] = rollout(&d, &out[0].request.state, None, 8);
     c.finish_step(vec![wrong]);
-    assert_eq!(c.stats().discarded_invalid, 1);
+    assert_eq!(c.stats().discarded.horizon, 1);
 }
 
 #[test]
@@ -485,7 +521,7 @@ fn edge_only_configuration_asks_only_the_edge() {
     let mut cloud = answer(&d, &out[0]);
     cloud.node = Node::Cloud;
     assert_eq!(c.finish_step(vec![cloud]).mode, Mode::Local);
-    assert_eq!(c.stats().discarded_invalid, 1);
+    assert_eq!(c.stats().discarded.horizon, 1);
 }
 
 #[test]
@@ -705,4 +741,190 @@ fn rounding_size_bound_violations_are_snapped_in_requests_only() {
     let y = d.spec.a.clone().try_inverse().unwrap() * (vec(&[1.0, 0.21]) - &d.spec.b * u);
     let out = c.begin_step(y.as_slice(), 0.0).unwrap();
     assert!((out[0].request.state[1] - 0.21).abs() < 1e-12);
+}
+
+/// An optimal result with the given inputs from `state`, its states rolled out honestly
+/// by the model.
+fn honest(design: &Design, state: &[f64], inputs: &[f64]) -> HorizonResult {
+    let m = design.spec.inputs();
+    let mut x = vec(state);
+    let mut states = vec![state.to_vec()];
+    for u in inputs.chunks(m) {
+        x = &design.spec.a * &x + &design.spec.b * vec(u);
+        states.push(x.iter().copied().collect());
+    }
+    HorizonResult {
+        horizon: (inputs.len() / m) as u32,
+        status: Status::Optimal,
+        cost: Some(1.0),
+        inputs: Some(inputs.chunks(m).map(<[f64]>::to_vec).collect()),
+        states: Some(states),
+        iterations: 10,
+        solve_time_us: 100,
+        message: None,
+    }
+}
+
+/// One honest plan of horizon 10 answered from the paper example's state `y`: which
+/// reason, if any, it is discarded for.
+fn verdict(y: &[f64], inputs: &[f64]) -> (Mode, Option<DiscardReason>) {
+    let d = design("paper-example");
+    let mut c = paper(|c| c.horizons = vec![10]);
+    let out = c.begin_step(y, 0.0).unwrap();
+    let mut arrived = answer_all(&d, &out);
+    arrived[0].response.results[0] = honest(&d, &out[0].request.state, inputs);
+    let mode = c.finish_step(arrived).mode;
+    (mode, c.step_discards().first().map(|d| d.reason))
+}
+
+#[test]
+fn a_plan_whose_honest_states_leave_the_state_bounds_is_discarded() {
+    // No input for ten samples from (3, 0.15): every input within bounds, the states
+    // rolled out by this very model, and the second state swings past its bound.
+    let d = design("paper-example");
+    let x = [3.0, 0.15];
+    let plan = honest(&d, &x, &[0.0; 10]);
+    let states = plan.states.as_ref().unwrap();
+    assert!(
+        states.iter().any(|s| !d.state_admissible(&vec(s), 0.0)),
+        "premise: the plan leaves the bounds"
+    );
+    assert_eq!(
+        verdict(&x, &[0.0; 10]),
+        (Mode::Local, Some(DiscardReason::StateBound))
+    );
+}
+
+#[test]
+fn a_plan_that_keeps_the_bounds_but_ends_outside_the_terminal_set_is_discarded() {
+    // Full input from (1, 0.1): the states stay within the bounds for ten samples but
+    // end where the LQR could no longer keep them.
+    let d = design("paper-example");
+    let x = [1.0, 0.1];
+    let plan = honest(&d, &x, &[1.75; 10]);
+    let states = plan.states.as_ref().unwrap();
+    assert!(states.iter().all(|s| d.state_admissible(&vec(s), 0.0)));
+    let last = vec(&states[10]);
+    let terminal = d.terminal.as_ref().unwrap();
+    assert!(
+        !terminal.contains(&last, &d.origin().theta, 1e-6),
+        "premise"
+    );
+    assert_eq!(
+        verdict(&x, &[1.75; 10]),
+        (Mode::Local, Some(DiscardReason::Terminal))
+    );
+}
+
+#[test]
+fn a_plan_for_another_model_is_discarded_even_with_the_right_fingerprint_missing() {
+    // The function's model has the actuator gain 30% high: its plan predicts its own
+    // states honestly, for a model this controller does not have. No fingerprint (an
+    // old function): the model check still catches it.
+    let d = design("paper-example");
+    let mut skewed = d.spec.clone();
+    skewed.b *= 1.3;
+    let skewed = Design::new(skewed).unwrap();
+    let mut c = paper(|c| c.horizons = vec![10]);
+    let out = c.begin_step(&[1.0, 0.1], 0.0).unwrap();
+    let mut arrived = answer_all(&skewed, &out);
+    arrived[0].response.fingerprint = None;
+    assert_eq!(c.finish_step(arrived).mode, Mode::Local);
+    assert_eq!(c.stats().discarded.model, 1);
+    // With the function's fingerprint it is named as another spec before any plan is
+    // looked at.
+    let out = c.begin_step(&[1.0, 0.1], 0.0).unwrap();
+    let mut arrived = answer_all(&skewed, &out);
+    arrived[0].response.fingerprint = Some(skewed.spec.fingerprint());
+    c.finish_step(arrived);
+    assert_eq!(c.stats().discarded.fingerprint, 1);
+    let message = &c.step_discards()[0].message;
+    assert!(message.contains(&skewed.spec.fingerprint()), "{message}");
+    assert!(message.contains(c.fingerprint()), "{message}");
+}
+
+#[test]
+fn every_request_carries_the_spec_fingerprint() {
+    let mut c = paper(|_| {});
+    let out = c.begin_step(&[1.0, 0.1], 0.0).unwrap();
+    let want = design("paper-example").spec.fingerprint();
+    assert!(!out.is_empty());
+    for o in &out {
+        assert_eq!(o.request.fingerprint.as_deref(), Some(want.as_str()));
+    }
+}
+
+#[test]
+fn an_honest_lqr_rollout_is_certified() {
+    let d = design("paper-example");
+    let mut c = paper(|_| {});
+    let out = c.begin_step(&[1.0, 0.1], 0.0).unwrap();
+    let o = c.finish_step(answer_all(&d, &out)).clone();
+    assert_eq!((o.mode, o.horizon), (Mode::Assisted, 5));
+    assert_eq!((c.stats().valid, c.stats().discarded.total()), (3, 0));
+    assert!(c.step_discards().is_empty());
+}
+
+#[test]
+fn the_guard_moves_a_blend_that_would_leave_the_bounds_to_the_nearest_safe_input() {
+    // Ball-and-beam and the paper example; states at and near their bounds, blends
+    // across the input range: the guard keeps what is safe, moves what is not to the
+    // nearest safe input (checked against a fine grid), and keeps what cannot be saved.
+    for name in ["paper-example", "ball-and-beam"] {
+        let d = design(name);
+        let spec = &d.spec;
+        let (lo, hi) = (spec.u_min[0], spec.u_max[0]);
+        let next = |x: &DVector<f64>, u: f64| &spec.a * x + &spec.b * vec(&[u]);
+        let grid: Vec<f64> = (0..=2_000)
+            .map(|i| lo + (hi - lo) * f64::from(i) / 2_000.0)
+            .collect();
+        let mut moved = 0;
+        // States on a grid over the bounds (5 points per finite coordinate).
+        let n = spec.states();
+        let points = 5usize.pow(n as u32);
+        for index in 0..points {
+            {
+                let x = DVector::from_fn(n, |i, _| {
+                    let level = (index / 5usize.pow(i as u32)) % 5;
+                    let (a, b) = (spec.x_min[i], spec.x_max[i]);
+                    if a.is_finite() && b.is_finite() {
+                        a + (b - a) * level as f64 / 4.0
+                    } else {
+                        0.0
+                    }
+                });
+                for &u_b in &[lo, 0.5 * lo, 0.0, 0.5 * hi, hi] {
+                    let safe: Vec<f64> = grid
+                        .iter()
+                        .copied()
+                        .filter(|&u| d.state_admissible(&next(&x, u), -1e-9))
+                        .collect();
+                    match guard::guard(&d, &x, &vec(&[u_b])) {
+                        guard::Guarded::Kept => {
+                            assert!(d.state_admissible(&next(&x, u_b), 0.0), "{name} {x} {u_b}");
+                        }
+                        guard::Guarded::Moved(u) => {
+                            moved += 1;
+                            assert!(!d.state_admissible(&next(&x, u_b), 0.0));
+                            assert!(d.state_admissible(&next(&x, u[0]), 0.0), "{name} {x} {u}");
+                            assert!(u[0] >= lo && u[0] <= hi);
+                            let nearest = safe
+                                .iter()
+                                .map(|v| (v - u_b).abs())
+                                .fold(f64::INFINITY, f64::min);
+                            assert!(
+                                (u[0] - u_b).abs() <= nearest + 1e-3 * (hi - lo),
+                                "{name}: moved {u_b} to {} but {nearest} away is safe",
+                                u[0]
+                            );
+                        }
+                        guard::Guarded::Impossible => {
+                            assert!(safe.is_empty(), "{name} {x} {u_b}: safe inputs exist");
+                        }
+                    }
+                }
+            }
+        }
+        assert!(moved > 0, "{name}: the cases must exercise the guard");
+    }
 }

@@ -34,6 +34,13 @@ pub struct SolveRequest {
     /// Echoed in the response.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub seq: Option<u64>,
+    /// Fingerprint of the spec the client was built from
+    /// (`plant_model::ProblemSpec::fingerprint`: `sha256:` and 64 hex digits). The
+    /// function does not act on it: it answers with the fingerprint of the spec it
+    /// solved ([`crate::SolveResponse::fingerprint`]) and the client compares the two.
+    /// Optional, so that clients that predate it keep working.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fingerprint: Option<String>,
 }
 
 /// Which problem a [`SolveRequest`] is for.

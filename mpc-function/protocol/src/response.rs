@@ -19,6 +19,12 @@ pub struct SolveResponse {
     pub seq: Option<u64>,
     /// Name of the problem solved (the spec's `name` for an inline spec).
     pub problem: String,
+    /// Fingerprint of the spec solved (`sha256:` and 64 hex digits, see
+    /// [`crate::SolveRequest::fingerprint`]). A client compares it with its own and
+    /// discards the results of a response made for another spec. Absent from
+    /// functions that predate it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fingerprint: Option<String>,
     /// One result per requested horizon, in the order of the request's `horizons`.
     pub results: Vec<HorizonResult>,
     /// Wall time spent in the handler, in microseconds.

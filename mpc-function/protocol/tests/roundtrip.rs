@@ -44,9 +44,19 @@ fn valid_request(dims: ProblemDims) -> impl Strategy<Value = SolveRequest> {
         prop::option::of(0.0..1e4f64),
         prop::option::of(any::<String>()),
         prop::option::of(any::<u64>()),
+        prop::option::of("sha256:[0-9a-f]{64}"),
     )
         .prop_map(
-            |((problem, spec), state, reference, horizons, deadline_ms, request_id, seq)| {
+            |(
+                (problem, spec),
+                state,
+                reference,
+                horizons,
+                deadline_ms,
+                request_id,
+                seq,
+                fingerprint,
+            )| {
                 SolveRequest {
                     problem,
                     spec,
@@ -56,6 +66,7 @@ fn valid_request(dims: ProblemDims) -> impl Strategy<Value = SolveRequest> {
                     deadline_ms,
                     request_id,
                     seq,
+                    fingerprint,
                 }
             },
         )
@@ -122,18 +133,22 @@ fn dims_and_response() -> impl Strategy<Value = (ProblemDims, SolveResponse)> {
                 prop::option::of(any::<String>()),
                 prop::option::of(any::<u64>()),
                 "[a-z-]{1,20}",
+                prop::option::of("sha256:[0-9a-f]{64}"),
                 prop::collection::vec(horizon_result(dims), 0..6),
                 any::<u64>(),
             )
-                .prop_map(|(request_id, seq, problem, results, total_time_us)| {
-                    SolveResponse {
-                        request_id,
-                        seq,
-                        problem,
-                        results,
-                        total_time_us,
-                    }
-                }),
+                .prop_map(
+                    |(request_id, seq, problem, fingerprint, results, total_time_us)| {
+                        SolveResponse {
+                            request_id,
+                            seq,
+                            problem,
+                            fingerprint,
+                            results,
+                            total_time_us,
+                        }
+                    },
+                ),
         )
     })
 }

@@ -1,0 +1,423 @@
+//! Certification of one MPC result against the controller's own model and design.
+//!
+//! A result is a claim: "these inputs, from the state you asked about, keep every
+//! constraint and end in the terminal set". [`certify`] checks the claim with the
+//! controller's model instead of trusting it, and only then hands out a
+//! [`CertifiedPlan`], the one type the controller walks and applies. The rules, in the
+//! order they are checked (the first that fails names the [`DiscardReason`]):
+//!
+//! 1. **Well formed** ([`DiscardReason::Malformed`]): `N` finite input rows of length
+//!    `m`, `N + 1` finite state rows of length `n`, a finite cost if any.
+//! 2. **Input bounds** ([`DiscardReason::InputBound`]): every `u_k` within
+//!    `[u_min, u_max]` to [`INPUT_BOUND_TOL`].
+//! 3. **Requested state** ([`DiscardReason::FirstState`]): `x_0` equals the state asked
+//!    about to [`FIRST_STATE_TOL`].
+//! 4. **This model** ([`DiscardReason::Model`]): the controller rolls the inputs out
+//!    itself, `x̄_0 = x_req`, `x̄_{k+1} = A x̄_k + B u_k`, and every state of the result
+//!    must match its `x̄_k` to [`MODEL_TOL`]. A plan whose states were predicted by
+//!    another model (a skewed actuator gain, a version skew between controller and
+//!    function) or invented is not a plan for this model.
+//! 5. **State bounds** ([`DiscardReason::StateBound`]): the controller's own `x̄_1 ..
+//!    x̄_N` (not the result's) within `[x_min, x_max]` to [`STATE_BOUND_TOL`]. With
+//!    `terminal: "none"` the MPC does not bound `x_N`, so only `x̄_1 .. x̄_{N-1}` are
+//!    checked.
+//! 6. **Terminal set** ([`DiscardReason::Terminal`]): with `terminal: "invariant"`,
+//!    `H (x̄_N - x_r) + G θ <= h` to [`TERMINAL_TOL`], the very set the function
+//!    constrains `x_N` to, for the reference `(x_r, θ)` of the request.
+//!
+//! # What a certified plan guarantees
+//!
+//! For the nominal model (`x+ = A x + B u` of the spec) and the state asked about,
+//! walking a certified plan keeps every input and state bound (to the tolerances
+//! above), and with `terminal: "invariant"` it ends in the maximal positively
+//! invariant set of the LQR for the plan's reference, so that the LQR tracking that
+//! reference keeps every bound forever afterwards: the plan is safe to walk open loop
+//! and to hand over to the LQR. It says nothing about model error, disturbances or
+//! noise beyond what the bounds' margins absorb, nor about the LQR tracking another
+//! set-point (a `setpoint_limit` that moves the LQR's set-point moves it off the set
+//! the plan ended in). With `terminal: "none"` a certified plan keeps the bounds up to
+//! `x_{N-1}` and nothing is claimed about `x_N` or what follows; the transition
+//! mode's one-step guard ([`super::guard`]) still keeps each next state inside the
+//! bounds where an input can.
+//!
+//! Every check is on the controller's own arithmetic: nothing a function sends can
+//! make it panic, and a result that passes carries only finite numbers.
+
+use mpc_protocol::{HorizonResult, ProblemDims, Status};
+use nalgebra::DVector;
+use plant_model::{Design, TerminalKind};
+
+/// Relative tolerance on the input bounds: `u_min - tol <= u <= u_max + tol` with
+/// `tol = INPUT_BOUND_TOL · (1 + |bound|)`. A QP solver meets its bounds to about its
+/// own tolerance (1e-8); anything beyond 1e-6 is not a rounding artefact.
+pub const INPUT_BOUND_TOL: f64 = 1e-6;
+
+/// Relative tolerance on the first predicted state: `|x_0 - x_req| <= tol · (1 + |x_req|)`
+/// per entry. The function echoes the requested state as its `x_0`; a larger difference
+/// means the plan was made for another state.
+pub const FIRST_STATE_TOL: f64 = 1e-6;
+
+/// Relative tolerance between the result's states and the controller's own roll-out of
+/// its inputs: `|x_k - x̄_k| <= MODEL_TOL · (1 + |x̄_k|)` per entry. The function rolls
+/// its plan out with the same model, so honest plans agree to rounding (1e-15 or so);
+/// a 1% error in one entry of `B` shows up at 1e-4 and more after one step of an input
+/// at its bound.
+pub const MODEL_TOL: f64 = 1e-6;
+
+/// Relative tolerance on the state bounds of the controller's roll-out:
+/// `x_min - tol <= x̄_k <= x_max + tol` with `tol = STATE_BOUND_TOL · (1 + |bound|)`,
+/// the solver's feasibility tolerance with two orders of margin.
+pub const STATE_BOUND_TOL: f64 = 1e-6;
+
+/// Tolerance on each row of the terminal set: `H_i e_N + G_i θ - h_i <= TERMINAL_TOL ·
+/// (1 + |h_i - G_i θ|)`.
+pub const TERMINAL_TOL: f64 = 1e-6;
+
+/// Why a result (or a whole response) was not used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum DiscardReason {
+    /// The response names another problem.
+    Problem,
+    /// The response was made for another spec (its fingerprint is not the controller's).
+    Fingerprint,
+    /// The result's horizon was not asked of the node that sent it.
+    Horizon,
+    /// Missing, mis-sized or non-finite plan.
+    Malformed,
+    /// An input outside the input bounds.
+    InputBound,
+    /// The plan starts from another state than the one asked about.
+    FirstState,
+    /// The plan's states are not the controller's model's response to its inputs.
+    Model,
+    /// The plan leaves the state bounds.
+    StateBound,
+    /// The plan does not end in the terminal set.
+    Terminal,
+}
+
+impl DiscardReason {
+    /// Every reason, in the order of [`DiscardCounts`]'s fields.
+    pub const ALL: [DiscardReason; 9] = [
+        DiscardReason::Problem,
+        DiscardReason::Fingerprint,
+        DiscardReason::Horizon,
+        DiscardReason::Malformed,
+        DiscardReason::InputBound,
+        DiscardReason::FirstState,
+        DiscardReason::Model,
+        DiscardReason::StateBound,
+        DiscardReason::Terminal,
+    ];
+
+    /// A short name for logs and reports (`state_bound`, `terminal`, ...).
+    #[must_use]
+    pub fn as_str(self) -> &'static str {
+        match self {
+            DiscardReason::Problem => "problem",
+            DiscardReason::Fingerprint => "fingerprint",
+            DiscardReason::Horizon => "horizon",
+            DiscardReason::Malformed => "malformed",
+            DiscardReason::InputBound => "input_bound",
+            DiscardReason::FirstState => "first_state",
+            DiscardReason::Model => "model",
+            DiscardReason::StateBound => "state_bound",
+            DiscardReason::Terminal => "terminal",
+        }
+    }
+}
+
+impl std::fmt::Display for DiscardReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Discarded results by reason (a response discarded as a whole counts once per
+/// result it carried, at least once).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct DiscardCounts {
+    /// [`DiscardReason::Problem`].
+    pub problem: u64,
+    /// [`DiscardReason::Fingerprint`].
+    pub fingerprint: u64,
+    /// [`DiscardReason::Horizon`].
+    pub horizon: u64,
+    /// [`DiscardReason::Malformed`].
+    pub malformed: u64,
+    /// [`DiscardReason::InputBound`].
+    pub input_bound: u64,
+    /// [`DiscardReason::FirstState`].
+    pub first_state: u64,
+    /// [`DiscardReason::Model`].
+    pub model: u64,
+    /// [`DiscardReason::StateBound`].
+    pub state_bound: u64,
+    /// [`DiscardReason::Terminal`].
+    pub terminal: u64,
+}
+
+impl DiscardCounts {
+    fn slot(&mut self, reason: DiscardReason) -> &mut u64 {
+        match reason {
+            DiscardReason::Problem => &mut self.problem,
+            DiscardReason::Fingerprint => &mut self.fingerprint,
+            DiscardReason::Horizon => &mut self.horizon,
+            DiscardReason::Malformed => &mut self.malformed,
+            DiscardReason::InputBound => &mut self.input_bound,
+            DiscardReason::FirstState => &mut self.first_state,
+            DiscardReason::Model => &mut self.model,
+            DiscardReason::StateBound => &mut self.state_bound,
+            DiscardReason::Terminal => &mut self.terminal,
+        }
+    }
+
+    /// The count of one reason.
+    #[must_use]
+    pub fn get(&self, reason: DiscardReason) -> u64 {
+        let mut copy = *self;
+        *copy.slot(reason)
+    }
+
+    /// Adds `count` discards of `reason`.
+    pub fn add(&mut self, reason: DiscardReason, count: u64) {
+        let slot = self.slot(reason);
+        *slot = slot.saturating_add(count);
+    }
+
+    /// All discards.
+    #[must_use]
+    pub fn total(&self) -> u64 {
+        DiscardReason::ALL.iter().map(|&r| self.get(r)).sum()
+    }
+
+    /// `(reason, count)` for every reason with a non-zero count, in [`DiscardReason::ALL`]
+    /// order.
+    pub fn nonzero(&self) -> impl Iterator<Item = (DiscardReason, u64)> + '_ {
+        DiscardReason::ALL
+            .iter()
+            .map(|&r| (r, self.get(r)))
+            .filter(|&(_, c)| c > 0)
+    }
+
+    /// `model 3, terminal 1`, or `none`.
+    #[must_use]
+    pub fn summary(&self) -> String {
+        let parts: Vec<String> = self
+            .nonzero()
+            .map(|(reason, count)| format!("{reason} {count}"))
+            .collect();
+        if parts.is_empty() {
+            "none".to_owned()
+        } else {
+            parts.join(", ")
+        }
+    }
+}
+
+/// One discarded result (or response), with the message that explains it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Discard {
+    /// Which rule it broke.
+    pub reason: DiscardReason,
+    /// What exactly, naming the node, the horizon and the entry.
+    pub message: String,
+}
+
+/// What a result is checked against: the request of this sample, in the controller's
+/// coordinates.
+pub(crate) struct Claim<'a> {
+    /// The state asked about.
+    pub x_req: &'a DVector<f64>,
+    /// The reference's state `x_r`.
+    pub x_ref: &'a DVector<f64>,
+    /// `h - G θ` of the reference (empty without a terminal set).
+    pub terminal_rhs: &'a DVector<f64>,
+}
+
+/// An `optimal` result that passed every rule of the [module docs](self); only
+/// [`certify`] makes one.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct CertifiedPlan {
+    horizon: u32,
+    /// `horizon` x m, row-major.
+    inputs: Vec<f64>,
+}
+
+impl CertifiedPlan {
+    pub(crate) fn horizon(&self) -> u32 {
+        self.horizon
+    }
+
+    /// The inputs, `horizon` rows of `m`, row-major.
+    pub(crate) fn inputs(&self) -> &[f64] {
+        &self.inputs
+    }
+
+    pub(crate) fn into_inputs(self) -> Vec<f64> {
+        self.inputs
+    }
+}
+
+/// Scratch vectors of [`certify`], kept by the controller so that a check allocates
+/// nothing but the certified plan's inputs.
+#[derive(Debug, Clone)]
+pub(crate) struct Scratch {
+    x: DVector<f64>,
+    next: DVector<f64>,
+    u: DVector<f64>,
+    e: DVector<f64>,
+}
+
+impl Scratch {
+    pub(crate) fn new(dims: ProblemDims) -> Self {
+        Self {
+            x: DVector::zeros(dims.states),
+            next: DVector::zeros(dims.states),
+            u: DVector::zeros(dims.inputs),
+            e: DVector::zeros(dims.states),
+        }
+    }
+}
+
+/// Certifies an `optimal` result, or says which rule it broke.
+pub(crate) fn certify(
+    design: &Design,
+    dims: ProblemDims,
+    claim: &Claim<'_>,
+    result: &HorizonResult,
+    scratch: &mut Scratch,
+) -> Result<CertifiedPlan, (DiscardReason, String)> {
+    debug_assert_eq!(result.status, Status::Optimal);
+    let h = result.horizon;
+    if !plan_is_well_formed(dims, result) {
+        // The slow path names the offending entry (it formats a field name per row,
+        // which costs more than the whole check, hence only on failure).
+        let why = match result.validate_plan(dims) {
+            Err(err) => err.to_string(),
+            Ok(()) => "malformed plan".to_owned(),
+        };
+        return Err((DiscardReason::Malformed, format!("horizon {h}: {why}")));
+    }
+    let (Some(inputs), Some(states)) = (&result.inputs, &result.states) else {
+        return Err((DiscardReason::Malformed, format!("horizon {h}: no plan")));
+    };
+    let spec = &design.spec;
+    for (row, u) in inputs.iter().enumerate() {
+        for (i, &value) in u.iter().enumerate() {
+            if outside(value, spec.u_min[i], spec.u_max[i], INPUT_BOUND_TOL) {
+                return Err((
+                    DiscardReason::InputBound,
+                    format!(
+                        "horizon {h}: inputs[{row}][{i}] = {value} is outside [{}, {}]",
+                        spec.u_min[i], spec.u_max[i]
+                    ),
+                ));
+            }
+        }
+    }
+    for (i, (&got, &want)) in states[0].iter().zip(claim.x_req.iter()).enumerate() {
+        if (got - want).abs() > FIRST_STATE_TOL * (1.0 + want.abs()) {
+            return Err((
+                DiscardReason::FirstState,
+                format!("horizon {h}: states[0][{i}] = {got} is not the requested state {want}"),
+            ));
+        }
+    }
+    let last_bounded = match spec.terminal {
+        TerminalKind::Invariant => inputs.len(),
+        TerminalKind::None => inputs.len().saturating_sub(1),
+    };
+    let Scratch { x, next, u, e } = scratch;
+    x.copy_from(claim.x_req);
+    for (k, row) in inputs.iter().enumerate() {
+        u.copy_from_slice(row);
+        next.gemv(1.0, &spec.a, x, 0.0);
+        next.gemv(1.0, &spec.b, u, 1.0);
+        std::mem::swap(x, next);
+        // x is now x̄_{k+1}.
+        let claimed = &states[k + 1];
+        for i in 0..x.len() {
+            let (ours, theirs) = (x[i], claimed[i]);
+            if !ours.is_finite() || (theirs - ours).abs() > MODEL_TOL * (1.0 + ours.abs()) {
+                return Err((
+                    DiscardReason::Model,
+                    format!(
+                        "horizon {h}: states[{}][{i}] = {theirs}, but this controller's model \
+                         predicts {ours} from the requested state under the plan's inputs",
+                        k + 1
+                    ),
+                ));
+            }
+            if k < last_bounded && outside(ours, spec.x_min[i], spec.x_max[i], STATE_BOUND_TOL) {
+                return Err((
+                    DiscardReason::StateBound,
+                    format!(
+                        "horizon {h}: state x[{i}] = {ours} at step {} is outside [{}, {}]",
+                        k + 1,
+                        spec.x_min[i],
+                        spec.x_max[i]
+                    ),
+                ));
+            }
+        }
+    }
+    if spec.terminal == TerminalKind::Invariant {
+        let Some(set) = &design.terminal else {
+            // Design::new derives the set for every invariant spec; without it nothing
+            // can be certified.
+            return Err((
+                DiscardReason::Terminal,
+                format!("horizon {h}: the design has no terminal set to check against"),
+            ));
+        };
+        e.copy_from(x);
+        *e -= claim.x_ref;
+        for row in 0..set.rows() {
+            let rhs = claim.terminal_rhs[row];
+            let mut lhs = 0.0;
+            for j in 0..e.len() {
+                lhs += set.h_e[(row, j)] * e[j];
+            }
+            if !(lhs - rhs <= TERMINAL_TOL * (1.0 + rhs.abs())) {
+                return Err((
+                    DiscardReason::Terminal,
+                    format!(
+                        "horizon {h}: the last state is outside the terminal set (row {row}: \
+                         {lhs} > {rhs})"
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(CertifiedPlan {
+        horizon: h,
+        inputs: inputs.concat(),
+    })
+}
+
+/// `value` outside `[lo, hi]` by more than `tol · (1 + |bound|)` (infinite bounds never
+/// bind).
+fn outside(value: f64, lo: f64, hi: f64, tol: f64) -> bool {
+    (lo.is_finite() && value < lo - tol * (1.0 + lo.abs()))
+        || (hi.is_finite() && value > hi + tol * (1.0 + hi.abs()))
+}
+
+/// What [`HorizonResult::validate_plan`] checks, without building error messages:
+/// `N` finite input rows of length `m`, `N + 1` finite state rows of length `n`, a
+/// finite cost if any.
+fn plan_is_well_formed(dims: ProblemDims, result: &HorizonResult) -> bool {
+    let rows_ok = |rows: &Option<Vec<Vec<f64>>>, count: usize, len: usize| {
+        rows.as_ref().is_some_and(|rows| {
+            rows.len() == count
+                && rows
+                    .iter()
+                    .all(|row| row.len() == len && row.iter().all(|v| v.is_finite()))
+        })
+    };
+    let horizon = result.horizon as usize;
+    horizon > 0
+        && result.cost.is_none_or(f64::is_finite)
+        && rows_ok(&result.inputs, horizon, dims.inputs)
+        && rows_ok(&result.states, horizon + 1, dims.states)
+}
