@@ -32,7 +32,8 @@
 //!   controller, and the timeline of a sample (one-sample delay, the 50 ms window).
 //! * [`node`], [`latency`]: what happens to an invocation: latency models (fixed,
 //!   offset lognormal, Lambda-like bimodal, trace replay), cold starts, packet loss,
-//!   connection-loss windows, execution-time models.
+//!   connection-loss windows, execution-time models; [`wrong`]: answers that are wrong
+//!   (unsafe plans, lying states, a skewed model).
 //! * [`backend`]: who answers: the in-process engine or a real function over HTTP.
 //! * [`metrics`], [`stats`]: Table I, violations, IAE/ISE, step responses, fates.
 //! * [`paper`], [`plots`], [`report`], [`output`]: `harness paper` and its files.
@@ -68,3 +69,4 @@ pub mod sim;
 pub mod stats;
 pub mod sweep;
 pub mod trace;
+pub mod wrong;

@@ -75,6 +75,8 @@ pub struct InvocationCounts {
     pub failed: u64,
     /// Cold starts drawn.
     pub cold_starts: u64,
+    /// Wrong answers (see `harness::wrong`) that arrived in time.
+    pub wrong_delivered: u64,
 }
 
 /// What the controller saw in the responses handed to it.
@@ -193,6 +195,7 @@ fn count(inv: &[&crate::sim::Invocation]) -> InvocationCounts {
     for i in inv {
         c.total += 1;
         c.cold_starts += u64::from(i.cold_start);
+        c.wrong_delivered += u64::from(i.wrong.is_some() && i.fate == Fate::Delivered);
         match i.fate {
             Fate::Delivered => c.delivered += 1,
             Fate::Late => c.late += 1,

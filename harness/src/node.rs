@@ -24,6 +24,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::latency::{LatencyError, LatencyModel, LatencySampler};
+use crate::wrong::{WrongAnswers, WrongKind};
 
 /// How long the function takes to solve, in simulated time.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -149,6 +150,9 @@ pub struct NodeConfig {
     /// Connection-loss windows.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub outages: Vec<Window>,
+    /// Answers that are wrong, per invocation (default: none; see [`crate::wrong`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wrong_answers: Option<WrongAnswers>,
 }
 
 fn zero_latency() -> LatencyModel {
@@ -165,6 +169,7 @@ impl NodeConfig {
             response_loss: 0.0,
             cold_start: None,
             outages: Vec::new(),
+            wrong_answers: None,
         }
     }
 
@@ -207,6 +212,9 @@ impl NodeConfig {
             }
         }
         self.exec.check()?;
+        if let Some(w) = &self.wrong_answers {
+            w.check().map_err(NodeError::Invalid)?;
+        }
         Ok(NodeModel {
             latency: self.latency.sampler(base_dir)?,
             config: self.clone(),
@@ -236,6 +244,8 @@ pub struct Draw {
     pub request_lost: bool,
     /// The response packet is lost.
     pub response_lost: bool,
+    /// The answer is wrong, and how.
+    pub wrong: Option<WrongKind>,
 }
 
 /// The random streams of one node.
@@ -245,6 +255,7 @@ pub struct NodeStreams {
     cold: ChaCha8Rng,
     request_loss: ChaCha8Rng,
     response_loss: ChaCha8Rng,
+    wrong: ChaCha8Rng,
 }
 
 impl NodeStreams {
@@ -256,6 +267,7 @@ impl NodeStreams {
             cold: s("cold-start"),
             request_loss: s("request-loss"),
             response_loss: s("response-loss"),
+            wrong: s("wrong-answers"),
         }
     }
 }
@@ -299,11 +311,13 @@ impl NodeModel {
         }
         let req_u: f64 = streams.request_loss.random();
         let resp_u: f64 = streams.response_loss.random();
+        let wrong_u: f64 = streams.wrong.random();
         Draw {
             latency_ms,
             cold_start,
             request_lost: req_u < self.config.request_loss,
             response_lost: resp_u < self.config.response_loss,
+            wrong: self.config.wrong_answers.and_then(|w| w.pick(wrong_u)),
         }
     }
 }

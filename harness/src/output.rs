@@ -59,10 +59,11 @@ pub fn trajectory_csv(run: &RunResult) -> String {
     out
 }
 
-/// Every invocation: `node,seq,depart_s,latency_ms,exec_ms,rtt_ms,fate,horizons,statuses,iterations`.
+/// Every invocation: `node,seq,depart_s,latency_ms,cold_start,exec_ms,rtt_ms,fate,wrong,horizons,statuses,iterations`
+/// (`wrong`: the kind of a wrong answer, empty for an honest one).
 pub fn invocations_csv(run: &RunResult) -> String {
     let mut out = String::from(
-        "node,seq,depart_s,latency_ms,cold_start,exec_ms,rtt_ms,fate,horizons,statuses,iterations\n",
+        "node,seq,depart_s,latency_ms,cold_start,exec_ms,rtt_ms,fate,wrong,horizons,statuses,iterations\n",
     );
     for inv in &run.invocations {
         let node = match inv.node {
@@ -74,7 +75,7 @@ pub fn invocations_csv(run: &RunResult) -> String {
         };
         let _ = writeln!(
             out,
-            "{node},{},{},{},{},{},{},{},{},{},{}",
+            "{node},{},{},{},{},{},{},{},{},{},{},{}",
             inv.seq,
             num(inv.depart_s, 3),
             num(inv.latency_ms, 4),
@@ -82,6 +83,7 @@ pub fn invocations_csv(run: &RunResult) -> String {
             inv.exec_ms.map_or(String::new(), |v| num(v, 4)),
             inv.rtt_ms.map_or(String::new(), |v| num(v, 3)),
             inv.fate.as_str(),
+            inv.wrong.map_or("", |w| w.as_str()),
             join(&|h| h.horizon.to_string()),
             join(&|h| h.status.as_str().to_string()),
             join(&|h| h.iterations.to_string()),

@@ -37,7 +37,7 @@ use crate::metrics::{self, Metrics};
 use crate::plots::{
     self, Fig5, Fig6, Fig7, Histogram, PhasePlane, PlotPath, TimeLine, TimePanel, color,
 };
-use crate::scenario::{EXAMPLE_SCENARIOS, PAPER_SCENARIOS, Scenario};
+use crate::scenario::{EXAMPLE_SCENARIOS, EXTRA_SCENARIOS, PAPER_SCENARIOS, Scenario};
 use crate::sim::{self, Problems, RunOptions, RunResult};
 use crate::stats::box_summary;
 
@@ -66,7 +66,7 @@ pub struct Outcome {
 /// Everything `harness paper` computed.
 #[derive(Debug, Clone)]
 pub struct PaperResult {
-    /// The paper's eight, in [`PAPER_SCENARIOS`] order.
+    /// The paper's eight, in [`PAPER_SCENARIOS`] order, then [`EXTRA_SCENARIOS`].
     pub scenarios: Vec<Outcome>,
     /// The three connection-loss runs, in [`EXAMPLE_SCENARIOS`] order.
     pub examples: Vec<Outcome>,
@@ -185,6 +185,7 @@ pub fn compute(
     };
     let names: Vec<&str> = PAPER_SCENARIOS
         .iter()
+        .chain(EXTRA_SCENARIOS.iter())
         .chain(EXAMPLE_SCENARIOS.iter())
         .copied()
         .collect();
@@ -208,7 +209,7 @@ pub fn compute(
         })
         .collect();
     let mut outcomes = outcomes.into_iter().collect::<anyhow::Result<Vec<_>>>()?;
-    let examples = outcomes.split_off(PAPER_SCENARIOS.len());
+    let examples = outcomes.split_off(PAPER_SCENARIOS.len() + EXTRA_SCENARIOS.len());
     let horizons = example::horizon_figure(problems.engine())?;
     let predicted = example::predicted_path(problems.engine(), 10)?;
     progress.step("section IV.E example");
@@ -431,6 +432,17 @@ pub fn write_figures(result: &PaperResult, out: &Path) -> anyhow::Result<Vec<&'s
                     line(result, "assisted-lambda-a", "assisted-lambda-a", color::GREEN, false),
                     line(result, "assisted-badnet-b", "assisted-badnet-b", color::BLUE, false),
                     line(result, "assisted-badnet-b-edge", "assisted-badnet-b-edge", color::ORANGE, false),
+                ]
+                .into_iter()
+                .flatten()
+                .collect(),
+                shaded: Vec::new(),
+            },
+            TimePanel {
+                title: "V (beyond the paper): a wrong cloud, 20% of its answers unsafe (purple); dashed: an honest one".into(),
+                lines: [
+                    line(result, "assisted-shortest", "assisted-shortest", plotters::style::BLACK, true),
+                    line(result, "assisted-wrong-cloud", "assisted-wrong-cloud", color::PURPLE, false),
                 ]
                 .into_iter()
                 .flatten()

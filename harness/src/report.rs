@@ -102,7 +102,7 @@ fn metrics_table(out: &mut String, outcomes: &[&Outcome]) {
     out.push_str(
         "<table><tr><th>scenario</th><th>max |x1|</th><th>time outside (s)</th><th>IAE</th><th>ISE</th>\
          <th>rise (s)</th><th>settling (s)</th><th>overshoot %</th><th>invocations</th><th>delivered</th><th>late</th>\
-         <th>lost</th><th>infeasible</th><th>local / assisted / transition</th></tr>\n",
+         <th>lost</th><th>infeasible</th><th>wrong answers</th><th>discarded</th><th>local / assisted / transition</th></tr>\n",
     );
     for o in outcomes {
         let m: &Metrics = &o.metrics;
@@ -119,7 +119,7 @@ fn metrics_table(out: &mut String, outcomes: &[&Outcome]) {
         let _ = writeln!(
             out,
             "<tr><td>{}</td><td{cls}>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td>\
-             <td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{} / {} / {}</td></tr>",
+             <td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{} / {} / {}</td></tr>",
             esc(&m.scenario),
             num(m.max_abs_x1, 4),
             num(m.time_outside_s, 2),
@@ -133,12 +133,28 @@ fn metrics_table(out: &mut String, outcomes: &[&Outcome]) {
             m.invocations.late,
             lost,
             m.results.infeasible,
+            m.invocations.wrong_delivered,
+            esc(&discards(m)),
             m.modes.local,
             m.modes.assisted,
             m.modes.transition
         );
     }
     out.push_str("</table>\n");
+}
+
+/// `12 (model 7, terminal 5)`, or `0`.
+fn discards(m: &Metrics) -> String {
+    if m.results.discarded == 0 {
+        return "0".into();
+    }
+    let reasons: Vec<String> = m
+        .results
+        .discarded_by_reason
+        .iter()
+        .map(|(reason, count)| format!("{reason} {count}"))
+        .collect();
+    format!("{} ({})", m.results.discarded, reasons.join(", "))
 }
 
 /// The comparison with the paper, computed from this run: which orderings hold and
@@ -190,6 +206,25 @@ fn comparison(out: &mut String, result: &PaperResult) {
             num(pct("assisted-lambda-a"), 1)
         ),
     ));
+    if let (Some(wrong), Some(honest)) = (m("assisted-wrong-cloud"), m("assisted-shortest")) {
+        let share = 100.0 * wrong.invocations.wrong_delivered as f64
+            / wrong.invocations.delivered.max(1) as f64;
+        checks.push((
+            wrong.max_abs_x1 <= 0.55 + 1e-6
+                && wrong.results.discarded > 0
+                && wrong.closed_loop_pct >= honest.closed_loop_pct - share,
+            format!(
+                "a wrong cloud ({}% of its answers unsafe) keeps the ball on the beam (max |x1| = {}), \
+                 its unsafe plans are discarded ({}) and the closed-loop share drops by at most that \
+                 share ({}% against {}% with an honest one)",
+                num(share, 1),
+                num(wrong.max_abs_x1, 4),
+                esc(&discards(wrong)),
+                num(wrong.closed_loop_pct, 1),
+                num(honest.closed_loop_pct, 1)
+            ),
+        ));
+    }
     let recovered = (pct("assisted-badnet-b-edge") - pct("assisted-badnet-b"))
         / (pct("assisted-shortest") - pct("assisted-badnet-b"));
     checks.push((

@@ -39,6 +39,9 @@
 //! response_loss = 0.0
 //! cold_start = { probability = 0.01, extra_ms = 250.0 }
 //! outages = [{ start_s = 3.2, end_s = 5.0 }]
+//! # wrong answers per invocation (see `wrong::WrongAnswers`; all default 0):
+//! # wrong_answers = { bound = 0.05, lying_states = 0.05, no_terminal = 0.05,
+//! #                   skewed_model = 0.05, skew_gain = 1.3 }
 //!
 //! [edge]                           # absent: no edge node
 //! latency = { kind = "fixed", ms = 40.0 }
@@ -63,11 +66,15 @@ pub const PAPER_SCENARIOS: [&str; 8] = [
     "assisted-badnet-b-edge",
 ];
 
+/// Scenarios beyond the paper that `harness paper` runs after its eight, each with a
+/// row of its own in the report: a wrong cloud ([`crate::wrong`]).
+pub const EXTRA_SCENARIOS: [&str; 1] = ["assisted-wrong-cloud"];
+
 /// The section IV.E connection-loss scenarios (Fig. openloop and finale).
 pub const EXAMPLE_SCENARIOS: [&str; 3] =
     ["example-continuous", "example-gradual", "example-open-loop"];
 
-const BUILTIN: [(&str, &str); 11] = [
+const BUILTIN: [(&str, &str); 12] = [
     ("lqr-full", include_str!("../scenarios/lqr-full.toml")),
     ("lqr-limited", include_str!("../scenarios/lqr-limited.toml")),
     (
@@ -93,6 +100,10 @@ const BUILTIN: [(&str, &str); 11] = [
     (
         "assisted-badnet-b-edge",
         include_str!("../scenarios/assisted-badnet-b-edge.toml"),
+    ),
+    (
+        "assisted-wrong-cloud",
+        include_str!("../scenarios/assisted-wrong-cloud.toml"),
     ),
     (
         "example-continuous",

@@ -45,6 +45,7 @@ use plant_model::{Design, Plant, PlantConfig, ProblemSpec, catalog};
 use crate::backend::{Answer, Backend, Failure};
 use crate::node::{NodeModel, NodeStreams};
 use crate::scenario::Scenario;
+use crate::wrong::{WrongFunction, WrongKind};
 
 /// Why a scenario could not be simulated.
 #[derive(Debug, thiserror::Error)]
@@ -241,6 +242,8 @@ pub struct Invocation {
     pub fate: Fate,
     /// Per-horizon outcomes (empty when not executed).
     pub horizons: Vec<HorizonOutcome>,
+    /// The answer was wrong, and how ([`crate::wrong`]); `None`: honest or not answered.
+    pub wrong: Option<WrongKind>,
 }
 
 /// Everything a run produced.
@@ -358,6 +361,8 @@ struct LiveNode {
     streams: NodeStreams,
     backend: Arc<dyn Backend>,
     up: bool,
+    /// The node's wrong answers, when its config has `wrong_answers`.
+    wrong: Option<WrongFunction>,
 }
 
 fn node_index(node: Node) -> usize {
@@ -478,12 +483,23 @@ pub fn run(
         reproducible &= backend.reproducible() && !cfg.exec.is_measured();
         backend.warm_up(&problem_name, spec.states(), &horizons);
         transport.push(format!("{label}={}", backend.describe()));
+        let wrong = match &cfg.wrong_answers {
+            None => None,
+            Some(w) => Some(WrongFunction::new(spec, w).map_err(|message| {
+                crate::scenario::ScenarioError::Field {
+                    scenario: name.clone(),
+                    field: format!("{label}.wrong_answers"),
+                    message,
+                }
+            })?),
+        };
         nodes[node_index(kind)] = Some(LiveNode {
             kind,
             model,
             streams: NodeStreams::new(options.seed, &name, label),
             backend: Arc::clone(backend),
             up: true,
+            wrong,
         });
     }
     reproducible &= !options.realtime;
@@ -653,7 +669,9 @@ fn dispatch(
         let mut to_solve = Vec::new();
         let mut solve_slots = Vec::new();
         let mut response_lost = Vec::new();
-        for request in requests {
+        // (kind, the request as the controller made it) of the wrong answers.
+        let mut wrong = Vec::new();
+        for mut request in requests {
             let draw = node.model.draw(&mut node.streams);
             let seq = request.seq.unwrap_or(0);
             let fate = if !node.up {
@@ -676,8 +694,14 @@ fn dispatch(
                 rtt_ms: None,
                 fate: fate.clone().unwrap_or(Fate::Late),
                 horizons: Vec::new(),
+                wrong: None,
             });
             if fate.is_none() {
+                let kind = draw.wrong.filter(|_| node.wrong.is_some());
+                wrong.push(kind.map(|k| (k, request.clone())));
+                if let (Some(k), Some(function)) = (kind, &node.wrong) {
+                    function.request(k, &mut request);
+                }
                 to_solve.push(request);
                 solve_slots.push(invocations.len() - 1);
                 response_lost.push(draw.response_lost);
@@ -688,10 +712,22 @@ fn dispatch(
         }
         let timeout = Duration::from_secs_f64(accept_ms.max(1.0) / 1000.0);
         let answers = node.backend.answer(to_solve, timeout);
-        for ((slot, answer), lost) in solve_slots.into_iter().zip(answers).zip(response_lost) {
+        for (((slot, answer), lost), wrong) in solve_slots
+            .into_iter()
+            .zip(answers)
+            .zip(response_lost)
+            .zip(wrong)
+        {
             let inv = &mut invocations[slot];
             match answer {
-                Ok(Answer { response, rtt_ms }) => {
+                Ok(Answer {
+                    mut response,
+                    rtt_ms,
+                }) => {
+                    if let (Some((kind, asked)), Some(function)) = (&wrong, &node.wrong) {
+                        function.response(*kind, asked, &mut response);
+                        inv.wrong = Some(*kind);
+                    }
                     let exec = node.model.config().exec;
                     let exec_ms = exec.response_ms(&response);
                     inv.exec_ms = Some(exec_ms);

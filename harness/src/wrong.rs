@@ -251,7 +251,12 @@ mod tests {
             no_terminal: -0.1,
             ..WrongAnswers::default()
         };
-        assert!(negative.check().unwrap_err().contains("wrong_answers.no_terminal"));
+        assert!(
+            negative
+                .check()
+                .unwrap_err()
+                .contains("wrong_answers.no_terminal")
+        );
         let unit = WrongAnswers {
             skew_gain: 1.0,
             ..WrongAnswers::default()

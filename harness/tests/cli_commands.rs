@@ -124,6 +124,54 @@ fn sweep_writes_its_files() {
 }
 
 #[test]
+fn sweep_over_the_share_of_wrong_answers_keeps_the_ball_on_the_beam() {
+    let dir = tempdir("sweep-wrong");
+    let out = harness(&[
+        "sweep",
+        "assisted-shortest",
+        "--seeds",
+        "2",
+        "--param",
+        "cloud.wrong_answers.bound=0,0.5",
+        "--quiet",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let runs = std::fs::read_to_string(dir.join("sweep.csv")).unwrap();
+    let mut lines = runs.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("{name} in {header:?}"))
+    };
+    let (value, max_x1, pct) = (col("value"), col("max_abs_x1"), col("closed_loop_pct"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 4, "{runs}");
+    for row in &rows {
+        let x1: f64 = row[max_x1].parse().unwrap();
+        assert!(x1 <= 0.55 + 1e-9, "{runs}");
+    }
+    // Half the answers pushing to the bound: still mostly assisted (the other horizons'
+    // honest answers are certified), a little less than with none.
+    let share = |v: &str| -> f64 {
+        let xs: Vec<f64> = rows
+            .iter()
+            .filter(|r| r[value] == v)
+            .map(|r| r[pct].parse().unwrap())
+            .collect();
+        xs.iter().sum::<f64>() / xs.len() as f64
+    };
+    assert!(share("0.5") > 50.0 && share("0.5") <= share("0"), "{runs}");
+}
+
+#[test]
 fn bad_input_is_one_line_and_exit_2() {
     let dir = tempdir("bad");
     let d = dir.to_str().unwrap();

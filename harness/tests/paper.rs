@@ -106,6 +106,28 @@ fn the_papers_orderings_hold() {
     // The LQR scenarios never ask the cloud.
     assert_eq!(f(&m("lqr-full"), "closed_loop_pct"), 0.0);
     assert_eq!(m("lqr-limited")["invocations"]["total"], 0);
+    // Nothing an honest function sends is discarded.
+    for name in harness::scenario::PAPER_SCENARIOS {
+        assert_eq!(m(name)["results"]["discarded"], 0, "{name}");
+    }
+    // A wrong cloud: the ball stays on the beam, the unsafe answers are discarded for
+    // their reasons, and the closed-loop share drops by at most the share of wrong
+    // answers.
+    let wrong = m("assisted-wrong-cloud");
+    assert!(f(&wrong, "max_abs_x1") <= 0.55 + 1e-9, "{wrong}");
+    let delivered = wrong["invocations"]["delivered"].as_f64().unwrap();
+    let share = 100.0 * f(&wrong["invocations"], "wrong_delivered") / delivered;
+    assert!(share > 15.0 && share < 25.0, "wrong share {share}");
+    assert!(
+        f(&wrong, "closed_loop_pct") >= pct("assisted-shortest") - share,
+        "{wrong}"
+    );
+    for reason in ["fingerprint", "model", "state_bound"] {
+        assert!(
+            f(&wrong["results"]["discarded_by_reason"], reason) > 0.0,
+            "{reason}: {wrong}"
+        );
+    }
     // The longest-horizon run uses the 19-22 group, the shortest mostly 6.
     assert!(f(&m("assisted-longest")["horizon_groups"], "h19_22") > 0.9);
     assert!(f(&m("assisted-shortest")["horizon_groups"], "h6") > 0.5);
@@ -121,8 +143,13 @@ fn table1_and_trajectories_have_the_contract_shape() {
         Some("scenario,closed_loop_pct,h6,h7_9,h10_12,h13_15,h16_18,h19_22")
     );
     let names: Vec<&str> = lines.map(|l| l.split(',').next().unwrap()).collect();
-    assert_eq!(names, harness::scenario::PAPER_SCENARIOS.to_vec());
-    for name in harness::scenario::PAPER_SCENARIOS {
+    let want: Vec<&str> = harness::scenario::PAPER_SCENARIOS
+        .iter()
+        .chain(&harness::scenario::EXTRA_SCENARIOS)
+        .copied()
+        .collect();
+    assert_eq!(names, want);
+    for name in want {
         let csv = std::fs::read_to_string(dir.join(format!("{name}.csv"))).unwrap();
         let mut rows = csv.lines();
         assert_eq!(
