@@ -287,7 +287,7 @@ fn comparison(out: &mut String, result: &PaperResult) {
          (the paper's ref.csv and controller tuning are unpublished), and they decide how often the short \
          horizons are feasible and how long the \"gradually decreasing horizon after a set-point change\" of \
          Fig. 5-II red lasts; \
-         iteration counts come from Clarabel's interior-point method, not Matlab's quadprog, so the execution \
+         iteration counts come from the function's {solver} interior-point solver, not Matlab's quadprog, so the execution \
          times of eq. (exectime), and with them which invocations are late under distributions A and B, differ \
          from Fig. 6; a run has {samples} samples here (sample 0 is never assisted) where the paper's \
          percentages suggest about 400. The paper's source prints data column 8 under both II green and IV \
@@ -297,6 +297,7 @@ fn comparison(out: &mut String, result: &PaperResult) {
         esc(worst_name),
         num(100.0 * h6_here, 1),
         num(100.0 * PAPER_TABLE1[0].3[0], 1),
+        solver = mpc_function::EngineConfig::default().solver,
         samples = m("assisted-shortest").map_or(0, |m| m.samples),
         longest = num(
             m("assisted-longest")
@@ -332,7 +333,8 @@ pub fn paper_html(result: &PaperResult, options: &PaperOptions) -> String {
          <tr><td>plant and controller</td><td>ball-and-beam, 20 Hz, horizons 6-22, per-horizon fan-out, set-point limit 0.4 in local mode, requests' deadline_ms 45</td></tr>\
          <tr><td>reference</td><td>0 -&gt; +0.52 at 0.5 s, -0.52 at 4.0 s, +0.52 at 6.5 s, -0.52 at 9.0 s, end 12 s</td></tr>\
          <tr><td>acceptance</td><td>a response counts if latency + execution time &lt;= 50 ms (the period)</td></tr>\
-         <tr><td>execution time</td><td>1 ms x iterations x N / 20 (eq. exectime)</td></tr></table>",
+         <tr><td>MPC solver</td><td>{} (in process; a horizon it hands to Clarabel counts the iterations of both)</td></tr>\
+         <tr><td>execution time</td><td>1 ms x iterations x N / 20 (eq. exectime), iterations of that solver</td></tr></table>",
         options.seed,
         env!("CARGO_PKG_VERSION"),
         esc(&options.cloud.describe()),
@@ -348,6 +350,7 @@ pub fn paper_html(result: &PaperResult, options: &PaperOptions) -> String {
             "no (real endpoints, measured times or --realtime)"
         },
         num(result.elapsed_s, 2),
+        mpc_function::EngineConfig::default().solver,
     );
     out.push_str("<h2>Table I: closed loop and horizon use</h2>\n<p class=\"note\">Closed loop %: samples whose input is a fresh MPC answer. \
         Group columns: fraction of all samples assisted by a horizon in the group (they add up to the closed-loop share). \

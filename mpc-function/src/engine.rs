@@ -1,50 +1,23 @@
-//! The request handler behind HTTP and Lambda: problem registry, solver pools and the
-//! parallel solve of one request's horizons.
+//! The request handler behind HTTP and Lambda: its configuration and the entry points of
+//! a solve. The problem registry and spec loading are in [`crate::registry`], the
+//! scheduling of a request's horizons in [`crate::schedule`], the solver choice in
+//! [`crate::solvers`].
 
-use std::collections::{HashMap, VecDeque};
+use std::collections::VecDeque;
 use std::fmt;
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU32, AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex, OnceLock, PoisonError, RwLock};
-use std::time::{Duration, Instant};
+use std::sync::{Arc, Mutex, RwLock};
+use std::time::Instant;
 
 use mpc_protocol::{
-    ErrorBody, HorizonResult, Limits, ProblemDims, ProblemRef, ProblemSummary, ProblemsResponse,
-    ProtocolError, SolveRequest, SolveResponse, Status, ValidSolveRequest,
+    ErrorBody, Limits, ProblemRef, ProtocolError, SolveRequest, SolveResponse, code,
 };
-use plant_model::{Design, DesignError, Equilibrium, ProblemSpec, SpecError, catalog};
+use plant_model::{Design, catalog};
 
-use crate::mpc::{
-    HorizonSolver, Outcome, QpShape, SolverSettings, Target, extend_with_lqr, precheck,
-};
-
-/// Stable machine codes of the errors the function adds to [`mpc_protocol::code`].
-pub mod code {
-    /// The named problem is not loaded (404).
-    pub const UNKNOWN_PROBLEM: &str = "unknown_problem";
-    /// An inline spec is not a valid control problem (422).
-    pub const INVALID_SPEC: &str = "invalid_spec";
-    /// The reference is not an equilibrium of the model (422).
-    pub const INVALID_REFERENCE: &str = "invalid_reference";
-    /// The body is not JSON (400).
-    pub const MALFORMED_JSON: &str = "malformed_json";
-    /// A field has the wrong JSON type (400).
-    pub const INVALID_FIELD: &str = "invalid_field";
-    /// The body is not declared as `application/json` (415).
-    pub const UNSUPPORTED_MEDIA_TYPE: &str = "unsupported_media_type";
-    /// The body is larger than the limit (413).
-    pub const PAYLOAD_TOO_LARGE: &str = "payload_too_large";
-    /// Missing or wrong bearer token (401).
-    pub const UNAUTHORIZED: &str = "unauthorized";
-    /// No such route (404).
-    pub const NOT_FOUND: &str = "not_found";
-    /// The route exists, the method does not (405).
-    pub const METHOD_NOT_ALLOWED: &str = "method_not_allowed";
-    /// The request took longer than the server-side timeout (503).
-    pub const TIMEOUT: &str = "timeout";
-    /// A bug: the solve panicked or its worker vanished (500).
-    pub const INTERNAL: &str = "internal";
-}
+use crate::mpc::SolverSettings;
+use crate::registry::{EngineError, Problem, Registry};
+use crate::riccati::RiccatiSettings;
+use crate::schedule::micros;
+use crate::solvers::SolverKind;
 
 /// An error answered to a client: HTTP status, stable code and a message naming the
 /// problem. Serialized as an [`ErrorBody`].
@@ -83,57 +56,19 @@ impl From<ProtocolError> for ApiError {
     }
 }
 
-/// Why an engine could not be built or problems could not be loaded.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum EngineError {
-    /// A spec file is invalid.
-    #[error("{path}: {source}")]
-    Spec {
-        /// The file.
-        path: PathBuf,
-        /// What is wrong with it.
-        source: SpecError,
-    },
-    /// A spec has no control design (no invariant set, not stabilizable).
-    #[error("{name}: {source}")]
-    Design {
-        /// Problem name (and file, if loaded from one).
-        name: String,
-        /// What is wrong with it.
-        source: DesignError,
-    },
-    /// A directory or file could not be read.
-    #[error("cannot read {path}: {message}")]
-    Io {
-        /// The path.
-        path: PathBuf,
-        /// The OS error.
-        message: String,
-    },
-    /// Two problems with the same name.
-    #[error("problem {name:?} is already loaded")]
-    Duplicate {
-        /// The name.
-        name: String,
-    },
-    /// A directory without any `.json` or `.toml` spec.
-    #[error("{path}: no .json or .toml spec files found")]
-    NoProblems {
-        /// The directory.
-        path: PathBuf,
-    },
-    /// The configuration is invalid.
-    #[error("invalid engine configuration: {0}")]
-    Config(String),
-}
-
 /// Configuration of an [`Engine`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct EngineConfig {
     /// What one request may ask for.
     pub limits: Limits,
-    /// Interior-point settings of every solve.
-    pub solver: SolverSettings,
+    /// Which QP solver answers the horizons ([`SolverKind::Riccati`] by default, handing
+    /// undecided horizons to Clarabel; [`SolverKind::Clarabel`] for the reference).
+    pub solver: SolverKind,
+    /// Settings of the Riccati interior-point solver.
+    pub riccati: RiccatiSettings,
+    /// Clarabel's interior-point settings (the [`SolverKind::Clarabel`] path and the
+    /// hand-over).
+    pub clarabel: SolverSettings,
     /// Worker threads for the horizons of a request; 0 means one per core.
     pub threads: usize,
     /// How many distinct inline specs keep their design and solvers (least recently used
@@ -164,7 +99,9 @@ impl Default for EngineConfig {
     fn default() -> Self {
         Self {
             limits: Limits::default(),
-            solver: SolverSettings::default(),
+            solver: SolverKind::default(),
+            riccati: RiccatiSettings::default(),
+            clarabel: SolverSettings::default(),
             threads: 0,
             inline_cache: Self::DEFAULT_INLINE_CACHE,
             max_inline_states: Self::DEFAULT_MAX_INLINE_STATES,
@@ -173,165 +110,23 @@ impl Default for EngineConfig {
     }
 }
 
-/// Idle solvers of one horizon. Solvers are not `Sync`: a solve takes one out, or
-/// builds one if none is idle, and puts it back afterwards, so a pool holds at most as
-/// many as ran concurrently.
-type Pool = Mutex<Vec<HorizonSolver>>;
-
-/// A problem specialized to one reference: the QP shape with the terminal rows that
-/// matter for it, its right-hand sides, and `pools[N - 1]` for every horizon N.
-struct Specialized {
-    shape: QpShape,
-    target: Target,
-    pools: Box<[Pool]>,
-}
-
-/// How many references per problem keep their specialized solvers (least recently used
-/// evicted). A controller uses a handful of set-points; a new one costs one pruning
-/// (milliseconds) and one solver build per horizon.
-const REFERENCES_PER_PROBLEM: usize = 16;
-
-/// A specialization being built or built: filled once, outside the cache's lock.
-type SpecializedCell = Arc<OnceLock<Arc<Specialized>>>;
-
-/// A loaded problem: its design and its specializations by reference.
-struct Problem {
-    name: String,
-    /// [`plant_model::ProblemSpec::fingerprint`], echoed in every response.
-    fingerprint: String,
-    design: Arc<Design>,
-    dims: ProblemDims,
-    max_horizon: u32,
-    /// By the bits of `θ`, most recently used last. The cell is filled outside the lock,
-    /// so that a slow pruning does not hold up requests for other references.
-    references: Mutex<VecDeque<(Vec<u64>, SpecializedCell)>>,
-}
-
-impl Problem {
-    fn new(design: Design, max_horizon: u32) -> Self {
-        let dims = ProblemDims {
-            states: design.spec.states(),
-            inputs: design.spec.inputs(),
-        };
-        Self {
-            name: design.spec.name.clone(),
-            fingerprint: design.spec.fingerprint(),
-            design: Arc::new(design),
-            dims,
-            max_horizon,
-            references: Mutex::new(VecDeque::new()),
-        }
-    }
-
-    fn summary(&self) -> ProblemSummary {
-        let spec = &self.design.spec;
-        ProblemSummary {
-            name: self.name.clone(),
-            states: spec.states(),
-            inputs: spec.inputs(),
-            outputs: spec.outputs(),
-            dt: spec.dt_s,
-            terminal: spec.terminal.as_str().to_owned(),
-            description: spec.description.clone(),
-        }
-    }
-
-    /// The specialization for `eq`, from the cache or built now.
-    fn specialized(&self, eq: &Equilibrium) -> Arc<Specialized> {
-        let key: Vec<u64> = eq.theta.iter().map(|v| v.to_bits()).collect();
-        let cell = {
-            let mut cache = self
-                .references
-                .lock()
-                .unwrap_or_else(PoisonError::into_inner);
-            let hit = cache
-                .iter()
-                .position(|(k, _)| *k == key)
-                .and_then(|pos| cache.remove(pos));
-            if let Some(entry) = hit {
-                let cell = Arc::clone(&entry.1);
-                cache.push_back(entry);
-                cell
-            } else {
-                if cache.len() >= REFERENCES_PER_PROBLEM {
-                    cache.pop_front();
-                }
-                let cell = Arc::new(OnceLock::new());
-                cache.push_back((key, Arc::clone(&cell)));
-                cell
-            }
-        };
-        Arc::clone(cell.get_or_init(|| {
-            let shape = QpShape::for_reference(&self.design, eq);
-            let target = shape.target(eq);
-            let pools = (0..self.max_horizon)
-                .map(|_| Mutex::new(Vec::new()))
-                .collect();
-            Arc::new(Specialized {
-                shape,
-                target,
-                pools,
-            })
-        }))
-    }
-}
-
-impl Specialized {
-    /// Solves one horizon with a pooled solver. `horizon` is in `1..=max_horizon`.
-    fn solve(&self, horizon: u32, x0: &[f64], settings: &SolverSettings) -> Outcome {
-        if let Some(outcome) = precheck(&self.shape, x0, &self.target) {
-            return outcome;
-        }
-        let Some(pool) = (horizon as usize)
-            .checked_sub(1)
-            .and_then(|i| self.pools.get(i))
-        else {
-            // Validation bounds the horizon; this is a guard, not a path.
-            return Outcome::without_plan(
-                Status::Failed,
-                0,
-                Some(format!("horizon {horizon} is outside the solver pools")),
-            );
-        };
-        let idle = pool.lock().unwrap_or_else(PoisonError::into_inner).pop();
-        let mut solver = match idle {
-            Some(solver) => solver,
-            None => match HorizonSolver::new(&self.shape, horizon as usize, settings) {
-                Ok(solver) => solver,
-                Err(e) => return Outcome::without_plan(Status::Failed, 0, Some(e.to_string())),
-            },
-        };
-        let outcome = solver.solve(&self.shape, x0, &self.target);
-        pool.lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .push(solver);
-        outcome
-    }
-}
-
-#[derive(Default)]
-struct Registry {
-    order: Vec<Arc<Problem>>,
-    by_name: HashMap<String, usize>,
-}
-
-struct Inner {
-    config: EngineConfig,
-    threads: usize,
-    registry: RwLock<Registry>,
+pub(crate) struct Inner {
+    pub(crate) config: EngineConfig,
+    pub(crate) threads: usize,
+    pub(crate) registry: RwLock<Registry>,
     /// Inline specs by their canonical JSON text, most recently used last.
-    inline: Mutex<VecDeque<(String, Arc<Problem>)>>,
-    pool: rayon::ThreadPool,
+    pub(crate) inline: Mutex<VecDeque<(String, Arc<Problem>)>>,
+    pub(crate) pool: rayon::ThreadPool,
 }
 
 /// The MPC function's handler: `Clone + Send + Sync`, cheap to clone (an `Arc` inside).
 ///
-/// Problems are designed once when loaded (LQR, terminal set); per (problem, N) a
-/// Clarabel solver is built on first use and reused afterwards, so a request only pays for
-/// its solves.
+/// Problems are designed once when loaded (LQR, terminal set); per (problem, N) the
+/// solvers are built on first use and reused for every reference afterwards, so a request
+/// only pays for its solves.
 #[derive(Clone)]
 pub struct Engine {
-    inner: Arc<Inner>,
+    pub(crate) inner: Arc<Inner>,
 }
 
 impl fmt::Debug for Engine {
@@ -373,7 +168,8 @@ impl Engine {
     /// [`EngineError::Config`] for invalid limits or solver settings, or if the worker
     /// threads cannot be started.
     pub fn empty(config: EngineConfig) -> Result<Self, EngineError> {
-        config.solver.validate().map_err(EngineError::Config)?;
+        config.clarabel.validate().map_err(EngineError::Config)?;
+        config.riccati.validate().map_err(EngineError::Config)?;
         if config.limits.max_horizon == 0 {
             return Err(EngineError::Config("max_horizon must be at least 1".into()));
         }
@@ -403,179 +199,16 @@ impl Engine {
         })
     }
 
+    /// Worker threads for the horizons of a request.
+    #[must_use]
+    pub fn threads(&self) -> usize {
+        self.inner.threads
+    }
+
     /// The configuration this engine was built with.
     #[must_use]
     pub fn config(&self) -> &EngineConfig {
         &self.inner.config
-    }
-
-    /// Loads the specs in a file, or in every `.json` and `.toml` file of a directory
-    /// (sorted by file name, not recursive), and returns their names. Either all load or
-    /// none does.
-    ///
-    /// # Errors
-    ///
-    /// The first file that cannot be read, parsed or designed, naming it; a directory
-    /// without specs; a name that is already loaded.
-    pub fn load_problems(&self, path: &Path) -> Result<Vec<String>, EngineError> {
-        let io = |e: std::io::Error| EngineError::Io {
-            path: path.to_owned(),
-            message: e.to_string(),
-        };
-        let files = if path.is_dir() {
-            let mut files = Vec::new();
-            for entry in std::fs::read_dir(path).map_err(io)? {
-                let file = entry.map_err(io)?.path();
-                let is_spec = file.extension().is_some_and(|e| {
-                    e.eq_ignore_ascii_case("json") || e.eq_ignore_ascii_case("toml")
-                });
-                if is_spec && file.is_file() {
-                    files.push(file);
-                }
-            }
-            files.sort();
-            if files.is_empty() {
-                return Err(EngineError::NoProblems {
-                    path: path.to_owned(),
-                });
-            }
-            files
-        } else {
-            std::fs::metadata(path).map_err(io)?;
-            vec![path.to_owned()]
-        };
-        let mut designs = Vec::new();
-        for file in files {
-            let spec = ProblemSpec::from_path(&file).map_err(|source| EngineError::Spec {
-                path: file.clone(),
-                source,
-            })?;
-            let name = format!("{} ({})", spec.name, file.display());
-            let design =
-                Design::new(spec).map_err(|source| EngineError::Design { name, source })?;
-            designs.push(design);
-        }
-        self.insert(designs)
-    }
-
-    fn insert(&self, designs: Vec<Design>) -> Result<Vec<String>, EngineError> {
-        let max_horizon = self.inner.config.limits.max_horizon;
-        let mut registry = self
-            .inner
-            .registry
-            .write()
-            .unwrap_or_else(PoisonError::into_inner);
-        let mut names: Vec<String> = Vec::new();
-        for design in &designs {
-            let name = &design.spec.name;
-            if registry.by_name.contains_key(name) || names.contains(name) {
-                return Err(EngineError::Duplicate { name: name.clone() });
-            }
-            names.push(name.clone());
-        }
-        for design in designs {
-            let problem = Arc::new(Problem::new(design, max_horizon));
-            let index = registry.order.len();
-            registry.by_name.insert(problem.name.clone(), index);
-            registry.order.push(problem);
-        }
-        Ok(names)
-    }
-
-    fn names(&self) -> Vec<String> {
-        let registry = self
-            .inner
-            .registry
-            .read()
-            .unwrap_or_else(PoisonError::into_inner);
-        registry.order.iter().map(|p| p.name.clone()).collect()
-    }
-
-    fn problem(&self, name: &str) -> Option<Arc<Problem>> {
-        let registry = self
-            .inner
-            .registry
-            .read()
-            .unwrap_or_else(PoisonError::into_inner);
-        registry
-            .by_name
-            .get(name)
-            .map(|&i| Arc::clone(&registry.order[i]))
-    }
-
-    /// Names and summaries of the loaded problems, in load order (catalog first).
-    #[must_use]
-    pub fn problems(&self) -> ProblemsResponse {
-        let registry = self
-            .inner
-            .registry
-            .read()
-            .unwrap_or_else(PoisonError::into_inner);
-        ProblemsResponse {
-            problems: registry.order.iter().map(|p| p.summary()).collect(),
-        }
-    }
-
-    /// The design of a loaded problem.
-    #[must_use]
-    pub fn design(&self, name: &str) -> Option<Arc<Design>> {
-        self.problem(name).map(|p| Arc::clone(&p.design))
-    }
-
-    /// The problem of an inline spec, from the cache or designed now.
-    fn inline_problem(&self, spec: &serde_json::Value) -> Result<Arc<Problem>, ApiError> {
-        let capacity = self.inner.config.inline_cache;
-        let key = if capacity > 0 {
-            serde_json::to_string(spec).ok()
-        } else {
-            None
-        };
-        if let Some(key) = &key {
-            let mut cache = self
-                .inner
-                .inline
-                .lock()
-                .unwrap_or_else(PoisonError::into_inner);
-            if let Some(pos) = cache.iter().position(|(k, _)| k == key) {
-                if let Some(entry) = cache.remove(pos) {
-                    let problem = Arc::clone(&entry.1);
-                    cache.push_back(entry);
-                    return Ok(problem);
-                }
-            }
-        }
-        let invalid = |message: String| {
-            ApiError::new(
-                422,
-                code::INVALID_SPEC,
-                format!("invalid inline spec: {message}"),
-            )
-        };
-        let spec = ProblemSpec::from_json_value(spec).map_err(|e| invalid(e.to_string()))?;
-        let max_states = self.inner.config.max_inline_states;
-        if spec.states() > max_states {
-            return Err(invalid(format!(
-                "A: {} states, at most {max_states} are accepted in an inline spec (load larger problems with --problems)",
-                spec.states()
-            )));
-        }
-        // Designed outside the lock: a terminal set can take milliseconds.
-        let design = Design::new(spec).map_err(|e| invalid(e.to_string()))?;
-        let problem = Arc::new(Problem::new(design, self.inner.config.limits.max_horizon));
-        if let Some(key) = key {
-            let mut cache = self
-                .inner
-                .inline
-                .lock()
-                .unwrap_or_else(PoisonError::into_inner);
-            if !cache.iter().any(|(k, _)| *k == key) {
-                if cache.len() >= capacity {
-                    cache.pop_front();
-                }
-                cache.push_back((key, Arc::clone(&problem)));
-            }
-        }
-        Ok(problem)
     }
 
     /// Validates the request and solves every horizon (in parallel, results in the order
@@ -634,8 +267,8 @@ impl Engine {
                 ApiError::new(422, code::INVALID_REFERENCE, format!("reference: {e}"))
             })?,
         };
-        let specialized = problem.specialized(&eq);
-        let results = self.solve_horizons(&specialized, &valid, received, cancelled);
+        let target = problem.shape.target(&eq);
+        let results = self.solve_horizons(&problem, &target, &valid, received, cancelled);
         Ok(SolveResponse {
             request_id: valid.request_id().map(str::to_owned),
             seq: valid.seq(),
@@ -645,174 +278,15 @@ impl Engine {
             total_time_us: micros(received.elapsed()),
         })
     }
-
-    /// Solves the horizons shortest first, spread over the worker threads; a horizon
-    /// whose turn comes after the deadline (or after cancellation) is skipped.
-    fn solve_horizons(
-        &self,
-        problem: &Specialized,
-        valid: &ValidSolveRequest,
-        received: Instant,
-        cancelled: &(dyn Fn() -> bool + Sync),
-    ) -> Vec<HorizonResult> {
-        let horizons = valid.horizons();
-        // A budget too large for a `Duration` (finite but astronomical) is no budget.
-        let deadline = valid
-            .deadline_ms()
-            .and_then(|ms| Duration::try_from_secs_f64(ms / 1000.0).ok());
-        let derive = self.inner.config.derive_from_shorter;
-        let order = schedule(horizons, deadline.is_some() || derive);
-        let settings = &self.inner.config.solver;
-        // The shortest horizon solved so far whose terminal constraint is inactive: longer
-        // ones need no solve of their own (see `extend_with_lqr`).
-        let inactive_at = AtomicU32::new(u32::MAX);
-        let one = |index: usize| -> Slot {
-            let horizon = horizons[index];
-            if derive && horizon > inactive_at.load(Ordering::Acquire) {
-                return Slot::default();
-            }
-            if deadline.is_some_and(|d| received.elapsed() >= d) || cancelled() {
-                return Slot::default();
-            }
-            let start = Instant::now();
-            let outcome = problem.solve(horizon, valid.state(), settings);
-            if outcome.terminal_inactive {
-                inactive_at.fetch_min(horizon, Ordering::AcqRel);
-            }
-            Slot {
-                outcome: Some(outcome),
-                solve_time_us: micros(start.elapsed()),
-            }
-        };
-
-        let workers = self.inner.threads.min(horizons.len());
-        let mut slots: Vec<Slot> = if workers <= 1 {
-            let mut slots: Vec<Slot> = vec![Slot::default(); horizons.len()];
-            for &index in &order {
-                slots[index] = one(index);
-            }
-            slots
-        } else {
-            // Workers take the next horizon in `order` from a shared counter, so that the
-            // horizons start in that order whatever their solve times.
-            let next = AtomicUsize::new(0);
-            let shared: Vec<Mutex<Slot>> = (0..horizons.len())
-                .map(|_| Mutex::new(Slot::default()))
-                .collect();
-            let work = || {
-                loop {
-                    let k = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(&index) = order.get(k) else { break };
-                    let slot = one(index);
-                    *shared[index].lock().unwrap_or_else(PoisonError::into_inner) = slot;
-                }
-            };
-            self.inner.pool.in_place_scope(|scope| {
-                for _ in 1..workers {
-                    scope.spawn(|_| work());
-                }
-                work();
-            });
-            shared
-                .into_iter()
-                .map(|slot| slot.into_inner().unwrap_or_else(PoisonError::into_inner))
-                .collect()
-        };
-
-        if derive {
-            // The shortest inactive horizon of all that were solved. Every horizon below it
-            // was solved (a skip for derivation needs a shorter inactive one), so it does
-            // not depend on timing, and neither do the derived plans: each longer horizon,
-            // solved or not, gets the continuation of this one.
-            let base = slots
-                .iter()
-                .zip(horizons)
-                .filter(|(slot, _)| slot.outcome.as_ref().is_some_and(|o| o.terminal_inactive))
-                .min_by_key(|&(_, &h)| h)
-                .and_then(|(slot, &h)| Some((h, slot.outcome.clone()?)));
-            if let Some((base_horizon, base)) = base {
-                for (slot, &horizon) in slots.iter_mut().zip(horizons) {
-                    if horizon > base_horizon {
-                        let start = Instant::now();
-                        let derived = extend_with_lqr(
-                            &problem.shape,
-                            &problem.target,
-                            &base,
-                            horizon as usize,
-                        );
-                        *slot = Slot {
-                            outcome: derived,
-                            solve_time_us: micros(start.elapsed()),
-                        };
-                    }
-                }
-            }
-        }
-
-        slots
-            .into_iter()
-            .zip(horizons)
-            .map(|(slot, &horizon)| match slot.outcome {
-                Some(outcome) => HorizonResult {
-                    horizon,
-                    status: outcome.status,
-                    cost: outcome.cost,
-                    inputs: outcome.inputs,
-                    states: outcome.states,
-                    iterations: outcome.iterations,
-                    solve_time_us: slot.solve_time_us,
-                    message: outcome.message,
-                },
-                None => HorizonResult {
-                    horizon,
-                    status: Status::Skipped,
-                    cost: None,
-                    inputs: None,
-                    states: None,
-                    iterations: 0,
-                    solve_time_us: 0,
-                    message: None,
-                },
-            })
-            .collect()
-    }
-
-    /// Runs `job` on the engine's worker threads (for async callers that must not block).
-    pub(crate) fn spawn<F: FnOnce() + Send + 'static>(&self, job: F) {
-        self.inner.pool.spawn_fifo(job);
-    }
-}
-
-/// One horizon's outcome before it becomes a result; `None` until solved or derived
-/// (and at the end: skipped).
-#[derive(Debug, Clone, Default)]
-struct Slot {
-    outcome: Option<Outcome>,
-    solve_time_us: u64,
-}
-
-/// The order in which horizons start, ties in request order. Shortest first under a
-/// deadline, so that the cheap horizons are the ones that get solved, and when longer
-/// horizons may be derived from shorter ones. Otherwise longest first, which balances the
-/// workers best (the short solves fill the gaps).
-fn schedule(horizons: &[u32], shortest_first: bool) -> Vec<usize> {
-    let mut order: Vec<usize> = (0..horizons.len()).collect();
-    if shortest_first {
-        order.sort_by_key(|&i| horizons[i]);
-    } else {
-        order.sort_by_key(|&i| std::cmp::Reverse(horizons[i]));
-    }
-    order
-}
-
-/// Whole microseconds, saturating.
-pub(crate) fn micros(d: Duration) -> u64 {
-    u64::try_from(d.as_micros()).unwrap_or(u64::MAX)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::schedule::schedule;
+    use mpc_protocol::Status;
+    use plant_model::ProblemSpec;
+    use std::time::Duration;
 
     fn engine() -> Engine {
         Engine::with_catalog(EngineConfig {
@@ -913,21 +387,33 @@ mod tests {
     }
 
     #[test]
-    fn references_are_specialized_once_and_evicted_least_recently_used() {
-        let e = engine();
-        let problem = e.problem("paper-example").unwrap();
-        let at = |r: f64| problem.design.equilibrium_for_first_state(r).unwrap();
-        let first = problem.specialized(&at(0.1));
-        assert!(Arc::ptr_eq(&first, &problem.specialized(&at(0.1))));
-        assert!(first.shape.terminal_rows() < problem.design.terminal.as_ref().unwrap().rows());
-        for i in 0..REFERENCES_PER_PROBLEM {
-            problem.specialized(&at(-0.05 + 0.001 * i as f64));
+    fn every_reference_is_served_by_the_same_pooled_solvers() {
+        for solver in [SolverKind::Riccati, SolverKind::Clarabel] {
+            let e = Engine::with_catalog(EngineConfig {
+                solver,
+                threads: 1,
+                ..EngineConfig::default()
+            })
+            .unwrap();
+            let problem = e.problem("ball-and-beam").unwrap();
+            for r in [0.52, -0.3, 0.1, 0.45, 0.0] {
+                let req = SolveRequest {
+                    reference: Some(vec![r, 0.0, 0.0]),
+                    ..request("ball-and-beam", vec![0.1, 0.0, 0.0], vec![6, 9])
+                };
+                let response = e.solve(&req).unwrap();
+                assert!(response.results.iter().all(|r| r.status == Status::Optimal));
+            }
+            // One solver set per horizon, whatever the number of references.
+            for horizon in [6usize, 9] {
+                assert_eq!(
+                    problem.pools[horizon - 1].lock().unwrap().len(),
+                    1,
+                    "{solver}"
+                );
+            }
+            assert_eq!(problem.pools[6].lock().unwrap().len(), 0);
         }
-        assert_eq!(
-            problem.references.lock().unwrap().len(),
-            REFERENCES_PER_PROBLEM
-        );
-        assert!(!Arc::ptr_eq(&first, &problem.specialized(&at(0.1))));
     }
 
     #[test]

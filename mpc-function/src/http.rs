@@ -17,7 +17,7 @@
 //! (Function URL, API Gateway) for `/events` is an unknown route.
 //!
 //! Every response that is not 200 carries an [`mpc_protocol::ErrorBody`]; see
-//! [`crate::engine::code`] for the codes this layer adds to the protocol's.
+//! [`mpc_protocol::code`] for the codes.
 
 use std::future::Future;
 use std::panic::AssertUnwindSafe;
@@ -36,7 +36,10 @@ use axum::routing::{get, post};
 use mpc_protocol::{HealthResponse, SolveRequest, path};
 use subtle::ConstantTimeEq;
 
-use crate::engine::{ApiError, Engine, code, micros};
+use mpc_protocol::code;
+
+use crate::engine::{ApiError, Engine};
+use crate::schedule::micros;
 
 /// A bearer token. Its `Debug` output is redacted, so it never reaches a log.
 #[derive(Clone, PartialEq, Eq)]
@@ -472,16 +475,12 @@ pub fn parse_solve_request(bytes: &[u8]) -> Result<SolveRequest, ApiError> {
         if path.starts_with("horizons[") && numeric {
             return Err(ApiError::new(
                 422,
-                mpc_protocol::code::INVALID_HORIZON,
+                code::INVALID_HORIZON,
                 format!("{at}{message}; a horizon is an integer N >= 1"),
             ));
         }
         return Err(if message.starts_with("missing field") {
-            ApiError::new(
-                400,
-                mpc_protocol::code::MISSING_FIELD,
-                format!("{at}{message}"),
-            )
+            ApiError::new(400, code::MISSING_FIELD, format!("{at}{message}"))
         } else {
             ApiError::new(400, code::INVALID_FIELD, format!("{at}{message}"))
         });
@@ -491,7 +490,7 @@ pub fn parse_solve_request(bytes: &[u8]) -> Result<SolveRequest, ApiError> {
     if message.starts_with("number out of range") || at_non_finite_token(bytes, index) {
         return Err(ApiError::new(
             422,
-            mpc_protocol::code::NON_FINITE,
+            code::NON_FINITE,
             format!(
                 "{at}non-finite number (NaN, Infinity or out of f64 range) at line {} column {}; \
                  JSON numbers must be finite",

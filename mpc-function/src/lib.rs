@@ -71,9 +71,14 @@ pub mod engine;
 pub mod http;
 pub mod lambda;
 pub mod mpc;
+pub mod registry;
 pub mod riccati;
+pub mod schedule;
 pub mod solvers;
 
-pub use engine::{ApiError, Engine, EngineConfig, EngineError};
+pub use engine::{ApiError, Engine, EngineConfig};
 pub use http::{ApiKey, AppOptions, AppState, app, serve};
 pub use mpc::SolverSettings;
+pub use registry::EngineError;
+pub use riccati::RiccatiSettings;
+pub use solvers::SolverKind;

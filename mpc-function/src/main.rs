@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use clap::Parser;
-use mpc_function::{ApiKey, AppOptions, AppState, Engine, EngineConfig, lambda, serve};
+use mpc_function::{ApiKey, AppOptions, AppState, Engine, EngineConfig, SolverKind, lambda, serve};
 use mpc_protocol::Limits;
 
 /// How long in-flight requests may take to finish after SIGTERM or SIGINT.
@@ -49,6 +49,10 @@ struct Cli {
     /// Worker threads for the horizons of a request (0: one per core).
     #[arg(long, default_value_t = 0)]
     threads: usize,
+    /// QP solver: riccati (structure-exploiting interior point, handing undecided horizons
+    /// to Clarabel) or clarabel (the reference).
+    #[arg(long, default_value_t = SolverKind::Riccati)]
+    solver: SolverKind,
     /// Solve every horizon, even those that are the LQR continuation of a shorter one.
     #[arg(long)]
     solve_every_horizon: bool,
@@ -68,6 +72,7 @@ async fn main() -> anyhow::Result<()> {
         threads: cli.threads,
         max_inline_states: cli.max_inline_states,
         derive_from_shorter: !cli.solve_every_horizon,
+        solver: cli.solver,
         ..EngineConfig::default()
     })
     .context("cannot start the engine")?;

@@ -108,7 +108,8 @@ fn derived_plans_match_solved_ones() {
     })
     .unwrap();
     let solving = Engine::with_catalog(EngineConfig {
-        solver: SolverSettings::tight(),
+        solver: mpc_function::SolverKind::Clarabel,
+        clarabel: SolverSettings::tight(),
         derive_from_shorter: false,
         ..EngineConfig::default()
     })

@@ -1,6 +1,8 @@
 //! The one error type of validation, with its stable machine codes.
 
-/// Stable machine codes of [`ProtocolError`], as sent in [`ErrorBody`](crate::ErrorBody).
+/// Stable machine codes of every error answer, as sent in [`ErrorBody`](crate::ErrorBody):
+/// those of [`ProtocolError`] (validation) and those of the function's HTTP layer and
+/// engine (routes, body, authentication, problems, references, timeouts).
 pub mod code {
     /// A required field is absent (also: neither `problem` nor `spec`).
     pub const MISSING_FIELD: &str = "missing_field";
@@ -16,6 +18,30 @@ pub mod code {
     pub const TOO_MANY_HORIZONS: &str = "too_many_horizons";
     /// `deadline_ms` is negative or not finite.
     pub const INVALID_DEADLINE: &str = "invalid_deadline";
+    /// The named problem is not loaded (404).
+    pub const UNKNOWN_PROBLEM: &str = "unknown_problem";
+    /// An inline spec is not a valid control problem (422).
+    pub const INVALID_SPEC: &str = "invalid_spec";
+    /// The reference is not an equilibrium of the model (422).
+    pub const INVALID_REFERENCE: &str = "invalid_reference";
+    /// The body is not JSON (400).
+    pub const MALFORMED_JSON: &str = "malformed_json";
+    /// A field has the wrong JSON type (400).
+    pub const INVALID_FIELD: &str = "invalid_field";
+    /// The body is not declared as `application/json` (415).
+    pub const UNSUPPORTED_MEDIA_TYPE: &str = "unsupported_media_type";
+    /// The body is larger than the limit (413).
+    pub const PAYLOAD_TOO_LARGE: &str = "payload_too_large";
+    /// Missing or wrong bearer token (401).
+    pub const UNAUTHORIZED: &str = "unauthorized";
+    /// No such route (404).
+    pub const NOT_FOUND: &str = "not_found";
+    /// The route exists, the method does not (405).
+    pub const METHOD_NOT_ALLOWED: &str = "method_not_allowed";
+    /// The request took longer than the server-side timeout (503).
+    pub const TIMEOUT: &str = "timeout";
+    /// A bug: the solve panicked or its worker vanished (500).
+    pub const INTERNAL: &str = "internal";
 }
 
 /// Why a request (or a returned plan) does not fit the problem it is for.

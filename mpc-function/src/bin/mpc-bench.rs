@@ -6,11 +6,16 @@
 //! cargo run --release -p mpc-function --bin mpc-bench -- http         # loopback round trip
 //! cargo run --release -p mpc-function --bin mpc-bench -- load --rate 200 --duration-s 60
 //! cargo run --release -p mpc-function --bin mpc-bench -- tolerances   # settings sweep
+//! cargo run --release -p mpc-function --bin mpc-bench -- cold-start   # process start to answer
 //! ```
 //!
-//! The request is the issue's: `ball-and-beam`, horizons 6..22 (17 QPs), reference 0.52,
-//! from the state [0.1, 0, 0] (`--states mixed` cycles through states near the
-//! constraints as well). The HTTP modes start the server in this process on 127.0.0.1:0
+//! The request: `ball-and-beam`, horizons 6..22 (17 QPs), reference 0.52, from the state
+//! [0.1, 0, 0]; `--states mixed` cycles through states near the constraints as well,
+//! `--states near` through [-0.52, 0, 0], [-0.3, 0.2, 0.05] and [0.4, 0.1, 0.02] only;
+//! `--reference changing` gives every request its own reference (0.40..0.52, never the
+//! same twice in a run). `--solver` and `--threads` configure the engine as the
+//! `mpc-function` flags of the same names do. `in-process` also prints the CPU time per
+//! request and what it costs on AWS Lambda (see [`lambda_cost`]). The HTTP modes start the server in this process on 127.0.0.1:0
 //! (or use `--url`); the load mode sends at a constant rate whatever the latency (open
 //! loop, so slow responses cannot hold back later requests) and times each request from
 //! its send.
@@ -22,7 +27,7 @@ use anyhow::{Context, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use mpc_client::{Client, ClientConfig};
 use mpc_function::mpc::{HorizonSolver, QpShape, Target};
-use mpc_function::{AppOptions, AppState, Engine, EngineConfig, SolverSettings, serve};
+use mpc_function::{AppOptions, AppState, Engine, EngineConfig, SolverKind, SolverSettings, serve};
 use mpc_protocol::{SolveRequest, Status};
 use plant_model::Design;
 
@@ -45,6 +50,23 @@ struct Cli {
     /// default `EngineConfig` do. Without it, the engine is configured like the binary.
     #[arg(long, global = true)]
     solve_every_horizon: bool,
+    /// QP solver of the engine.
+    #[arg(long, global = true, default_value_t = SolverKind::Riccati)]
+    solver: SolverKind,
+    /// Worker threads of the engine (0: one per core).
+    #[arg(long, global = true, default_value_t = 0)]
+    threads: usize,
+    /// The same reference in every request, or a different one in each.
+    #[arg(long, value_enum, global = true, default_value_t = Reference::Fixed)]
+    reference: Reference,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Reference {
+    /// Always 0.52.
+    Fixed,
+    /// A different reference in every request, in 0.40..0.52.
+    Changing,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -53,6 +75,8 @@ enum States {
     Nominal,
     /// [0.1, 0, 0] and states near the state and input constraints, in turn.
     Mixed,
+    /// [-0.52, 0, 0], [-0.3, 0.2, 0.05] and [0.4, 0.1, 0.02], in turn.
+    Near,
 }
 
 #[derive(Debug, Subcommand)]
@@ -102,6 +126,16 @@ enum Command {
     },
     /// Iterations, time and input error against a 1e-9 solve for candidate settings.
     Tolerances,
+    /// Spawns the `mpc-function` binary next to this one and times process start to the
+    /// first `/health` answer and to the first answered 17-horizon request.
+    ColdStart {
+        /// Process starts to time.
+        #[arg(long, default_value_t = 10)]
+        runs: usize,
+        /// The binary (default: `mpc-function` in this executable's directory).
+        #[arg(long)]
+        binary: Option<PathBuf>,
+    },
 }
 
 fn main() -> anyhow::Result<()> {
@@ -111,7 +145,19 @@ fn main() -> anyhow::Result<()> {
         rate: 200.0,
         duration_s: 60.0,
     });
-    let requests = requests(cli.states);
+    let count = match &command {
+        Command::All {
+            requests,
+            rate,
+            duration_s,
+        } => (*requests + 100).max((rate * duration_s) as usize + 200),
+        Command::InProcess { requests } | Command::Http { requests, .. } => requests + 100,
+        Command::Load {
+            rate, duration_s, ..
+        } => (rate * duration_s) as usize + 200,
+        Command::Tolerances | Command::ColdStart { .. } => 1,
+    };
+    let requests = requests(cli.states, cli.reference, count);
     let mut settings = SolverSettings::default();
     if let Some(tol) = cli.tol {
         settings.tol_gap_abs = tol;
@@ -122,7 +168,23 @@ fn main() -> anyhow::Result<()> {
         settings.iterative_refinement = refinement;
     }
     let derive = !cli.solve_every_horizon;
-    let engine = || engine(&settings, derive);
+    let engine = || engine(&settings, derive, cli.solver, cli.threads);
+    println!(
+        "solver {}, {} worker threads, {}, states {:?}, reference {:?}",
+        cli.solver,
+        if cli.threads == 0 {
+            "per-core".to_owned()
+        } else {
+            cli.threads.to_string()
+        },
+        if derive {
+            "longer horizons derived where exact"
+        } else {
+            "every horizon solved"
+        },
+        cli.states,
+        cli.reference
+    );
     match command {
         Command::All {
             requests: n,
@@ -163,13 +225,21 @@ fn main() -> anyhow::Result<()> {
             })?;
         }
         Command::Tolerances => tolerances()?,
+        Command::ColdStart { runs, binary } => cold_start(runs, binary, cli.solver, derive)?,
     }
     Ok(())
 }
 
-fn engine(settings: &SolverSettings, derive_from_shorter: bool) -> anyhow::Result<Engine> {
+fn engine(
+    settings: &SolverSettings,
+    derive_from_shorter: bool,
+    solver: SolverKind,
+    threads: usize,
+) -> anyhow::Result<Engine> {
     Engine::with_catalog(EngineConfig {
-        solver: settings.clone(),
+        clarabel: settings.clone(),
+        solver,
+        threads,
         derive_from_shorter,
         ..EngineConfig::default()
     })
@@ -193,21 +263,36 @@ const STATES: [[f64; 3]; 5] = [
     [-0.3, 0.0, -0.75],
 ];
 
-fn requests(states: States) -> Vec<SolveRequest> {
-    let count = match states {
-        States::Nominal => 1,
-        States::Mixed => STATES.len(),
+/// States of `--states near`.
+const NEAR: [[f64; 3]; 3] = [[-0.52, 0.0, 0.0], [-0.3, 0.2, 0.05], [0.4, 0.1, 0.02]];
+
+/// `count` requests (cycled by the measurements): the states of `--states` in turn, and
+/// with `--reference changing` a reference of its own for each (0.40..0.52 by the golden
+/// ratio, so no two are equal).
+fn requests(states: States, reference: Reference, count: usize) -> Vec<SolveRequest> {
+    let states: &[[f64; 3]] = match states {
+        States::Nominal => &STATES[..1],
+        States::Mixed => &STATES,
+        States::Near => &NEAR,
     };
-    STATES[..count]
-        .iter()
-        .enumerate()
-        .map(|(i, state)| SolveRequest {
-            problem: Some("ball-and-beam".into()),
-            state: state.to_vec(),
-            reference: Some(vec![0.52, 0.0, 0.0]),
-            horizons: (6..=22).collect(),
-            seq: Some(i as u64),
-            ..SolveRequest::default()
+    let count = match reference {
+        Reference::Fixed => states.len(),
+        Reference::Changing => count.max(states.len()),
+    };
+    (0..count)
+        .map(|i| {
+            let r = match reference {
+                Reference::Fixed => 0.52,
+                Reference::Changing => 0.52 - 0.12 * ((i as f64 * 0.618_033_988_749_895) % 1.0),
+            };
+            SolveRequest {
+                problem: Some("ball-and-beam".into()),
+                state: states[i % states.len()].to_vec(),
+                reference: Some(vec![r, 0.0, 0.0]),
+                horizons: (6..=22).collect(),
+                seq: Some(i as u64),
+                ..SolveRequest::default()
+            }
         })
         .collect()
 }
@@ -251,12 +336,14 @@ fn in_process(engine: &Engine, requests: &[SolveRequest], n: usize) {
     let min = times.iter().min().copied().unwrap_or_default();
     let (median, p99, max) = percentiles(&mut times);
     println!(
-        "in-process 17-horizon request ({n} requests, {} threads): median {median:.3} ms, p99 {p99:.3} ms, max {max:.3} ms, min {:.3} ms",
+        "in-process 17-horizon request ({n} requests, {} worker threads, {} cores): median {median:.3} ms, p99 {p99:.3} ms, max {max:.3} ms, min {:.3} ms",
+        engine.threads(),
         std::thread::available_parallelism().map_or(1, std::num::NonZero::get),
         min.as_secs_f64() * 1e3
     );
     if let Some(cpu_ms) = cpu_ms {
         println!("  CPU time per request (all threads): {cpu_ms:.3} ms");
+        println!("  {}", lambda_cost(cpu_ms));
     }
     println!(
         "  sum of the 17 solve times per request: {:.3} ms",
@@ -269,6 +356,119 @@ fn in_process(engine: &Engine, requests: &[SolveRequest], n: usize) {
         counts[Status::Skipped as usize],
         counts[Status::Failed as usize]
     );
+}
+
+/// AWS Lambda's price per GB-second (x86, us-east-1, first tier) and per request.
+const LAMBDA_USD_PER_GB_S: f64 = 0.000_016_666_7;
+const LAMBDA_USD_PER_REQUEST: f64 = 0.20 / 1e6;
+/// Memory size assumed: 1769 MB, the smallest with one full vCPU, so that a request's
+/// billed duration is its CPU time (horizons solved one after another on that vCPU).
+const LAMBDA_MEMORY_MB: f64 = 1769.0;
+
+/// The Lambda cost of requests that take `cpu_ms` of CPU each: billed duration is the CPU
+/// time rounded up to whole milliseconds on a 1769 MB function (one vCPU), at the x86
+/// us-east-1 price, per million requests and per controller-hour at 20 Hz (72 000
+/// requests). Network and cold starts are not included.
+fn lambda_cost(cpu_ms: f64) -> String {
+    let billed_ms = cpu_ms.ceil().max(1.0);
+    let per_request =
+        billed_ms / 1e3 * LAMBDA_MEMORY_MB / 1024.0 * LAMBDA_USD_PER_GB_S + LAMBDA_USD_PER_REQUEST;
+    format!(
+        "AWS Lambda (x86 us-east-1, ${LAMBDA_USD_PER_GB_S}/GB-s + $0.20/1M requests, {LAMBDA_MEMORY_MB} MB = 1 vCPU, billed = CPU time rounded up to {billed_ms} ms): ${:.2} per million requests, ${:.4} per controller-hour at 20 Hz",
+        per_request * 1e6,
+        per_request * 72_000.0
+    )
+}
+
+/// Process start to first `/health` answer and to the first answered 17-horizon request
+/// of the `mpc-function` binary, `runs` times; medians and maxima.
+fn cold_start(
+    runs: usize,
+    binary: Option<PathBuf>,
+    solver: SolverKind,
+    derive: bool,
+) -> anyhow::Result<()> {
+    use std::io::{BufRead, BufReader, Read, Write};
+    use std::net::TcpStream;
+    use std::process::{Command as Process, Stdio};
+
+    let binary = match binary {
+        Some(b) => b,
+        None => std::env::current_exe()?
+            .parent()
+            .context("no executable directory")?
+            .join("mpc-function"),
+    };
+    let size = std::fs::metadata(&binary)
+        .with_context(|| {
+            format!(
+                "{} (build it with cargo build --release -p mpc-function)",
+                binary.display()
+            )
+        })?
+        .len();
+    let body = serde_json::to_string(&requests(States::Nominal, Reference::Fixed, 1)[0])?;
+    let post = format!(
+        "POST /v1/solve HTTP/1.1\r\nhost: x\r\ncontent-type: application/json\r\ncontent-length: {}\r\nconnection: close\r\n\r\n{body}",
+        body.len()
+    );
+    let exchange = |addr: &str, request: &str| -> anyhow::Result<String> {
+        let mut stream = TcpStream::connect(addr)?;
+        stream.write_all(request.as_bytes())?;
+        let mut answer = String::new();
+        stream.read_to_string(&mut answer)?;
+        Ok(answer)
+    };
+    let (mut health, mut first) = (Vec::new(), Vec::new());
+    for _ in 0..runs.max(1) {
+        let start = Instant::now();
+        let mut args = vec![
+            "--listen",
+            "127.0.0.1:0",
+            "--quiet",
+            "--solver",
+            solver.name(),
+        ];
+        if !derive {
+            args.push("--solve-every-horizon");
+        }
+        let mut child = Process::new(&binary)
+            .args(&args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .with_context(|| format!("cannot start {}", binary.display()))?;
+        let stdout = child.stdout.take().context("no stdout")?;
+        let mut line = String::new();
+        BufReader::new(stdout).read_line(&mut line)?;
+        let addr = line
+            .trim()
+            .rsplit("http://")
+            .next()
+            .context("no listening line")?
+            .to_owned();
+        let answer = exchange(
+            &addr,
+            "GET /health HTTP/1.1\r\nhost: x\r\nconnection: close\r\n\r\n",
+        );
+        health.push(start.elapsed());
+        let solved = exchange(&addr, &post);
+        first.push(start.elapsed());
+        let _ = child.kill();
+        let _ = child.wait();
+        if !answer?.starts_with("HTTP/1.1 200") || !solved?.starts_with("HTTP/1.1 200") {
+            bail!("the function did not answer 200");
+        }
+    }
+    let (h50, _, hmax) = percentiles(&mut health);
+    let (f50, _, fmax) = percentiles(&mut first);
+    println!(
+        "cold start of {} ({:.1} MB, {} runs): process start to first /health answer median {h50:.1} ms (max {hmax:.1}), to first answered 17-horizon request median {f50:.1} ms (max {fmax:.1})",
+        binary.display(),
+        size as f64 / 1e6,
+        runs.max(1)
+    );
+    Ok(())
 }
 
 /// Starts the server on 127.0.0.1:0 in this process; returns its URL.

@@ -1,0 +1,314 @@
+//! The problem registry: the catalog, specs loaded from files (`--problems`), inline
+//! specs (designed once and cached), and per problem the QP data and solver pools.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, PoisonError};
+
+use mpc_protocol::{ProblemDims, ProblemSummary, ProblemsResponse, Status, code};
+use plant_model::{Design, DesignError, ProblemSpec, SpecError};
+
+use crate::engine::{ApiError, Engine, EngineConfig};
+use crate::mpc::{Outcome, QpShape, Target, precheck};
+use crate::solvers::SolverSet;
+
+/// Why an engine could not be built or problems could not be loaded.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EngineError {
+    /// A spec file is invalid.
+    #[error("{path}: {source}")]
+    Spec {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with it.
+        source: SpecError,
+    },
+    /// A spec has no control design (no invariant set, not stabilizable).
+    #[error("{name}: {source}")]
+    Design {
+        /// Problem name (and file, if loaded from one).
+        name: String,
+        /// What is wrong with it.
+        source: DesignError,
+    },
+    /// A directory or file could not be read.
+    #[error("cannot read {path}: {message}")]
+    Io {
+        /// The path.
+        path: PathBuf,
+        /// The OS error.
+        message: String,
+    },
+    /// Two problems with the same name.
+    #[error("problem {name:?} is already loaded")]
+    Duplicate {
+        /// The name.
+        name: String,
+    },
+    /// A directory without any `.json` or `.toml` spec.
+    #[error("{path}: no .json or .toml spec files found")]
+    NoProblems {
+        /// The directory.
+        path: PathBuf,
+    },
+    /// The configuration is invalid.
+    #[error("invalid engine configuration: {0}")]
+    Config(String),
+}
+
+/// A loaded problem: its design, its QP data (every row of the terminal set, so that a
+/// reference is only data) and `pools[N - 1]` of idle solvers for every horizon N.
+pub(crate) struct Problem {
+    pub(crate) name: String,
+    /// [`plant_model::ProblemSpec::fingerprint`], echoed in every response.
+    pub(crate) fingerprint: String,
+    pub(crate) design: Arc<Design>,
+    pub(crate) dims: ProblemDims,
+    pub(crate) shape: QpShape,
+    /// Idle solver sets of each horizon. A solve takes one out, or builds one if none is
+    /// idle, and puts it back afterwards, so a pool holds at most as many as ran
+    /// concurrently; no pool depends on the reference.
+    pub(crate) pools: Box<[Mutex<Vec<SolverSet>>]>,
+}
+
+impl Problem {
+    fn new(design: Design, max_horizon: u32) -> Self {
+        let dims = ProblemDims {
+            states: design.spec.states(),
+            inputs: design.spec.inputs(),
+        };
+        let shape = QpShape::new(&design);
+        Self {
+            name: design.spec.name.clone(),
+            fingerprint: design.spec.fingerprint(),
+            design: Arc::new(design),
+            dims,
+            shape,
+            pools: (0..max_horizon).map(|_| Mutex::new(Vec::new())).collect(),
+        }
+    }
+
+    fn summary(&self) -> ProblemSummary {
+        let spec = &self.design.spec;
+        ProblemSummary {
+            name: self.name.clone(),
+            states: spec.states(),
+            inputs: spec.inputs(),
+            outputs: spec.outputs(),
+            dt: spec.dt_s,
+            terminal: spec.terminal.as_str().to_owned(),
+            description: spec.description.clone(),
+        }
+    }
+
+    /// Solves one horizon with a pooled solver set. `horizon` is in `1..=max_horizon`.
+    pub(crate) fn solve(
+        &self,
+        horizon: u32,
+        x0: &[f64],
+        target: &Target,
+        config: &EngineConfig,
+    ) -> Outcome {
+        if let Some(outcome) = precheck(&self.shape, x0, target) {
+            return outcome;
+        }
+        let Some(pool) = (horizon as usize)
+            .checked_sub(1)
+            .and_then(|i| self.pools.get(i))
+        else {
+            // Validation bounds the horizon; this is a guard, not a path.
+            return Outcome::without_plan(
+                Status::Failed,
+                0,
+                Some(format!("horizon {horizon} is outside the solver pools")),
+            );
+        };
+        let idle = pool.lock().unwrap_or_else(PoisonError::into_inner).pop();
+        let mut set = idle.unwrap_or_else(|| SolverSet::new(config.solver, horizon as usize));
+        let outcome = set.solve(&self.shape, x0, target, &config.riccati, &config.clarabel);
+        pool.lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .push(set);
+        outcome
+    }
+}
+
+#[derive(Default)]
+pub(crate) struct Registry {
+    pub(crate) order: Vec<Arc<Problem>>,
+    pub(crate) by_name: HashMap<String, usize>,
+}
+
+impl Engine {
+    /// Loads the specs in a file, or in every `.json` and `.toml` file of a directory
+    /// (sorted by file name, not recursive), and returns their names. Either all load or
+    /// none does.
+    ///
+    /// # Errors
+    ///
+    /// The first file that cannot be read, parsed or designed, naming it; a directory
+    /// without specs; a name that is already loaded.
+    pub fn load_problems(&self, path: &Path) -> Result<Vec<String>, EngineError> {
+        let io = |e: std::io::Error| EngineError::Io {
+            path: path.to_owned(),
+            message: e.to_string(),
+        };
+        let files = if path.is_dir() {
+            let mut files = Vec::new();
+            for entry in std::fs::read_dir(path).map_err(io)? {
+                let file = entry.map_err(io)?.path();
+                let is_spec = file.extension().is_some_and(|e| {
+                    e.eq_ignore_ascii_case("json") || e.eq_ignore_ascii_case("toml")
+                });
+                if is_spec && file.is_file() {
+                    files.push(file);
+                }
+            }
+            files.sort();
+            if files.is_empty() {
+                return Err(EngineError::NoProblems {
+                    path: path.to_owned(),
+                });
+            }
+            files
+        } else {
+            std::fs::metadata(path).map_err(io)?;
+            vec![path.to_owned()]
+        };
+        let mut designs = Vec::new();
+        for file in files {
+            let spec = ProblemSpec::from_path(&file).map_err(|source| EngineError::Spec {
+                path: file.clone(),
+                source,
+            })?;
+            let name = format!("{} ({})", spec.name, file.display());
+            let design =
+                Design::new(spec).map_err(|source| EngineError::Design { name, source })?;
+            designs.push(design);
+        }
+        self.insert(designs)
+    }
+
+    pub(crate) fn insert(&self, designs: Vec<Design>) -> Result<Vec<String>, EngineError> {
+        let max_horizon = self.inner.config.limits.max_horizon;
+        let mut registry = self
+            .inner
+            .registry
+            .write()
+            .unwrap_or_else(PoisonError::into_inner);
+        let mut names: Vec<String> = Vec::new();
+        for design in &designs {
+            let name = &design.spec.name;
+            if registry.by_name.contains_key(name) || names.contains(name) {
+                return Err(EngineError::Duplicate { name: name.clone() });
+            }
+            names.push(name.clone());
+        }
+        for design in designs {
+            let problem = Arc::new(Problem::new(design, max_horizon));
+            let index = registry.order.len();
+            registry.by_name.insert(problem.name.clone(), index);
+            registry.order.push(problem);
+        }
+        Ok(names)
+    }
+
+    pub(crate) fn names(&self) -> Vec<String> {
+        let registry = self
+            .inner
+            .registry
+            .read()
+            .unwrap_or_else(PoisonError::into_inner);
+        registry.order.iter().map(|p| p.name.clone()).collect()
+    }
+
+    pub(crate) fn problem(&self, name: &str) -> Option<Arc<Problem>> {
+        let registry = self
+            .inner
+            .registry
+            .read()
+            .unwrap_or_else(PoisonError::into_inner);
+        registry
+            .by_name
+            .get(name)
+            .map(|&i| Arc::clone(&registry.order[i]))
+    }
+
+    /// Names and summaries of the loaded problems, in load order (catalog first).
+    #[must_use]
+    pub fn problems(&self) -> ProblemsResponse {
+        let registry = self
+            .inner
+            .registry
+            .read()
+            .unwrap_or_else(PoisonError::into_inner);
+        ProblemsResponse {
+            problems: registry.order.iter().map(|p| p.summary()).collect(),
+        }
+    }
+
+    /// The design of a loaded problem.
+    #[must_use]
+    pub fn design(&self, name: &str) -> Option<Arc<Design>> {
+        self.problem(name).map(|p| Arc::clone(&p.design))
+    }
+
+    /// The problem of an inline spec, from the cache or designed now.
+    pub(crate) fn inline_problem(
+        &self,
+        spec: &serde_json::Value,
+    ) -> Result<Arc<Problem>, ApiError> {
+        let capacity = self.inner.config.inline_cache;
+        let key = if capacity > 0 {
+            serde_json::to_string(spec).ok()
+        } else {
+            None
+        };
+        if let Some(key) = &key {
+            let mut cache = self
+                .inner
+                .inline
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner);
+            if let Some(pos) = cache.iter().position(|(k, _)| k == key) {
+                if let Some(entry) = cache.remove(pos) {
+                    let problem = Arc::clone(&entry.1);
+                    cache.push_back(entry);
+                    return Ok(problem);
+                }
+            }
+        }
+        let invalid = |message: String| {
+            ApiError::new(
+                422,
+                code::INVALID_SPEC,
+                format!("invalid inline spec: {message}"),
+            )
+        };
+        let spec = ProblemSpec::from_json_value(spec).map_err(|e| invalid(e.to_string()))?;
+        let max_states = self.inner.config.max_inline_states;
+        if spec.states() > max_states {
+            return Err(invalid(format!(
+                "A: {} states, at most {max_states} are accepted in an inline spec (load larger problems with --problems)",
+                spec.states()
+            )));
+        }
+        // Designed outside the lock: a terminal set can take milliseconds.
+        let design = Design::new(spec).map_err(|e| invalid(e.to_string()))?;
+        let problem = Arc::new(Problem::new(design, self.inner.config.limits.max_horizon));
+        if let Some(key) = key {
+            let mut cache = self
+                .inner
+                .inline
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner);
+            if !cache.iter().any(|(k, _)| *k == key) {
+                if cache.len() >= capacity {
+                    cache.pop_front();
+                }
+                cache.push_back((key, Arc::clone(&problem)));
+            }
+        }
+        Ok(problem)
+    }
+}
