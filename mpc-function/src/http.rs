@@ -1,4 +1,4 @@
-//! The HTTP face of the [`Engine`] (CONTRACT.md section 2): axum router, JSON rejections,
+//! The HTTP face of the [`Engine`]: axum router, JSON rejections,
 //! bearer-token check, per-request log line, server-side timeout and graceful shutdown.
 //!
 //! | method and path                                  | auth | body             |
@@ -442,68 +442,106 @@ const NON_FINITE_TOKENS: [&str; 9] = [
     "+inf",
 ];
 
-/// Parses a solve request, mapping `serde_json`'s errors onto the contract's codes:
-/// a syntax error at a `NaN`/`Infinity` token or a number out of `f64` range is 422
-/// `non_finite`, other syntax errors 400 `malformed_json`, an absent required field 400
-/// `missing_field`, a wrong type 400 `invalid_field`. Messages name the field's path.
+/// Parses a solve request, mapping `serde_json`'s errors onto the contract's codes by
+/// their category ([`serde_json::error::Category`]), their position and the path of the
+/// field, never by their message text: a syntax error at a `NaN`/`Infinity` token or at a
+/// number beyond the `f64` range is 422 `non_finite`, any other syntax or end-of-input
+/// error 400 `malformed_json`; a data error at the top-level object (a required field is
+/// absent) 400 `missing_field`, at a number inside `horizons` (negative, fractional or
+/// beyond `u32`) 422 `invalid_horizon`, anywhere else (a wrong JSON type) 400
+/// `invalid_field`. Messages name the field's path.
 pub fn parse_solve_request(bytes: &[u8]) -> Result<SolveRequest, ApiError> {
+    use serde_json::error::Category;
+    use serde_path_to_error::Segment;
+
     let mut de = serde_json::Deserializer::from_slice(bytes);
     let parsed = serde_path_to_error::deserialize::<_, SolveRequest>(&mut de)
         .map_err(|e| {
-            let path = e.path().to_string();
-            (path, e.into_inner())
+            let path = e.path().clone();
+            (Some(path), e.into_inner())
         })
-        .and_then(|request| {
-            de.end()
-                .map(|()| request)
-                .map_err(|e| (String::from("."), e))
-        });
+        .and_then(|request| de.end().map(|()| request).map_err(|e| (None, e)));
     let (path, err) = match parsed {
         Ok(request) => return Ok(request),
         Err(e) => e,
     };
-    let at = if path == "." {
-        String::new()
-    } else {
-        format!("{path}: ")
-    };
-    if err.is_data() {
-        let message = err.to_string();
-        // A horizon that is a number but not a u32 (negative, fractional, or beyond
-        // 2^32 - 1) is out of range like one above the maximum: 422, not a type error.
-        let numeric = message.contains("integer `") || message.contains("floating point `");
-        if path.starts_with("horizons[") && numeric {
-            return Err(ApiError::new(
-                422,
-                code::INVALID_HORIZON,
-                format!("{at}{message}; a horizon is an integer N >= 1"),
-            ));
+    let path_text = path.as_ref().map(ToString::to_string).filter(|p| p != ".");
+    let at = path_text
+        .as_ref()
+        .map_or_else(String::new, |p| format!("{p}: "));
+    match err.classify() {
+        Category::Data => {
+            let segments: Vec<&Segment> =
+                path.as_ref().map_or_else(Vec::new, |p| p.iter().collect());
+            // Where the error is, in the document (which is valid JSON: no syntax error).
+            let document: Option<serde_json::Value> = serde_json::from_slice(bytes).ok();
+            let value = document.as_ref().and_then(|doc| {
+                segments.iter().try_fold(doc, |v, segment| match segment {
+                    Segment::Map { key } => v.get(key.as_str()),
+                    Segment::Seq { index } => v.get(*index),
+                    _ => None,
+                })
+            });
+            let in_horizons = matches!(segments.first(), Some(Segment::Map { key }) if key == "horizons")
+                && segments.len() == 2;
+            if in_horizons && value.is_some_and(serde_json::Value::is_number) {
+                return Err(ApiError::new(
+                    422,
+                    code::INVALID_HORIZON,
+                    format!("{at}{err}; a horizon is an integer N >= 1"),
+                ));
+            }
+            if segments.is_empty() && value.is_some_and(serde_json::Value::is_object) {
+                return Err(ApiError::new(
+                    400,
+                    code::MISSING_FIELD,
+                    format!("{at}{err}"),
+                ));
+            }
+            Err(ApiError::new(
+                400,
+                code::INVALID_FIELD,
+                format!("{at}{err}"),
+            ))
         }
-        return Err(if message.starts_with("missing field") {
-            ApiError::new(400, code::MISSING_FIELD, format!("{at}{message}"))
-        } else {
-            ApiError::new(400, code::INVALID_FIELD, format!("{at}{message}"))
-        });
+        Category::Syntax | Category::Eof | Category::Io => {
+            let index = byte_index(bytes, err.line(), err.column());
+            if at_non_finite_token(bytes, index) || at_out_of_range_number(bytes, index) {
+                return Err(ApiError::new(
+                    422,
+                    code::NON_FINITE,
+                    format!(
+                        "{at}non-finite number (NaN, Infinity or out of f64 range) at line {} column {}; \
+                         JSON numbers must be finite",
+                        err.line(),
+                        err.column()
+                    ),
+                ));
+            }
+            Err(ApiError::new(
+                400,
+                code::MALFORMED_JSON,
+                format!("malformed JSON: {err}"),
+            ))
+        }
     }
-    let index = byte_index(bytes, err.line(), err.column());
-    let message = err.to_string();
-    if message.starts_with("number out of range") || at_non_finite_token(bytes, index) {
-        return Err(ApiError::new(
-            422,
-            code::NON_FINITE,
-            format!(
-                "{at}non-finite number (NaN, Infinity or out of f64 range) at line {} column {}; \
-                 JSON numbers must be finite",
-                err.line(),
-                err.column()
-            ),
-        ));
+}
+
+/// Whether a JSON number that parses to an infinite `f64` ends at (or spans) `index`.
+fn at_out_of_range_number(bytes: &[u8], index: usize) -> bool {
+    let in_number = |b: &u8| b.is_ascii_digit() || matches!(b, b'-' | b'+' | b'.' | b'e' | b'E');
+    let mut end = index.min(bytes.len());
+    while end < bytes.len() && in_number(&bytes[end]) {
+        end += 1;
     }
-    Err(ApiError::new(
-        400,
-        code::MALFORMED_JSON,
-        format!("malformed JSON: {message}"),
-    ))
+    let mut start = end;
+    while start > 0 && in_number(&bytes[start - 1]) {
+        start -= 1;
+    }
+    std::str::from_utf8(&bytes[start..end])
+        .ok()
+        .and_then(|text| text.parse::<f64>().ok())
+        .is_some_and(f64::is_infinite)
 }
 
 /// Index of the byte at a 1-based (line, column) position, as `serde_json` reports the

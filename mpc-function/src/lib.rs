@@ -1,6 +1,6 @@
 //! The stateless MPC function of the cloud-assisted controller: one request carries the
 //! predicted state, the reference and a list of horizons; the function solves one MPC
-//! per horizon (paper eq. 1, CONTRACT.md section 1) and returns every result with its
+//! per horizon (paper eq. 1) and returns every result with its
 //! status, plan, iterations and solve time.
 //!
 //! ```
@@ -36,22 +36,26 @@
 //! ```
 //!
 //! with `P` the DARE solution and the terminal set of [`plant_model::TerminalSet`]
-//! (absent when the spec says `terminal: none`). The QP is sparse (states and inputs are
-//! variables) and solved by Clarabel; see [`mpc`] for its layout and why only `b` changes
-//! between solves. `cost` is the value of that objective (no factor 1/2); `inputs` and
+//! (absent when the spec says `terminal: none`). By default it is solved by the
+//! structure-exploiting Riccati interior-point solver of [`riccati`] (its docs state the
+//! QP, the Newton step and how statuses are certified); [`SolverKind::Clarabel`] solves it
+//! with Clarabel in sparse form ([`mpc`] has that layout), the reference the Riccati solver
+//! is tested against, and the Riccati path hands the horizons it cannot decide to Clarabel
+//! ([`solvers`]). `cost` is the value of that objective (no factor 1/2); `inputs` and
 //! `states` are absolute, the states being the model's prediction under the inputs.
-//! Statuses: Clarabel's `Solved` is `optimal`; `PrimalInfeasible` and
-//! `AlmostPrimalInfeasible` are `infeasible`, as is a request state outside the state
-//! bounds or a reference whose terminal set is empty; anything else is `failed` with a
-//! `message`.
+//! Statuses: `optimal` (a converged solve whose plan meets the constraints); `infeasible`
+//! (a Riccati infeasibility certificate, or Clarabel's `PrimalInfeasible` or
+//! `AlmostPrimalInfeasible`), as is a request state outside the state bounds or a
+//! reference whose terminal set is empty; anything else is `failed` with a `message`.
 //!
 //! # Concurrency and shortcuts
 //!
-//! [`Engine`] is `Clone + Send + Sync`. It designs each problem once; per reference it
-//! slices the terminal set and drops the rows that are redundant there; per (problem,
-//! reference, N) it builds one Clarabel solver on first use and keeps it in a small pool.
+//! [`Engine`] is `Clone + Send + Sync`. It designs each problem once ([`registry`]); per
+//! (problem, N) it builds the solvers on first use and keeps them in a small pool. The
+//! reference is only data (shifted bounds and the terminal right-hand side `h - G θ`), so
+//! every reference costs the same and nothing is cached per reference.
 //! The horizons of one request are solved in parallel on the engine's worker threads,
-//! shortest first: under `deadline_ms`, a horizon whose turn comes after the budget is
+//! shortest first ([`schedule`]): under `deadline_ms`, a horizon whose turn comes after the budget is
 //! spent is `skipped`. When a horizon's optimal plan leaves the terminal constraint
 //! inactive, that plan continued by the LQR is the exact optimum of every longer horizon
 //! ([`mpc::extend_with_lqr`]), so those can be answered without a solve (0 iterations, a
@@ -62,7 +66,7 @@
 //!
 //! # Serving
 //!
-//! [`app`] is the axum router of CONTRACT.md section 2 (see [`http`] for routes,
+//! [`app`] is the axum router of the function's HTTP API (see [`http`] for routes,
 //! rejections and options); [`serve`] runs it with graceful shutdown, and [`lambda::run`]
 //! feeds it AWS Lambda events. The binary `mpc-function` picks one of the two; its flags
 //! and the deployment files are described in `mpc-function/README.md`.

@@ -184,7 +184,8 @@ async fn port_variable_selects_the_port_on_all_interfaces() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_lets_an_in_flight_request_finish() {
-    // One worker thread: 64 horizons of 200 steps take well over 100 ms even in release.
+    // One worker thread and Clarabel (the slower solver): 64 horizons of 200 steps take
+    // well over 100 ms even in release.
     let server = Server::start(
         &[
             "--listen",
@@ -193,6 +194,8 @@ async fn sigterm_lets_an_in_flight_request_finish() {
             "60000",
             "--threads",
             "1",
+            "--solver",
+            "clarabel",
         ],
         &[],
     )

@@ -2,30 +2,37 @@
 //! is infeasible for N < 9 and optimal for N >= 9 with a saturated first input; from
 //! alpha = (-1, 0.16), inside the terminal set, it is optimal for every N and equals the LQR.
 
-use mpc_function::{Engine, EngineConfig};
+use mpc_function::{Engine, EngineConfig, SolverKind};
 use mpc_protocol::{SolveRequest, Status};
 
-/// The responses of an engine that solves every horizon and of one that derives longer
-/// horizons from shorter ones (as the binary does): the example must hold for both.
+/// The responses of engines that solve every horizon and that derive longer horizons from
+/// shorter ones (as the binary does), with the Riccati solver (the default) and with
+/// Clarabel: the example must hold for all four.
 fn solve(state: [f64; 2], horizons: Vec<u32>) -> Vec<mpc_protocol::SolveResponse> {
-    [false, true]
-        .into_iter()
-        .map(|derive_from_shorter| {
-            let engine = Engine::with_catalog(EngineConfig {
-                derive_from_shorter,
-                ..EngineConfig::default()
-            })
-            .unwrap();
-            engine
-                .solve(&SolveRequest {
-                    problem: Some("paper-example".into()),
-                    state: state.to_vec(),
-                    horizons: horizons.clone(),
-                    ..SolveRequest::default()
-                })
-                .unwrap()
+    [
+        (false, SolverKind::Riccati),
+        (true, SolverKind::Riccati),
+        (false, SolverKind::Clarabel),
+        (true, SolverKind::Clarabel),
+    ]
+    .into_iter()
+    .map(|(derive_from_shorter, solver)| {
+        let engine = Engine::with_catalog(EngineConfig {
+            derive_from_shorter,
+            solver,
+            ..EngineConfig::default()
         })
-        .collect()
+        .unwrap();
+        engine
+            .solve(&SolveRequest {
+                problem: Some("paper-example".into()),
+                state: state.to_vec(),
+                horizons: horizons.clone(),
+                ..SolveRequest::default()
+            })
+            .unwrap()
+    })
+    .collect()
 }
 
 #[test]
