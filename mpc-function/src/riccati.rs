@@ -78,6 +78,10 @@
 //!   not positive. The engine hands such horizons to Clarabel
 //!   ([`crate::solvers`]); standing alone, this solver never turns them into `optimal`.
 
+// The dense kernels index small row-major matrices by row and column; index loops mirror
+// the formulas above.
+#![allow(clippy::needless_range_loop)]
+
 use mpc_protocol::Status;
 
 use crate::mpc::{Outcome, QpShape, Target, plan_outcome, precheck};
