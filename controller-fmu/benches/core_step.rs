@@ -1,13 +1,12 @@
-//! The controller's own cost per sample (no network): local mode, and an assisted
-//! sample that validates and selects among 17 per-horizon answers (ball and beam,
-//! horizons 6-22). Target: far below the 20 µs budget of a local-mode `fmi2DoStep`.
+//! The controller's own cost per sample (no network): local mode, and `finish_step` of
+//! an assisted sample that certifies and selects among 17 per-horizon answers of the
+//! real MPC (ball and beam, horizons 6-22). Target for the latter: at most 20 µs.
 
 use std::hint::black_box;
 use std::sync::Arc;
 
 use controller_fmu::core::{Arrived, Config, Controller};
 use criterion::{Criterion, criterion_group, criterion_main};
-use mpc_protocol::{HorizonResult, SolveResponse, Status};
 use nalgebra::DVector;
 use plant_model::{Design, catalog};
 
@@ -30,30 +29,6 @@ fn local(c: &mut Criterion) {
     }
 }
 
-/// A valid plan for `state` (the saturated LQR rollout).
-fn rollout(d: &Design, state: &[f64], reference: &[f64], horizon: u32) -> HorizonResult {
-    let eq = d.equilibrium_for_state(reference).expect("equilibrium");
-    let mut x = DVector::from_column_slice(state);
-    let mut inputs = Vec::new();
-    let mut states = vec![state.to_vec()];
-    for _ in 0..horizon {
-        let u = d.saturate(&d.lqr_input(&x, &eq));
-        x = &d.spec.a * &x + &d.spec.b * &u;
-        inputs.push(u.iter().copied().collect());
-        states.push(x.iter().copied().collect());
-    }
-    HorizonResult {
-        horizon,
-        status: Status::Optimal,
-        cost: Some(1.0),
-        inputs: Some(inputs),
-        states: Some(states),
-        iterations: 10,
-        solve_time_us: 100,
-        message: None,
-    }
-}
-
 fn assisted(c: &mut Criterion) {
     let d = design("ball-and-beam");
     let config = Config {
@@ -61,44 +36,83 @@ fn assisted(c: &mut Criterion) {
         ..Config::new("ball-and-beam")
     };
     let controller = Controller::new(Arc::clone(&d), config).expect("config");
+    let engine =
+        mpc_function::Engine::with_catalog(mpc_function::EngineConfig::default()).expect("engine");
     let y = [0.1, 0.0];
-    // Answers are built outside the timed loop for the request the step will make.
-    c.bench_function("assisted step ball-and-beam, 17 answers", |b| {
+    // The real MPC's answers to the 17 requests of one sample (N = 6..22), made outside
+    // the timed loop; every one is certified, so the whole check runs 17 times.
+    let mut probe = controller.clone();
+    let outgoing = probe.begin_step(&y, 0.3).expect("finite");
+    let arrived: Vec<Arrived> = outgoing
+        .iter()
+        .map(|o| Arrived {
+            node: o.node,
+            response: engine.solve(&o.request).expect("solves"),
+        })
+        .collect();
+    assert_eq!(arrived.len(), 17);
+    probe.finish_step(arrived.clone());
+    assert_eq!(
+        (probe.stats().valid, probe.stats().discarded.total()),
+        (17, 0),
+        "every answer is certified"
+    );
+    c.bench_function("finish_step ball-and-beam, 17 certified results", |b| {
         b.iter_batched(
             || {
-                let mut probe = controller.clone();
-                let outgoing = probe.begin_step(&y, 0.3).expect("finite");
-                let arrived = outgoing
-                    .iter()
-                    .map(|o| Arrived {
-                        node: o.node,
-                        response: SolveResponse {
-                            request_id: o.request.request_id.clone(),
-                            seq: o.request.seq,
-                            problem: "ball-and-beam".into(),
-                            fingerprint: None,
-                            results: vec![rollout(
-                                &d,
-                                &o.request.state,
-                                o.request.reference.as_deref().unwrap_or(&[0.0; 3]),
-                                o.request.horizons[0],
-                            )],
-                            total_time_us: 1,
-                        },
-                    })
-                    .collect::<Vec<_>>();
-                (controller.clone(), arrived)
+                let mut fresh = controller.clone();
+                black_box(fresh.begin_step(&y, 0.3).expect("finite"));
+                (fresh, arrived.clone())
             },
             |(mut fresh, arrived)| {
-                let out = fresh.begin_step(&y, 0.3).expect("finite");
-                black_box(out);
                 black_box(fresh.finish_step(arrived).u[0]);
                 // Returned, so that dropping it is not timed.
                 fresh
             },
-            criterion::BatchSize::SmallInput,
+            // Set up right before each call, so the answers are in cache as they are
+            // when the transport has just parsed them.
+            criterion::BatchSize::PerIteration,
         );
     });
+    // The same with 17 plans that fail the last rule (the terminal set): the
+    // certification's worst case, with a message built per result.
+    let mut outside = arrived.clone();
+    for a in &mut outside {
+        let result = &mut a.response.results[0];
+        let h = result.horizon as usize;
+        let state = result.states.as_ref().expect("plan")[0].clone();
+        let mut inputs = result.inputs.clone().expect("plan");
+        inputs[h - 1][0] = d.spec.u_max[0];
+        let mut x = DVector::from_column_slice(&state);
+        let mut states = vec![state];
+        for u in &inputs {
+            x = &d.spec.a * &x + &d.spec.b * DVector::from_column_slice(u);
+            states.push(x.iter().copied().collect());
+        }
+        result.inputs = Some(inputs);
+        result.states = Some(states);
+    }
+    let mut probe = controller.clone();
+    probe.begin_step(&y, 0.3).expect("finite");
+    probe.finish_step(outside.clone());
+    black_box(probe.stats().discarded);
+    c.bench_function(
+        "finish_step ball-and-beam, 17 results off their optimum",
+        |b| {
+            b.iter_batched(
+                || {
+                    let mut fresh = controller.clone();
+                    black_box(fresh.begin_step(&y, 0.3).expect("finite"));
+                    (fresh, outside.clone())
+                },
+                |(mut fresh, arrived)| {
+                    black_box(fresh.finish_step(arrived).u[0]);
+                    fresh
+                },
+                criterion::BatchSize::PerIteration,
+            );
+        },
+    );
 }
 
 fn state(c: &mut Criterion) {

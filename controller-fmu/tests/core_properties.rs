@@ -484,6 +484,7 @@ proptest! {
 
 /// The certification rules, written out again independently of the controller: which
 /// rule (in the documented order) the result breaks, or `None`.
+#[allow(clippy::needless_range_loop)] // index form, as the rules are written
 fn reference_verdict(
     design: &Design,
     x_req: &[f64],

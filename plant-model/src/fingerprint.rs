@@ -116,7 +116,8 @@ mod tests {
         renamed.description = Some("text".into());
         assert_eq!(renamed.fingerprint(), fp);
 
-        let changes: Vec<(&str, Box<dyn Fn(&mut ProblemSpec)>)> = vec![
+        type Change = Box<dyn Fn(&mut ProblemSpec)>;
+        let changes: Vec<(&str, Change)> = vec![
             ("dt", Box::new(|s| s.dt_s *= 2.0)),
             ("A", Box::new(|s| s.a[(0, 1)] += 1e-12)),
             ("B", Box::new(|s| s.b[(1, 0)] *= 0.7)),

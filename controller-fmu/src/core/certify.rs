@@ -233,6 +233,8 @@ pub(crate) struct Claim<'a> {
     pub x_ref: &'a DVector<f64>,
     /// `h - G θ` of the reference (empty without a terminal set).
     pub terminal_rhs: &'a DVector<f64>,
+    /// `terminal_rhs` widened by [`TERMINAL_TOL`]: `rhs + TERMINAL_TOL · (1 + |rhs|)`.
+    pub terminal_limit: &'a [f64],
 }
 
 /// An `optimal` result that passed every rule of the [module docs](self); only
@@ -240,8 +242,9 @@ pub(crate) struct Claim<'a> {
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct CertifiedPlan {
     horizon: u32,
-    /// `horizon` x m, row-major.
-    inputs: Vec<f64>,
+    /// `horizon` rows of `m` inputs, moved out of the result (certifying allocates
+    /// nothing).
+    inputs: Vec<Vec<f64>>,
 }
 
 impl CertifiedPlan {
@@ -249,33 +252,66 @@ impl CertifiedPlan {
         self.horizon
     }
 
-    /// The inputs, `horizon` rows of `m`, row-major.
-    pub(crate) fn inputs(&self) -> &[f64] {
-        &self.inputs
+    /// The first input.
+    pub(crate) fn first_input(&self) -> &[f64] {
+        &self.inputs[0]
     }
 
+    /// The inputs, `horizon` rows of `m`, row-major.
     pub(crate) fn into_inputs(self) -> Vec<f64> {
-        self.inputs
+        self.inputs.concat()
     }
 }
 
-/// Scratch vectors of [`certify`], kept by the controller so that a check allocates
-/// nothing but the certified plan's inputs.
+/// The controller's model in the form the check reads fastest (row-major slices), and
+/// its scratch state, kept by the controller so that a check allocates nothing.
 #[derive(Debug, Clone)]
 pub(crate) struct Scratch {
-    x: DVector<f64>,
-    next: DVector<f64>,
-    u: DVector<f64>,
-    e: DVector<f64>,
+    n: usize,
+    m: usize,
+    /// `A`, n x n, row-major.
+    a: Vec<f64>,
+    /// `B`, n x m, row-major.
+    b: Vec<f64>,
+    /// `H` of the terminal set, rows x n, row-major (empty without one).
+    h_e: Vec<f64>,
+    /// The state bounds widened by [`STATE_BOUND_TOL`] (infinite where unbounded).
+    x_lo: Vec<f64>,
+    x_hi: Vec<f64>,
+    x: Vec<f64>,
+    next: Vec<f64>,
 }
 
 impl Scratch {
-    pub(crate) fn new(dims: ProblemDims) -> Self {
+    pub(crate) fn new(design: &Design) -> Self {
+        let spec = &design.spec;
+        let row_major = |m: &nalgebra::DMatrix<f64>| -> Vec<f64> {
+            (0..m.nrows())
+                .flat_map(|i| (0..m.ncols()).map(move |j| (i, j)))
+                .map(|(i, j)| m[(i, j)])
+                .collect()
+        };
+        let n = spec.states();
+        let widen = |b: f64, sign: f64| {
+            if b.is_finite() {
+                b + sign * STATE_BOUND_TOL * (1.0 + b.abs())
+            } else {
+                b
+            }
+        };
         Self {
-            x: DVector::zeros(dims.states),
-            next: DVector::zeros(dims.states),
-            u: DVector::zeros(dims.inputs),
-            e: DVector::zeros(dims.states),
+            n,
+            m: spec.inputs(),
+            a: row_major(&spec.a),
+            b: row_major(&spec.b),
+            h_e: design
+                .terminal
+                .as_ref()
+                .map_or_else(Vec::new, |t| row_major(&t.h_e)),
+            x_lo: spec.x_min.iter().map(|&b| widen(b, -1.0)).collect(),
+            x_hi: spec.x_max.iter().map(|&b| widen(b, 1.0)).collect(),
+            x: vec![0.0; n],
+            next: vec![0.0; n],
         }
     }
 }
@@ -285,12 +321,12 @@ pub(crate) fn certify(
     design: &Design,
     dims: ProblemDims,
     claim: &Claim<'_>,
-    result: &HorizonResult,
+    result: HorizonResult,
     scratch: &mut Scratch,
 ) -> Result<CertifiedPlan, (DiscardReason, String)> {
     debug_assert_eq!(result.status, Status::Optimal);
     let h = result.horizon;
-    if !plan_is_well_formed(dims, result) {
+    if !plan_is_well_formed(dims, &result) {
         // The slow path names the offending entry (it formats a field name per row,
         // which costs more than the whole check, hence only on failure).
         let why = match result.validate_plan(dims) {
@@ -299,7 +335,7 @@ pub(crate) fn certify(
         };
         return Err((DiscardReason::Malformed, format!("horizon {h}: {why}")));
     }
-    let (Some(inputs), Some(states)) = (&result.inputs, &result.states) else {
+    let (Some(inputs), Some(states)) = (result.inputs, result.states) else {
         return Err((DiscardReason::Malformed, format!("horizon {h}: no plan")));
     };
     let spec = &design.spec;
@@ -328,16 +364,34 @@ pub(crate) fn certify(
         TerminalKind::Invariant => inputs.len(),
         TerminalKind::None => inputs.len().saturating_sub(1),
     };
-    let Scratch { x, next, u, e } = scratch;
-    x.copy_from(claim.x_req);
-    for (k, row) in inputs.iter().enumerate() {
-        u.copy_from_slice(row);
-        next.gemv(1.0, &spec.a, x, 0.0);
-        next.gemv(1.0, &spec.b, u, 1.0);
+    let Scratch {
+        n,
+        m,
+        a,
+        b,
+        h_e,
+        x_lo,
+        x_hi,
+        x,
+        next,
+    } = scratch;
+    let (n, m) = (*n, *m);
+    x.copy_from_slice(claim.x_req.as_slice());
+    for (k, u) in inputs.iter().enumerate() {
+        // x̄_{k+1} = A x̄_k + B u_k
+        for i in 0..n {
+            let mut v = 0.0;
+            for j in 0..n {
+                v += a[i * n + j] * x[j];
+            }
+            for j in 0..m {
+                v += b[i * m + j] * u[j];
+            }
+            next[i] = v;
+        }
         std::mem::swap(x, next);
-        // x is now x̄_{k+1}.
         let claimed = &states[k + 1];
-        for i in 0..x.len() {
+        for i in 0..n {
             let (ours, theirs) = (x[i], claimed[i]);
             if !ours.is_finite() || (theirs - ours).abs() > MODEL_TOL * (1.0 + ours.abs()) {
                 return Err((
@@ -349,7 +403,8 @@ pub(crate) fn certify(
                     ),
                 ));
             }
-            if k < last_bounded && outside(ours, spec.x_min[i], spec.x_max[i], STATE_BOUND_TOL) {
+            // `ours` is finite here (checked just above).
+            if k < last_bounded && (ours < x_lo[i] || ours > x_hi[i]) {
                 return Err((
                     DiscardReason::StateBound,
                     format!(
@@ -363,23 +418,27 @@ pub(crate) fn certify(
         }
     }
     if spec.terminal == TerminalKind::Invariant {
-        let Some(set) = &design.terminal else {
+        if design.terminal.is_none() {
             // Design::new derives the set for every invariant spec; without it nothing
             // can be certified.
             return Err((
                 DiscardReason::Terminal,
                 format!("horizon {h}: the design has no terminal set to check against"),
             ));
-        };
-        e.copy_from(x);
-        *e -= claim.x_ref;
-        for row in 0..set.rows() {
-            let rhs = claim.terminal_rhs[row];
-            let mut lhs = 0.0;
-            for j in 0..e.len() {
-                lhs += set.h_e[(row, j)] * e[j];
-            }
-            if !(lhs - rhs <= TERMINAL_TOL * (1.0 + rhs.abs())) {
+        }
+        // e = x̄_N - x_r, in place.
+        for (xi, ri) in x.iter_mut().zip(claim.x_ref.iter()) {
+            *xi -= ri;
+        }
+        for (row, (normal, &limit)) in h_e
+            .chunks_exact(n)
+            .zip(claim.terminal_limit.iter())
+            .enumerate()
+        {
+            let lhs: f64 = normal.iter().zip(x.iter()).map(|(hv, ev)| hv * ev).sum();
+            // NaN-safe: a NaN row (impossible with finite states) is a violation.
+            if lhs.is_nan() || lhs > limit {
+                let rhs = claim.terminal_rhs[row];
                 return Err((
                     DiscardReason::Terminal,
                     format!(
@@ -390,10 +449,14 @@ pub(crate) fn certify(
             }
         }
     }
-    Ok(CertifiedPlan {
-        horizon: h,
-        inputs: inputs.concat(),
-    })
+    Ok(CertifiedPlan { horizon: h, inputs })
+}
+
+/// `rhs + TERMINAL_TOL · (1 + |rhs|)` per row: what [`certify`] compares each row with.
+pub(crate) fn terminal_limit(rhs: &DVector<f64>) -> Vec<f64> {
+    rhs.iter()
+        .map(|&r| r + TERMINAL_TOL * (1.0 + r.abs()))
+        .collect()
 }
 
 /// `value` outside `[lo, hi]` by more than `tol · (1 + |bound|)` (infinite bounds never

@@ -221,6 +221,8 @@ struct Pending {
     x_ref: DVector<f64>,
     /// `h - G θ` of the cloud's set-point (empty without a terminal set).
     terminal_rhs: DVector<f64>,
+    /// `terminal_rhs` widened by [`TERMINAL_TOL`].
+    terminal_limit: Vec<f64>,
 }
 
 /// The open-loop sequence of the last valid plan.
@@ -303,7 +305,7 @@ impl Controller {
         };
         let fingerprint = spec.fingerprint();
         Ok(Controller {
-            scratch: Scratch::new(dims),
+            scratch: Scratch::new(&design),
             design,
             config,
             spec_json,
@@ -418,6 +420,7 @@ impl Controller {
             eq_local,
             edge_horizon,
             x_ref: eq_cloud.x,
+            terminal_limit: certify::terminal_limit(&terminal_rhs),
             terminal_rhs,
         });
         Ok(outgoing)
@@ -503,7 +506,7 @@ impl Controller {
             let horizon = plan.horizon();
             let u = self
                 .design
-                .saturate(&DVector::from_column_slice(&plan.inputs()[..m]));
+                .saturate(&DVector::from_column_slice(plan.first_input()));
             if node == Node::Edge {
                 self.stats.edge_used += 1;
             }
@@ -571,6 +574,7 @@ impl Controller {
             x_req: &pending.x_req,
             x_ref: &pending.x_ref,
             terminal_rhs: &pending.terminal_rhs,
+            terminal_limit: &pending.terminal_limit,
         };
         for Arrived { node, response } in arrived {
             if response.seq != Some(pending.seq) {
@@ -638,7 +642,7 @@ impl Controller {
                             &self.design,
                             self.dims,
                             &claim,
-                            &result,
+                            result,
                             &mut self.scratch,
                         ) {
                             Ok(plan) => {

@@ -310,6 +310,7 @@ pub(super) fn restore(c: &mut Controller, bytes: &[u8]) -> Result<(), StateError
         };
         Some(Pending {
             x_ref: eq_cloud.x,
+            terminal_limit: super::certify::terminal_limit(&terminal_rhs),
             terminal_rhs,
             seq,
             x_req,

@@ -349,7 +349,6 @@ fn every_invalid_response_is_discarded_and_counted() {
 
 #[test]
 fn inputs_within_the_tolerance_are_accepted_and_saturated() {
-    let d = design("paper-example");
     let mut c = paper(|c| c.horizons = vec![10]);
     // Measured where the prediction (u = 0) is (3, 0.15): there the MPC's first input is
     // the bound.
@@ -447,7 +446,6 @@ fn a_new_response_interrupts_the_transition_at_once() {
 
 #[test]
 fn open_loop_gradual_config_follows_the_plan_exactly() {
-    let d = design("paper-example");
     let mut c = paper(|c| {
         c.horizons = vec![5];
         c.gradual = GradualConfig::OPEN_LOOP;
@@ -883,44 +881,42 @@ fn the_guard_moves_a_blend_that_would_leave_the_bounds_to_the_nearest_safe_input
         let n = spec.states();
         let points = 5usize.pow(n as u32);
         for index in 0..points {
-            {
-                let x = DVector::from_fn(n, |i, _| {
-                    let level = (index / 5usize.pow(i as u32)) % 5;
-                    let (a, b) = (spec.x_min[i], spec.x_max[i]);
-                    if a.is_finite() && b.is_finite() {
-                        a + (b - a) * level as f64 / 4.0
-                    } else {
-                        0.0
+            let x = DVector::from_fn(n, |i, _| {
+                let level = (index / 5usize.pow(i as u32)) % 5;
+                let (a, b) = (spec.x_min[i], spec.x_max[i]);
+                if a.is_finite() && b.is_finite() {
+                    a + (b - a) * level as f64 / 4.0
+                } else {
+                    0.0
+                }
+            });
+            for &u_b in &[lo, 0.5 * lo, 0.0, 0.5 * hi, hi] {
+                let safe: Vec<f64> = grid
+                    .iter()
+                    .copied()
+                    .filter(|&u| d.state_admissible(&next(&x, u), -1e-9))
+                    .collect();
+                match guard::guard(&d, &x, &vec(&[u_b])) {
+                    guard::Guarded::Kept => {
+                        assert!(d.state_admissible(&next(&x, u_b), 0.0), "{name} {x} {u_b}");
                     }
-                });
-                for &u_b in &[lo, 0.5 * lo, 0.0, 0.5 * hi, hi] {
-                    let safe: Vec<f64> = grid
-                        .iter()
-                        .copied()
-                        .filter(|&u| d.state_admissible(&next(&x, u), -1e-9))
-                        .collect();
-                    match guard::guard(&d, &x, &vec(&[u_b])) {
-                        guard::Guarded::Kept => {
-                            assert!(d.state_admissible(&next(&x, u_b), 0.0), "{name} {x} {u_b}");
-                        }
-                        guard::Guarded::Moved(u) => {
-                            moved += 1;
-                            assert!(!d.state_admissible(&next(&x, u_b), 0.0));
-                            assert!(d.state_admissible(&next(&x, u[0]), 0.0), "{name} {x} {u}");
-                            assert!(u[0] >= lo && u[0] <= hi);
-                            let nearest = safe
-                                .iter()
-                                .map(|v| (v - u_b).abs())
-                                .fold(f64::INFINITY, f64::min);
-                            assert!(
-                                (u[0] - u_b).abs() <= nearest + 1e-3 * (hi - lo),
-                                "{name}: moved {u_b} to {} but {nearest} away is safe",
-                                u[0]
-                            );
-                        }
-                        guard::Guarded::Impossible => {
-                            assert!(safe.is_empty(), "{name} {x} {u_b}: safe inputs exist");
-                        }
+                    guard::Guarded::Moved(u) => {
+                        moved += 1;
+                        assert!(!d.state_admissible(&next(&x, u_b), 0.0));
+                        assert!(d.state_admissible(&next(&x, u[0]), 0.0), "{name} {x} {u}");
+                        assert!(u[0] >= lo && u[0] <= hi);
+                        let nearest = safe
+                            .iter()
+                            .map(|v| (v - u_b).abs())
+                            .fold(f64::INFINITY, f64::min);
+                        assert!(
+                            (u[0] - u_b).abs() <= nearest + 1e-3 * (hi - lo),
+                            "{name}: moved {u_b} to {} but {nearest} away is safe",
+                            u[0]
+                        );
+                    }
+                    guard::Guarded::Impossible => {
+                        assert!(safe.is_empty(), "{name} {x} {u_b}: safe inputs exist");
                     }
                 }
             }
