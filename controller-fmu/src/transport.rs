@@ -40,11 +40,29 @@ pub trait Transport: Send {
     /// Never blocks past it, but blocks the calling thread until then: call it from a
     /// plain thread (the FMU's), or through `spawn_blocking` inside an async runtime.
     fn exchange(&mut self, outgoing: Vec<Outgoing>, deadline: Duration) -> Vec<Arrived>;
+
+    /// Requests that failed (connection, HTTP error, bad body; not lateness) so far.
+    fn failed_requests(&self) -> u64 {
+        0
+    }
+
+    /// The last such failure, for logs (never contains an API key).
+    fn last_error(&self) -> Option<&str> {
+        None
+    }
 }
 
 impl<T: Transport + ?Sized> Transport for Box<T> {
     fn exchange(&mut self, outgoing: Vec<Outgoing>, deadline: Duration) -> Vec<Arrived> {
         (**self).exchange(outgoing, deadline)
+    }
+
+    fn failed_requests(&self) -> u64 {
+        (**self).failed_requests()
+    }
+
+    fn last_error(&self) -> Option<&str> {
+        (**self).last_error()
     }
 }
 
@@ -158,15 +176,17 @@ impl HttpTransport {
     pub fn stats(&self) -> &TransportStats {
         &self.stats
     }
-
-    /// The last request error, for logs (never contains the API key).
-    #[must_use]
-    pub fn last_error(&self) -> Option<&str> {
-        self.last_error.as_deref()
-    }
 }
 
 impl Transport for HttpTransport {
+    fn failed_requests(&self) -> u64 {
+        self.stats.errors
+    }
+
+    fn last_error(&self) -> Option<&str> {
+        self.last_error.as_deref()
+    }
+
     fn exchange(&mut self, outgoing: Vec<Outgoing>, deadline: Duration) -> Vec<Arrived> {
         let start = Instant::now();
         let Some(runtime) = &self.runtime else {

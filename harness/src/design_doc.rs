@@ -1,11 +1,13 @@
 //! `harness design PROBLEM`: the control design derived from a spec, as JSON or text.
 //!
-//! The JSON document is the contract's (section 4):
-//! `{"A", "B", "K", "P", "terminal_set": {"H", "h"}}` with the model after
-//! discretization, the LQR gain (u = -K x), the DARE solution, and the terminal set
-//! `{x : H x <= h}` for the regulator problem (the slice of the tracking set at the
-//! origin reference, redundant rows removed). `terminal_set` is `null` when the spec
-//! asks for `"terminal": "none"`.
+//! The JSON document:
+//! `{"problem", "dt", "A", "B", "K", "P", "terminal_set": {"H", "h"}, "spec",
+//! "fingerprint"}` with the model after discretization, the LQR gain (u = -K x), the
+//! DARE solution, the terminal set `{x : H x <= h}` for the regulator problem (the slice
+//! of the tracking set at the origin reference, redundant rows removed; `null` when the
+//! spec asks for `"terminal": "none"`), the spec itself in discrete form (a document
+//! that reads back as the same spec) and its fingerprint
+//! (`plant_model::ProblemSpec::fingerprint`), as the function reports it.
 
 use nalgebra::{DMatrix, DVector};
 use plant_model::{Design, Polytope, catalog};
@@ -76,6 +78,8 @@ pub fn design_json(design: &Design) -> Result<Value, DesignDocError> {
         "K": matrix_rows(&design.k),
         "P": matrix_rows(&design.p),
         "terminal_set": terminal,
+        "spec": serde_json::to_value(design.spec.to_raw()).unwrap_or(Value::Null),
+        "fingerprint": design.spec.fingerprint(),
     }))
 }
 

@@ -17,6 +17,7 @@ use std::time::Duration;
 use plant_model::{Design, catalog};
 
 use super::calls::{Call, Phase};
+use super::diagnostics::Diagnostics;
 use super::log::{Category, Logger, Status};
 use super::model_description;
 use super::snapshot::{Outputs, Params, Snapshot};
@@ -101,6 +102,8 @@ struct Running {
     transport: Option<Box<dyn Transport>>,
     deadline: Duration,
     dt_s: f64,
+    /// What the controller discarded, told to the master without flooding it.
+    diagnostics: Diagnostics,
 }
 
 /// One FMU instance.
@@ -488,6 +491,7 @@ impl Instance {
             transport,
             deadline,
             dt_s,
+            diagnostics: Diagnostics::default(),
         })
     }
 
@@ -825,6 +829,20 @@ impl Instance {
         let old_mode = self.outputs.mode;
         self.outputs = outputs;
         self.time_s = t + h;
+        let (failed, last_error) = run
+            .transport
+            .as_ref()
+            .map_or((0, None), |tr| (tr.failed_requests(), tr.last_error()));
+        for message in run.diagnostics.after_step(
+            self.time_s,
+            run.controller.stats(),
+            run.controller.step_discards(),
+            failed,
+            last_error,
+        ) {
+            self.logger
+                .log(Status::Warning, Category::StatusWarning, &message);
+        }
         if self.outputs.mode != old_mode {
             let (mode, horizon, time_s) = (self.outputs.mode, self.outputs.horizon, self.time_s);
             self.logger.log_with(Status::Ok, Category::Events, || {

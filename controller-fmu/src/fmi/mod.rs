@@ -58,6 +58,7 @@
 
 pub mod abi;
 pub mod calls;
+mod diagnostics;
 pub mod instance;
 pub mod log;
 pub mod model_description;
