@@ -131,7 +131,7 @@ fn pool() -> &'static [(Design, QpShape)] {
 }
 
 /// The draw: state in the bounds grown by 4 % (some are outside: infeasible without a
-/// solve), a reference along the first state where there is one.
+/// solve), a reference along the first state where there is one inside the bounds.
 fn draw(design: &Design, unit: &[f64], reference: f64) -> (Vec<f64>, plant_model::Equilibrium) {
     let spec = &design.spec;
     let n = spec.states();
@@ -147,10 +147,15 @@ fn draw(design: &Design, unit: &[f64], reference: f64) -> (Vec<f64>, plant_model
             mid + 1.04 * (unit[i] - 0.5) * (hi - lo)
         })
         .collect();
+    // A set-point along the first state, kept only if its equilibrium lies inside the
+    // state bounds (a controller's set-point does; one far outside makes costs of 1e6
+    // that no tolerance on the inputs is meant for).
     let eq = if spec.x_max[0].is_finite() {
         design
             .equilibrium_for_first_state(reference * spec.x_max[0])
-            .unwrap_or_else(|_| design.origin())
+            .ok()
+            .filter(|eq| (0..n).all(|i| eq.x[i] >= spec.x_min[i] && eq.x[i] <= spec.x_max[i]))
+            .unwrap_or_else(|| design.origin())
     } else {
         design.origin()
     };
