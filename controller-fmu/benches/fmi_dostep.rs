@@ -21,7 +21,7 @@ use std::time::{Duration, Instant};
 
 use controller_fmu::core::{Arrived, Config, Controller, Outgoing};
 use controller_fmu::fmi::abi::*;
-use controller_fmu::fmi::{FmuType, Instance, Logger, Status, VariableTable, guid};
+use controller_fmu::fmi::{FmuSpec, FmuType, Instance, Logger, Status};
 use controller_fmu::transport::{HttpConfig, HttpTransport, Transport};
 use criterion::Criterion;
 use mpc_function::{AppOptions, AppState, Engine, EngineConfig};
@@ -30,7 +30,22 @@ use plant_model::{Design, catalog};
 const DT: f64 = 0.05;
 
 fn vr(name: &str) -> fmi2ValueReference {
-    VariableTable::fmu().vr(name).expect("variable")
+    fmu().table().vr(name).expect("variable")
+}
+
+/// The ball-and-beam FMU.
+fn fmu() -> &'static FmuSpec {
+    static FMU: std::sync::OnceLock<FmuSpec> = std::sync::OnceLock::new();
+    FMU.get_or_init(|| FmuSpec::catalog("ball-and-beam").expect("catalog"))
+}
+
+/// Its resources folder, as `fmuResourceLocation`.
+fn resources() -> &'static CString {
+    static URI: std::sync::OnceLock<CString> = std::sync::OnceLock::new();
+    URI.get_or_init(|| {
+        let dir = std::env::temp_dir().join(format!("fmi-dostep-{}", std::process::id()));
+        CString::new(fmu().write_resources(&dir).expect("resources")).expect("uri")
+    })
 }
 
 /// An initialized instance made through `fmi2Instantiate`.
@@ -42,11 +57,12 @@ fn instance(strings: &[(&str, &str)], reals: &[(&str, f64)]) -> fmi2Component {
         stepFinished: None,
         componentEnvironment: ptr::null_mut(),
     };
-    let g = CString::new(guid(&VariableTable::fmu())).expect("guid");
+    let g = CString::new(fmu().guid()).expect("guid");
+    let res = resources();
     // SAFETY: valid strings and callbacks for the call; the handle is used by this
     // thread only and freed by the caller.
     unsafe {
-        let c = fmi2Instantiate(c"bench".as_ptr(), 1, g.as_ptr(), ptr::null(), &cb, 0, 0);
+        let c = fmi2Instantiate(c"bench".as_ptr(), 1, g.as_ptr(), res.as_ptr(), &cb, 0, 0);
         assert!(!c.is_null());
         assert_eq!(fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0), 0);
         assert_eq!(fmi2EnterInitializationMode(c), 0);
@@ -204,11 +220,13 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 
 /// `do_step` minus the time inside the transport, per sample, in assisted mode.
 fn assisted_overhead(url: &str) {
-    let table = VariableTable::fmu();
+    let spec = fmu();
+    let table = spec.table();
     let mut fmu = Instance::new(
         "overhead",
         FmuType::CoSimulation,
-        &guid(&table),
+        spec.guid(),
+        spec.clone(),
         Logger::new(None, false),
     )
     .expect("instance");

@@ -14,8 +14,8 @@ use std::process::ExitCode;
 use std::ptr;
 use std::time::Instant;
 
+use controller_fmu::fmi::FmuSpec;
 use controller_fmu::fmi::abi::*;
-use controller_fmu::fmi::{VariableTable, guid};
 
 const DT: f64 = 0.05;
 
@@ -39,7 +39,8 @@ fn main() -> ExitCode {
         .and_then(|i| args.get(i + 1))
         .and_then(|s| s.parse().ok())
         .unwrap_or(1_000_000);
-    let table = VariableTable::fmu();
+    let spec = FmuSpec::catalog("ball-and-beam").expect("catalog");
+    let table = spec.table();
     let v = |n: &str| table.vr(n).expect("variable");
     let inputs = [v("y[1]"), v("y[2]"), v("r")];
     let outputs = [
@@ -56,12 +57,14 @@ fn main() -> ExitCode {
         stepFinished: None,
         componentEnvironment: ptr::null_mut(),
     };
-    let g = CString::new(guid(&table)).expect("guid");
+    let g = CString::new(spec.guid()).expect("guid");
+    let dir = std::env::temp_dir().join(format!("fmi-memory-{}", std::process::id()));
+    let res = CString::new(spec.write_resources(&dir).expect("resources")).expect("uri");
     let limit = [v("setpoint_limit")];
     // SAFETY: valid strings, callbacks and arrays of the counts passed; `c` is used by
     // this thread only and freed at the end; state handles are only passed back.
     unsafe {
-        let c = fmi2Instantiate(c"memory".as_ptr(), 1, g.as_ptr(), ptr::null(), &cb, 0, 0);
+        let c = fmi2Instantiate(c"memory".as_ptr(), 1, g.as_ptr(), res.as_ptr(), &cb, 0, 0);
         assert!(!c.is_null());
         assert_eq!(fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0), 0);
         assert_eq!(fmi2EnterInitializationMode(c), 0);

@@ -5,8 +5,8 @@
 //!   harness both drive it.
 //! * [`transport`]: sending a sample's requests and collecting the answers by a
 //!   deadline, over HTTP on a background runtime.
-//! * [`fmi`]: the FMI 2.0 Co-Simulation FMU around the two (`AssistedController`), the
-//!   only `unsafe` code of the workspace.
+//! * [`fmi`]: the FMI 2.0 Co-Simulation FMU around the two, made for one problem spec,
+//!   the only `unsafe` code of the workspace.
 //!
 //! ```
 //! use std::sync::Arc;
@@ -22,6 +22,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+mod codec;
 pub mod core;
 pub mod fmi;
 pub mod transport;

@@ -10,9 +10,10 @@
 
 use std::ffi::{CStr, CString, c_char};
 use std::ptr;
+use std::sync::OnceLock;
 
 use controller_fmu::fmi::abi::*;
-use controller_fmu::fmi::{VariableTable, guid};
+use controller_fmu::fmi::{FmuSpec, VariableTable};
 
 const OK: fmi2Status = 0;
 const DISCARD: fmi2Status = 2;
@@ -30,6 +31,33 @@ fn callbacks() -> fmi2CallbackFunctions {
     }
 }
 
+fn fmu() -> &'static FmuSpec {
+    static FMU: OnceLock<FmuSpec> = OnceLock::new();
+    FMU.get_or_init(|| FmuSpec::catalog("ball-and-beam").unwrap())
+}
+
+fn table() -> &'static VariableTable {
+    fmu().table()
+}
+
+fn guid() -> String {
+    fmu().guid().to_owned()
+}
+
+/// A resources folder holding the ball-and-beam spec, as a file:// URI (a space in the
+/// path, percent-encoded, as tools pass it).
+fn resources() -> &'static CString {
+    static URI: OnceLock<CString> = OnceLock::new();
+    URI.get_or_init(|| {
+        let dir = std::env::temp_dir()
+            .join(format!("fmi abi {}", std::process::id()))
+            .join("resources");
+        let uri = fmu().write_resources(&dir).unwrap();
+        assert!(uri.contains("%20"), "{uri}");
+        CString::new(uri).unwrap()
+    })
+}
+
 fn instantiate(name: &str, fmu_type: fmi2Type, guid_text: &str) -> fmi2Component {
     let name = CString::new(name).unwrap();
     let guid_c = CString::new(guid_text).unwrap();
@@ -40,7 +68,7 @@ fn instantiate(name: &str, fmu_type: fmi2Type, guid_text: &str) -> fmi2Component
             name.as_ptr(),
             fmu_type,
             guid_c.as_ptr(),
-            ptr::null(),
+            resources().as_ptr(),
             &cb,
             0,
             0,
@@ -49,12 +77,12 @@ fn instantiate(name: &str, fmu_type: fmi2Type, guid_text: &str) -> fmi2Component
 }
 
 fn vr(name: &str) -> fmi2ValueReference {
-    VariableTable::fmu().vr(name).unwrap()
+    table().vr(name).unwrap()
 }
 
 /// An initialized instance.
 fn ready() -> fmi2Component {
-    let c = instantiate("abi", CO_SIMULATION, &guid(&VariableTable::fmu()));
+    let c = instantiate("abi", CO_SIMULATION, &guid());
     assert!(!c.is_null());
     // SAFETY: `c` is a live instance.
     unsafe {
@@ -76,7 +104,7 @@ fn version_and_platform() {
 
 #[test]
 fn instantiate_refuses_wrong_arguments_with_null() {
-    let g = guid(&VariableTable::fmu());
+    let g = guid();
     assert!(instantiate("x", CO_SIMULATION, "{not-this-one}").is_null());
     assert!(instantiate("x", MODEL_EXCHANGE, &g).is_null());
     assert!(instantiate("x", 7, &g).is_null());
@@ -87,12 +115,26 @@ fn instantiate_refuses_wrong_arguments_with_null() {
     unsafe {
         assert!(fmi2Instantiate(ptr::null(), 1, gc.as_ptr(), ptr::null(), &cb, 0, 0).is_null());
         assert!(fmi2Instantiate(c"x".as_ptr(), 1, ptr::null(), ptr::null(), &cb, 0, 0).is_null());
+        // No resources folder, or one without the spec: NULL.
+        assert!(fmi2Instantiate(c"x".as_ptr(), 1, gc.as_ptr(), ptr::null(), &cb, 0, 0).is_null());
+        assert!(
+            fmi2Instantiate(
+                c"x".as_ptr(),
+                1,
+                gc.as_ptr(),
+                c"file:///nonexistent/resources".as_ptr(),
+                &cb,
+                0,
+                0
+            )
+            .is_null()
+        );
         // No callbacks at all: an instance without a logger.
         let c = fmi2Instantiate(
             c"x".as_ptr(),
             1,
             gc.as_ptr(),
-            ptr::null(),
+            resources().as_ptr(),
             ptr::null(),
             0,
             0,
@@ -141,7 +183,7 @@ fn null_handles_and_arrays_are_errors_not_crashes() {
 
 #[test]
 fn a_full_run_through_the_c_functions() {
-    let c = instantiate("run", CO_SIMULATION, &guid(&VariableTable::fmu()));
+    let c = instantiate("run", CO_SIMULATION, &guid());
     let inputs = [vr("y[1]"), vr("y[2]"), vr("r")];
     let outputs = [vr("u[1]"), vr("beta"), vr("x_hat[1]")];
     let ints = [vr("mode"), vr("horizon")];

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use controller_fmu::core::{Arrived, Outgoing};
 use controller_fmu::fmi::{
-    Category, FmuType, Instance, Logger, Phase, Status, StatusKind, VariableTable, guid,
+    Category, FmuSpec, FmuType, Instance, Logger, Phase, Status, StatusKind, VariableTable,
 };
 use controller_fmu::transport::Transport;
 use mpc_function::{Engine, EngineConfig};
@@ -32,14 +32,16 @@ impl Fmu {
     fn new(name: &str) -> Fmu {
         let log: Log = Rc::default();
         let sink = Rc::clone(&log);
-        let table = VariableTable::fmu();
+        let fmu = FmuSpec::catalog("ball-and-beam").unwrap();
+        let table = fmu.table().clone();
+        let guid = fmu.guid().to_owned();
         let logger = Logger::new(
             Some(Box::new(move |s, c, m: &str| {
                 sink.borrow_mut().push((s, c, m.to_owned()))
             })),
             true,
         );
-        let inst = Instance::new(name, FmuType::CoSimulation, &guid(&table), logger).unwrap();
+        let inst = Instance::new(name, FmuType::CoSimulation, &guid, fmu, logger).unwrap();
         Fmu {
             inst,
             table,
@@ -111,7 +113,7 @@ impl Fmu {
     }
 }
 
-/// The paper's reference schedule (CONTRACT.md section 4).
+/// The paper's reference schedule (section VI).
 fn reference(t: f64) -> f64 {
     match t {
         t if t < 0.5 => 0.0,
@@ -677,7 +679,8 @@ fn two_instances_are_independent() {
 
 #[test]
 fn instantiate_refuses_what_this_binary_is_not() {
-    let table = VariableTable::fmu();
+    let fmu = FmuSpec::catalog("ball-and-beam").unwrap();
+    let guid = fmu.guid().to_owned();
     let log: Log = Rc::default();
     let sink = Rc::clone(&log);
     let logger = || {
@@ -689,14 +692,43 @@ fn instantiate_refuses_what_this_binary_is_not() {
             false,
         )
     };
-    assert!(Instance::new("x", FmuType::CoSimulation, "{wrong}", logger()).is_err());
-    assert!(Instance::new("x", FmuType::ModelExchange, &guid(&table), logger()).is_err());
-    assert!(Instance::new("", FmuType::CoSimulation, &guid(&table), logger()).is_err());
+    let new = |name: &str, ty, guid: &str| Instance::new(name, ty, guid, fmu.clone(), logger());
+    assert!(new("x", FmuType::CoSimulation, "{wrong}").is_err());
+    assert!(new("x", FmuType::ModelExchange, &guid).is_err());
+    assert!(new("", FmuType::CoSimulation, &guid).is_err());
+    // The GUID of another spec's FMU.
+    let other = FmuSpec::catalog("paper-example").unwrap();
+    assert!(new("x", FmuType::CoSimulation, other.guid()).is_err());
+    // No resources, or resources without a valid spec.
+    let inst =
+        |loc: Option<&str>| Instance::instantiate("x", FmuType::CoSimulation, &guid, loc, logger());
+    assert!(inst(None).is_err());
+    assert!(inst(Some("file:///nonexistent/resources")).is_err());
+    let dir = std::env::temp_dir().join(format!("fmi-instance-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("problem.json"), b"{\"name\": \"broken\"").unwrap();
+    let uri = format!("file://{}", dir.display());
+    assert!(inst(Some(&uri)).is_err());
+    std::fs::write(dir.join("problem.json"), fmu.bytes()).unwrap();
+    assert!(inst(Some(&uri)).is_ok());
+    std::fs::remove_dir_all(&dir).unwrap();
     let messages: Vec<String> = log.borrow().iter().map(|(_, _, m)| m.clone()).collect();
-    assert_eq!(messages.len(), 3, "{messages:?}");
+    assert_eq!(messages.len(), 7, "{messages:?}");
     assert!(messages[0].contains("fmuGUID"));
     assert!(messages[1].contains("Co-Simulation only"));
     assert!(messages[2].contains("instanceName"));
+    assert!(messages[3].contains("fmuGUID"));
+    assert!(
+        messages[4].contains("fmuResourceLocation is NULL"),
+        "{}",
+        messages[4]
+    );
+    assert!(
+        messages[5].contains("cannot read") && messages[5].contains("problem.json"),
+        "{}",
+        messages[5]
+    );
+    assert!(messages[6].contains("malformed"), "{}", messages[6]);
 }
 
 #[test]
@@ -776,55 +808,52 @@ fn a_failed_restore_changes_nothing() {
     let mut no_core = good.clone();
     no_core.core = None;
     let mut bad_problem = good.clone();
-    bad_problem.params.set_str(
-        controller_fmu::fmi::variables::Param::Problem,
-        CString::new("no-such-problem").unwrap(),
-    );
-    let mut endless_deadline = good.clone();
-    endless_deadline
+    bad_problem
         .params
-        .set_real(controller_fmu::fmi::variables::Param::DeadlineMs, 1e12);
-    for bad in [bad_core, nan_input, no_core, bad_problem, endless_deadline] {
-        let id = fmu
-            .inst
-            .deserialize_fmu_state(&bad.to_bytes(), None)
-            .unwrap();
-        assert_eq!(fmu.inst.set_fmu_state(id), Status::Error);
+        .set_str(
+            controller_fmu::fmi::variables::Param::Problem,
+            "no-such-problem",
+        )
+        .unwrap();
+    // A state cannot even hold an out-of-range parameter.
+    let mut endless_deadline = good.clone();
+    assert!(
+        endless_deadline
+            .params
+            .set_real(controller_fmu::fmi::variables::Param::DeadlineMs, 1e12)
+            .is_err()
+    );
+    for bad in [bad_core, nan_input, no_core, bad_problem] {
+        // Refused when the bytes are read (a NaN input) or when restored.
+        match fmu.inst.deserialize_fmu_state(&bad.to_bytes(), None) {
+            Ok(id) => assert_eq!(fmu.inst.set_fmu_state(id), Status::Error),
+            Err(status) => assert_eq!(status, Status::Error),
+        }
         assert_eq!(fmu.inst.phase(), Phase::StepComplete);
     }
     // The instance goes on exactly like one that never saw the bad states.
     assert_eq!(run(&mut fmu, 10, 2.0), run(&mut twin, 10, 2.0));
 }
 
-/// Outputs in a state's bytes are not taken on trust: after a restore the outputs are
-/// those of the restored controller, so a tampered `u[1]` never reaches the actuator.
+/// A state's bytes hold no outputs: after a restore they are those of the restored
+/// controller, exactly what they were when the state was taken.
 #[test]
-fn a_restored_state_cannot_set_the_outputs() {
-    use controller_fmu::fmi::snapshot::Snapshot;
-
-    let mut fmu = Fmu::new("tamper");
+fn a_restored_state_gives_back_the_outputs_of_its_time() {
+    let mut fmu = Fmu::new("outputs");
     assert_eq!(fmu.init(&[], &[]), Status::Ok);
     run(&mut fmu, 5, 0.3);
+    let outputs = |fmu: &Fmu| {
+        (
+            fmu.real("u[1]"),
+            fmu.real("beta"),
+            fmu.real("x_hat[2]"),
+            fmu.int("mode"),
+        )
+    };
+    let then = outputs(&fmu);
     let id = fmu.inst.get_fmu_state(None).unwrap();
-    let size = fmu.inst.serialized_fmu_state_size(id).unwrap();
-    let mut bytes = vec![0u8; size];
-    assert_eq!(fmu.inst.serialize_fmu_state(id, &mut bytes), Status::Ok);
-    let good = Snapshot::from_bytes(&bytes).unwrap();
-    let mut tampered = good.clone();
-    tampered.outputs.u[0] = 1e6;
-    tampered.outputs.mode = 7;
-    let id = fmu
-        .inst
-        .deserialize_fmu_state(&tampered.to_bytes(), None)
-        .unwrap();
+    run(&mut fmu, 5, 1.3);
+    assert_ne!(outputs(&fmu), then);
     assert_eq!(fmu.inst.set_fmu_state(id), Status::Ok);
-    let mut u = [0.0];
-    assert_eq!(fmu.inst.get_real(&[fmu.vr("u[1]")], &mut u), Status::Ok);
-    assert_eq!(u[0], good.outputs.u[0]);
-    let mut mode = [0];
-    assert_eq!(
-        fmu.inst.get_integer(&[fmu.vr("mode")], &mut mode),
-        Status::Ok
-    );
-    assert_eq!(mode[0], good.outputs.mode);
+    assert_eq!(outputs(&fmu), then);
 }

@@ -3,10 +3,14 @@
 
 use std::collections::HashSet;
 
-use controller_fmu::fmi::{VariableTable, guid, model_description};
+use controller_fmu::fmi::{FmuSpec, model_description};
+
+fn fmu() -> FmuSpec {
+    FmuSpec::catalog("ball-and-beam").unwrap()
+}
 
 fn xml() -> String {
-    model_description(&VariableTable::fmu())
+    model_description(&fmu())
 }
 
 #[test]
@@ -17,10 +21,7 @@ fn root_and_capabilities() {
     assert_eq!(root.tag_name().name(), "fmiModelDescription");
     assert_eq!(root.attribute("fmiVersion"), Some("2.0"));
     assert_eq!(root.attribute("modelName"), Some("AssistedController"));
-    assert_eq!(
-        root.attribute("guid"),
-        Some(guid(&VariableTable::fmu()).as_str())
-    );
+    assert_eq!(root.attribute("guid"), Some(fmu().guid()));
     assert_eq!(
         root.attribute("variableNamingConvention"),
         Some("structured")
@@ -93,7 +94,7 @@ fn variables_follow_the_fmi_rules() {
         .descendants()
         .filter(|n| n.has_tag_name("ScalarVariable"))
         .collect();
-    assert_eq!(vars.len(), VariableTable::fmu().variables().len());
+    assert_eq!(vars.len(), fmu().table().variables().len());
     let legal: HashSet<(&str, &str, &str)> = [
         ("parameter", "fixed", "exact"),
         ("parameter", "tunable", "exact"),

@@ -1,5 +1,5 @@
 //! Scenarios: plant, problem, reference schedule, controller configuration, nodes and
-//! duration, as TOML files. The paper's eight (CONTRACT.md section 4) and the three of
+//! duration, as TOML files. The paper's eight (section VI) and the three of
 //! its section IV.E example are built in; their files are in `harness/scenarios/`.
 //!
 //! ```toml
@@ -46,7 +46,7 @@
 
 use std::path::{Path, PathBuf};
 
-use controller_fmu::core::{Config, Fanout, GradualConfig, Selection, parse_horizons};
+use controller_fmu::core::{Config, Settings};
 use serde::{Deserialize, Serialize};
 
 use crate::node::NodeConfig;
@@ -174,56 +174,55 @@ impl ReferenceSection {
     }
 }
 
-fn default_horizons() -> String {
-    Config::DEFAULT_HORIZONS.to_string()
-}
-fn default_selection() -> String {
-    "shortest".into()
-}
-fn default_fanout() -> String {
-    "per-horizon".into()
-}
-fn default_deadline() -> f64 {
-    Config::DEFAULT_DEADLINE_MS
-}
-fn default_tau() -> f64 {
-    GradualConfig::DEFAULT_TIME_CONSTANT_SAMPLES
-}
-
-/// The `[controller]` table.
+/// The `[controller]` table: the controller's [`Settings`], the same the FMU's
+/// parameters stand for; a key left out takes [`Settings::default`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct ControllerSection {
     /// Horizon list, e.g. `"6-22"`.
-    #[serde(default = "default_horizons")]
     pub horizons: String,
     /// `shortest` or `longest`.
-    #[serde(default = "default_selection")]
     pub selection: String,
     /// `per-horizon` or `batch`.
-    #[serde(default = "default_fanout")]
     pub fanout: String,
     /// Local-mode limit on |r - x1|; 0 = none.
-    #[serde(default)]
     pub setpoint_limit: f64,
     /// Copied into the requests' `deadline_ms`.
-    #[serde(default = "default_deadline")]
     pub deadline_ms: f64,
     /// Time constant of the gradual shift, samples (`inf`: open loop).
-    #[serde(default = "default_tau")]
     pub gradual_tau_samples: f64,
+}
+
+impl ControllerSection {
+    /// The settings of this table.
+    pub fn settings(&self) -> Settings {
+        Settings {
+            horizons: self.horizons.clone(),
+            selection: self.selection.clone(),
+            fanout: self.fanout.clone(),
+            setpoint_limit: self.setpoint_limit,
+            deadline_ms: self.deadline_ms,
+            gradual_tau_samples: self.gradual_tau_samples,
+        }
+    }
+}
+
+impl From<Settings> for ControllerSection {
+    fn from(s: Settings) -> Self {
+        ControllerSection {
+            horizons: s.horizons,
+            selection: s.selection,
+            fanout: s.fanout,
+            setpoint_limit: s.setpoint_limit,
+            deadline_ms: s.deadline_ms,
+            gradual_tau_samples: s.gradual_tau_samples,
+        }
+    }
 }
 
 impl Default for ControllerSection {
     fn default() -> Self {
-        ControllerSection {
-            horizons: default_horizons(),
-            selection: default_selection(),
-            fanout: default_fanout(),
-            setpoint_limit: 0.0,
-            deadline_ms: default_deadline(),
-            gradual_tau_samples: default_tau(),
-        }
+        Settings::default().into()
     }
 }
 
@@ -457,29 +456,20 @@ impl Scenario {
 
     /// The controller configuration, with `problem_name` as the function knows it.
     pub fn controller_config(&self, problem_name: &str) -> Result<Config, ScenarioError> {
-        let c = &self.file.controller;
-        let mut config = Config::new(problem_name);
-        config.horizons = parse_horizons(&c.horizons)
-            .map_err(|e| self.field("controller.horizons", e.to_string()))?;
-        config.selection = c
-            .selection
-            .parse::<Selection>()
-            .map_err(|e| self.field("controller.selection", e.to_string()))?;
-        config.fanout = c
-            .fanout
-            .parse::<Fanout>()
-            .map_err(|e| self.field("controller.fanout", e.to_string()))?;
-        config.setpoint_limit = c.setpoint_limit;
-        config.deadline_ms = c.deadline_ms;
-        config.gradual = GradualConfig {
-            time_constant_samples: c.gradual_tau_samples,
-        };
-        config.cloud = self.file.cloud.is_some();
-        config.edge = self.file.edge.is_some();
-        config
-            .check()
-            .map_err(|e| self.field("controller", e.to_string()))?;
-        Ok(config)
+        self.file
+            .controller
+            .settings()
+            .to_config(
+                problem_name,
+                self.file.cloud.is_some(),
+                self.file.edge.is_some(),
+            )
+            .map_err(|e| match e.field {
+                "horizons" => self.field("controller.horizons", e.source.to_string()),
+                "selection" => self.field("controller.selection", e.source.to_string()),
+                "fanout" => self.field("controller.fanout", e.source.to_string()),
+                _ => self.field("controller", e.source.to_string()),
+            })
     }
 
     /// Resolves a problem reference of this scenario: a catalog name as is, a relative
@@ -524,7 +514,19 @@ fn flatten(s: &str) -> String {
 
 #[cfg(test)]
 mod tests {
+    use controller_fmu::core::{Fanout, Selection};
+
     use super::*;
+
+    #[test]
+    fn an_empty_controller_table_takes_the_controllers_defaults() {
+        let section: ControllerSection = toml::from_str("").unwrap();
+        assert_eq!(section.settings(), Settings::default());
+        let section: ControllerSection = toml::from_str("setpoint_limit = 0.4").unwrap();
+        assert_eq!(section.setpoint_limit, 0.4);
+        assert_eq!(section.horizons, Settings::default().horizons);
+        assert!(toml::from_str::<ControllerSection>("horizon = \"6-8\"").is_err());
+    }
 
     #[test]
     fn every_builtin_parses_and_names_itself() {

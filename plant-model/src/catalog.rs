@@ -1,4 +1,4 @@
-//! The built-in problems (CONTRACT.md section 1), available by name everywhere a spec
+//! The built-in problems, available by name everywhere a spec
 //! is accepted.
 
 use std::path::Path;
@@ -37,6 +37,9 @@ fn paper_example_raw() -> RawSpec {
         u_max: Some(vec![1.75]),
         terminal: None,
         plant: None,
+        state_names: None,
+        input_names: None,
+        output_names: None,
     }
 }
 
@@ -81,6 +84,13 @@ pub fn raw(name: &str) -> Option<RawSpec> {
                 u_max: Some(vec![10.0]),
                 terminal: None,
                 plant: None,
+                state_names: Some(vec![
+                    "ball position m".into(),
+                    "ball velocity m/s".into(),
+                    "beam angle rad".into(),
+                ]),
+                input_names: Some(vec!["motor voltage V".into()]),
+                output_names: Some(vec!["ball position m".into(), "beam angle rad".into()]),
             })
         }
         _ => None,

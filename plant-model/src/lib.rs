@@ -41,4 +41,4 @@ pub mod spec;
 pub use design::{Design, DesignError, Equilibrium, ReferenceError, TerminalSet};
 pub use plant::{Plant, PlantConfig, PlantError};
 pub use polytope::Polytope;
-pub use spec::{ProblemSpec, RawSpec, SpecError, TerminalKind};
+pub use spec::{Names, ProblemSpec, RawSpec, SpecError, TerminalKind};

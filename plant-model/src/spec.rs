@@ -1,6 +1,6 @@
 //! The control problem spec: the one definition of model, cost and constraints.
 //!
-//! [`RawSpec`] is the document as written (JSON or TOML, CONTRACT.md section 1);
+//! [`RawSpec`] is the document as written (JSON or TOML);
 //! [`ProblemSpec`] is the validated form, in nalgebra types, that every other part of
 //! the workspace consumes. Validation names the offending field in every error.
 
@@ -33,7 +33,7 @@ pub struct RawPlant {
     pub b: Option<RawMatrix>,
 }
 
-/// The spec document exactly as written (CONTRACT.md section 1).
+/// The spec document exactly as written.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawSpec {
@@ -83,6 +83,71 @@ pub struct RawSpec {
     /// A true plant differing from the model, for simulation (model-error studies).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plant: Option<RawPlant>,
+    /// Names of the states, for humans (e.g. `["angle rad", "speed rad/s"]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub state_names: Option<Vec<String>>,
+    /// Names of the inputs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input_names: Option<Vec<String>>,
+    /// Names of the measured outputs (rows of `C`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub output_names: Option<Vec<String>>,
+}
+
+/// Optional human names of a spec's states, inputs and measured outputs; each list,
+/// when given, has one entry per state, input or output.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Names {
+    /// One per state.
+    pub states: Option<Vec<String>>,
+    /// One per input.
+    pub inputs: Option<Vec<String>>,
+    /// One per measured output.
+    pub outputs: Option<Vec<String>>,
+}
+
+impl Names {
+    /// The name of state `i`, if the spec gives names.
+    pub fn state(&self, i: usize) -> Option<&str> {
+        self.states.as_ref()?.get(i).map(String::as_str)
+    }
+
+    /// The name of input `j`, if the spec gives names.
+    pub fn input(&self, j: usize) -> Option<&str> {
+        self.inputs.as_ref()?.get(j).map(String::as_str)
+    }
+
+    /// The name of measured output `i`, if the spec gives names.
+    pub fn output(&self, i: usize) -> Option<&str> {
+        self.outputs.as_ref()?.get(i).map(String::as_str)
+    }
+}
+
+fn check_names(
+    field: &str,
+    names: Option<&Vec<String>>,
+    len: usize,
+    what: &str,
+) -> Result<(), SpecError> {
+    let Some(names) = names else {
+        return Ok(());
+    };
+    if names.len() != len {
+        return Err(SpecError::field(
+            field,
+            format!("has {} names, the model has {len} {what}", names.len()),
+        ));
+    }
+    if let Some(i) = names
+        .iter()
+        .position(|n| n.trim().is_empty() || n.chars().any(char::is_control))
+    {
+        return Err(SpecError::field(
+            field,
+            format!("name {} is empty or holds a control character", i + 1),
+        ));
+    }
+    Ok(())
 }
 
 /// Which terminal constraint the MPC uses.
@@ -180,6 +245,8 @@ pub struct ProblemSpec {
     pub terminal: TerminalKind,
     /// True plant `(A, B)` when it differs from the model.
     pub plant: Option<(DMatrix<f64>, DMatrix<f64>)>,
+    /// Human names of states, inputs and outputs, where given.
+    pub names: Names,
 }
 
 impl ProblemSpec {
@@ -372,6 +439,19 @@ impl ProblemSpec {
                 Some((pa, pb))
             }
         };
+        check_names("state_names", raw.state_names.as_ref(), n, "states")?;
+        check_names("input_names", raw.input_names.as_ref(), m, "inputs")?;
+        check_names(
+            "output_names",
+            raw.output_names.as_ref(),
+            c.nrows(),
+            "measured outputs",
+        )?;
+        let names = Names {
+            states: raw.state_names.clone(),
+            inputs: raw.input_names.clone(),
+            outputs: raw.output_names.clone(),
+        };
         Ok(ProblemSpec {
             name: raw.name.clone(),
             description: raw.description.clone(),
@@ -387,6 +467,7 @@ impl ProblemSpec {
             u_max,
             terminal,
             plant,
+            names,
         })
     }
 
@@ -425,6 +506,9 @@ impl ProblemSpec {
                 a: from_matrix(a),
                 b: Some(from_matrix(b)),
             }),
+            state_names: self.names.states.clone(),
+            input_names: self.names.inputs.clone(),
+            output_names: self.names.outputs.clone(),
         }
     }
 

@@ -147,6 +147,9 @@ prop_compose! {
             u_max: Some(ub),
             terminal: Some(if bounded { "invariant" } else { "none" }.into()),
             plant: None,
+            state_names: None,
+            input_names: None,
+            output_names: None,
         }
     }
 }

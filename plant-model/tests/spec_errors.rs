@@ -199,3 +199,32 @@ fn no_finite_invariant_set_names_terminal() {
         "{e}"
     );
 }
+
+#[test]
+fn names_are_optional_checked_and_kept() {
+    let spec = ProblemSpec::from_json(&with(
+        "state_names",
+        serde_json::json!(["position m", "velocity m/s"]),
+    ))
+    .unwrap();
+    assert_eq!(spec.names.state(1), Some("velocity m/s"));
+    assert_eq!(spec.names.input(0), None);
+    // They survive the round trip through the document (the FMU packages it).
+    let again = ProblemSpec::from_json(&spec.to_json()).unwrap();
+    assert_eq!(again.names, spec.names);
+    assert_field(
+        &with("state_names", serde_json::json!(["only one"])),
+        "state_names",
+        "has 1 names, the model has 2 states",
+    );
+    assert_field(
+        &with("input_names", serde_json::json!(["u", "v"])),
+        "input_names",
+        "1 inputs",
+    );
+    assert_field(
+        &with("output_names", serde_json::json!(["a", ""])),
+        "output_names",
+        "empty",
+    );
+}

@@ -1,10 +1,12 @@
-"""Shared fixtures of the FMU checks: the packaged FMU, the real MPC function on a
-loopback port, and the ball-and-beam plant.
+"""Shared fixtures of the FMU checks: the packaged FMU, FMUs of other specs packaged
+by the real `fmu-package`, the real MPC function on a loopback port, and the
+ball-and-beam plant.
 
 Paths come from the environment, as the repository's test command sets them:
-FMU_PATH (default target/fmu/AssistedController.fmu) and MPC_FUNCTION_BIN (default
-target/release/mpc-function), both relative to the repository root. A missing file is
-a failure with the command that builds it, never a silent skip.
+FMU_PATH (default target/fmu/AssistedController.fmu), MPC_FUNCTION_BIN (default
+target/release/mpc-function) and FMU_PACKAGE_BIN (default target/release/fmu-package,
+next to libcontroller_fmu.so), relative to the repository root. A missing file is a
+failure with the command that builds it, never a silent skip.
 """
 
 import os
@@ -144,7 +146,7 @@ class BallAndBeam:
 
 
 def reference(t):
-    """The paper's reference schedule (CONTRACT.md section 4)."""
+    """The paper's reference schedule (section VI)."""
     if t < 0.5 - 1e-9:
         return 0.0
     if t < 4.0 - 1e-9:
@@ -196,7 +198,7 @@ def _die_with_parent():
     ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
 
 
-def _start_function(extra_env=None):
+def _start_function(extra_env=None, extra_args=()):
     """Starts the real mpc-function binary on a free loopback port; returns the process
     and its base URL once /health answers."""
     binary = _path_from_env("MPC_FUNCTION_BIN", "target/release/mpc-function")
@@ -210,7 +212,7 @@ def _start_function(extra_env=None):
     url = f"http://127.0.0.1:{port}"
     env = dict(os.environ, **(extra_env or {}))
     proc = subprocess.Popen(
-        [str(binary), "--listen", f"127.0.0.1:{port}"],
+        [str(binary), "--listen", f"127.0.0.1:{port}", *extra_args],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         env=env,
@@ -247,6 +249,36 @@ def mpc_function():
     proc, url = _start_function()
     yield url
     _stop(proc)
+
+
+SPECS_DIR = pathlib.Path(__file__).resolve().parent / "specs"
+
+
+@pytest.fixture(scope="session")
+def mpc_function_with_specs():
+    """The real MPC function with the spec files of tests/python/specs loaded
+    (`--problems`); yields its base URL."""
+    proc, url = _start_function(extra_args=("--problems", str(SPECS_DIR)))
+    yield url
+    _stop(proc)
+
+
+def package_fmu(problem, out, model_identifier):
+    """Runs the real fmu-package for `problem` (catalog name or spec file)."""
+    binary = _path_from_env("FMU_PACKAGE_BIN", "target/release/fmu-package")
+    if not binary.is_file():
+        pytest.fail(
+            f"fmu-package not found at {binary} (FMU_PACKAGE_BIN); build it with "
+            "`cargo build --release -p controller-fmu`",
+            pytrace=False,
+        )
+    done = subprocess.run(
+        [str(binary), "--no-build", "--problem", str(problem), "--out", str(out),
+         "--model-identifier", model_identifier],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    return str(out)
 
 
 API_KEY = "test-key-0123"

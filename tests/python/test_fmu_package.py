@@ -51,6 +51,7 @@ def test_archive_layout(fmu_path, model_description):
             "binaries/linux64/AssistedController.so",
             "documentation/index.html",
             "documentation/AssistedController.h",
+            "resources/problem.json",
         ]:
             assert required in names
         header = z.read("documentation/AssistedController.h").decode()
@@ -119,7 +120,8 @@ def test_header_compiles_with_the_official_headers(unzipped, tmp_path, includes,
 
 def test_a_c_program_links_and_calls_the_binary(unzipped, tmp_path):
     """Links a C program against the FMU's library through the shipped header and runs
-    one instance from C (NULL logger) to the first step."""
+    one instance from C (NULL logger) to the first step; without the resources folder
+    (the spec the FMU is made for) fmi2Instantiate returns NULL."""
     lib_dir = pathlib.Path(unzipped) / "binaries/linux64"
     source = tmp_path / "run.c"
     source.write_text(r'''
@@ -130,7 +132,8 @@ def test_a_c_program_links_and_calls_the_binary(unzipped, tmp_path):
 int main(int argc, char **argv) {
     fmi2CallbackFunctions cb;
     memset(&cb, 0, sizeof cb);
-    fmi2Component c = fmi2Instantiate("c", fmi2CoSimulation, argv[1], "", &cb, fmi2False, fmi2False);
+    if (fmi2Instantiate("c", fmi2CoSimulation, argv[1], "", &cb, fmi2False, fmi2False)) return 8;
+    fmi2Component c = fmi2Instantiate("c", fmi2CoSimulation, argv[1], argv[2], &cb, fmi2False, fmi2False);
     if (!c) return 2;
     if (fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) != fmi2OK) return 3;
     if (fmi2EnterInitializationMode(c) != fmi2OK) return 4;
@@ -152,6 +155,7 @@ int main(int argc, char **argv) {
     from fmpy import read_model_description
 
     guid = read_model_description(unzipped).guid
-    run = subprocess.run([str(exe), guid], capture_output=True, text=True, timeout=60)
+    resources = (pathlib.Path(unzipped) / "resources").as_uri()
+    run = subprocess.run([str(exe), guid, resources], capture_output=True, text=True, timeout=60)
     assert run.returncode == 0, (run.returncode, run.stderr)
-    assert run.stdout.strip() == "2.0 2"
+    assert run.stdout.strip() == "2.0 3"

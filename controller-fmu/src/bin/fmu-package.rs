@@ -1,7 +1,9 @@
-//! `fmu-package`: writes `target/fmu/AssistedController.fmu`.
+//! `fmu-package`: writes the FMU for one problem spec, by default
+//! `target/fmu/AssistedController.fmu` for `ball-and-beam`.
 //!
 //! ```text
 //! cargo run --release -p controller-fmu --bin fmu-package
+//! cargo run --release -p controller-fmu --bin fmu-package -- --problem my-plant.toml --out MyPlant.fmu --model-identifier MyPlant
 //! ```
 //!
 //! The FMU binary is the crate's cdylib, `libcontroller_fmu.so`, next to this program
@@ -9,8 +11,9 @@
 //! cargo (the `CARGO` variable is set) this program first runs
 //! `cargo build -p controller-fmu --lib` with its own profile and target directory,
 //! which is a no-op when the library is current: the command above always packages
-//! the current code. `--lib FILE` packages another build instead; `--out` writes
-//! elsewhere.
+//! the current code. `--lib FILE` packages another build instead. The library is the
+//! same for every spec and model identifier (it exports the plain `fmi2*` names); only
+//! the description, the spec in `resources/` and the library's file name differ.
 
 use std::fs;
 use std::io::BufWriter;
@@ -19,7 +22,8 @@ use std::process::Command;
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
-use controller_fmu::fmi::package::{self, BINARY_PATH};
+use controller_fmu::fmi::package::{self, binary_path};
+use controller_fmu::fmi::{FmuSpec, MODEL_IDENTIFIER};
 
 /// Packages the FMI 2.0 Co-Simulation FMU of the assisted controller.
 #[derive(Debug, Parser)]
@@ -28,9 +32,15 @@ struct Args {
     /// The FMU binary [default: libcontroller_fmu.so next to this program].
     #[arg(long, value_name = "FILE")]
     lib: Option<PathBuf>,
-    /// Where to write the FMU [default: TARGET_DIR/fmu/AssistedController.fmu].
+    /// The problem the FMU is made for: a catalog name or a JSON/TOML spec file.
+    #[arg(long, value_name = "NAME|FILE", default_value = "ball-and-beam")]
+    problem: String,
+    /// Where to write the FMU [default: TARGET_DIR/fmu/<MODEL_IDENTIFIER>.fmu].
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
+    /// The model identifier: the FMU's modelName and the name of its shared library.
+    #[arg(long, value_name = "ID", default_value = MODEL_IDENTIFIER)]
+    model_identifier: String,
     /// Do not run cargo to build the library first.
     #[arg(long)]
     no_build: bool,
@@ -76,6 +86,14 @@ fn build_library(exe_dir: &Path) -> Result<()> {
 
 fn main() -> Result<()> {
     let args = Args::parse();
+    package::check_model_identifier(&args.model_identifier)?;
+    let spec = plant_model::catalog::resolve(&args.problem)
+        .map_err(|e| anyhow::anyhow!("--problem: {e}"))?;
+    // The design must exist (stabilizable, a terminal set), or the FMU would only fail
+    // at initialization.
+    plant_model::Design::new(spec.clone())
+        .map_err(|e| anyhow::anyhow!("--problem {}: {e}", args.problem))?;
+    let fmu = FmuSpec::new(&spec);
     let exe = std::env::current_exe().context("cannot locate this program")?;
     let exe_dir = exe
         .parent()
@@ -105,7 +123,7 @@ fn main() -> Result<()> {
             .parent()
             .context("this program is not inside a cargo target directory")?
             .join("fmu")
-            .join(package::fmu_file_name()),
+            .join(format!("{}.fmu", args.model_identifier)),
     };
     let binary = fs::read(&lib).with_context(|| format!("cannot read {}", lib.display()))?;
     if let Some(dir) = out.parent() {
@@ -115,12 +133,18 @@ fn main() -> Result<()> {
     let partial = out.with_extension("fmu.partial");
     let file = fs::File::create(&partial)
         .with_context(|| format!("cannot create {}", partial.display()))?;
-    package::write_fmu(&binary, BufWriter::new(file))
+    package::write_fmu(&binary, &fmu, &args.model_identifier, BufWriter::new(file))
         .with_context(|| format!("cannot package {}", lib.display()))?;
     fs::rename(&partial, &out).with_context(|| format!("cannot write {}", out.display()))?;
+    let size = fs::metadata(&out).map(|m| m.len()).unwrap_or(0);
     println!(
-        "wrote {} ({BINARY_PATH} from {})",
+        "wrote {} ({:.1} MB) for problem {:?} ({}), GUID {}, {} from {}",
         out.display(),
+        size as f64 / 1e6,
+        spec.name,
+        fmu.table().dims(),
+        fmu.guid(),
+        binary_path(&args.model_identifier),
         lib.display()
     );
     Ok(())

@@ -319,20 +319,23 @@ pub struct Config {
 }
 
 impl Config {
-    /// Default of [`Config::deadline_ms`] (CONTRACT.md section 3).
+    /// Default of [`Config::deadline_ms`].
     pub const DEFAULT_DEADLINE_MS: f64 = 45.0;
-    /// Default horizons (CONTRACT.md section 3).
+    /// Default horizons, as text.
     pub const DEFAULT_HORIZONS: &str = "6-22";
+    /// Default of [`Config::setpoint_limit`]: none.
+    pub const DEFAULT_SETPOINT_LIMIT: f64 = 0.0;
 
-    /// A local-only configuration for `problem_name` with the contract's defaults:
-    /// horizons 6-22, shortest, per-horizon, no set-point limit, deadline 45 ms.
+    /// A local-only configuration for `problem_name` with the defaults: horizons 6-22,
+    /// shortest, per-horizon, no set-point limit, deadline 45 ms.
     #[must_use]
     pub fn new(problem_name: impl Into<String>) -> Self {
         Self {
-            horizons: (6..=22).collect(),
+            // A constant list that parses (tested).
+            horizons: parse_horizons(Self::DEFAULT_HORIZONS).unwrap_or_default(),
             selection: Selection::default(),
             fanout: Fanout::default(),
-            setpoint_limit: 0.0,
+            setpoint_limit: Self::DEFAULT_SETPOINT_LIMIT,
             cloud: false,
             edge: false,
             deadline_ms: Self::DEFAULT_DEADLINE_MS,
@@ -413,6 +416,80 @@ impl Default for Config {
     }
 }
 
+/// The controller's settings as a user writes them (the FMU's parameters, a harness
+/// scenario's `[controller]` table): text for the lists and choices, numbers for the
+/// rest. [`Settings::default`] is the one set of defaults and [`Settings::to_config`]
+/// the one translation into a [`Config`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Settings {
+    /// Horizon list, e.g. `6-22` ([`parse_horizons`]).
+    pub horizons: String,
+    /// `shortest` or `longest`.
+    pub selection: String,
+    /// `per-horizon` or `batch`.
+    pub fanout: String,
+    /// Local-mode limit on `|r - x_hat_1|`; 0 = none.
+    pub setpoint_limit: f64,
+    /// Copied into the requests' `deadline_ms`.
+    pub deadline_ms: f64,
+    /// Time constant of the gradual shift in samples (infinity: open loop).
+    pub gradual_tau_samples: f64,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            horizons: Config::DEFAULT_HORIZONS.to_owned(),
+            selection: Selection::default().as_str().to_owned(),
+            fanout: Fanout::default().as_str().to_owned(),
+            setpoint_limit: Config::DEFAULT_SETPOINT_LIMIT,
+            deadline_ms: Config::DEFAULT_DEADLINE_MS,
+            gradual_tau_samples: GradualConfig::DEFAULT_TIME_CONSTANT_SAMPLES,
+        }
+    }
+}
+
+/// A setting that cannot make a [`Config`]: which one, and why.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field}: {source}")]
+pub struct SettingsError {
+    /// The setting's name (`horizons`, `selection`, ...; `config` for a check of the
+    /// whole configuration).
+    pub field: &'static str,
+    /// What is wrong.
+    pub source: ConfigError,
+}
+
+impl Settings {
+    /// The configuration for `problem_name`, asking a cloud node when `cloud` and an
+    /// edge node when `edge`; checked ([`Config::check`]).
+    ///
+    /// # Errors
+    ///
+    /// [`SettingsError`] naming the setting.
+    pub fn to_config(
+        &self,
+        problem_name: &str,
+        cloud: bool,
+        edge: bool,
+    ) -> Result<Config, SettingsError> {
+        let err = |field: &'static str| move |source: ConfigError| SettingsError { field, source };
+        let mut config = Config::new(problem_name);
+        config.horizons = parse_horizons(&self.horizons).map_err(err("horizons"))?;
+        config.selection = self.selection.parse().map_err(err("selection"))?;
+        config.fanout = self.fanout.parse().map_err(err("fanout"))?;
+        config.setpoint_limit = self.setpoint_limit;
+        config.deadline_ms = self.deadline_ms;
+        config.gradual = GradualConfig {
+            time_constant_samples: self.gradual_tau_samples,
+        };
+        config.cloud = cloud;
+        config.edge = edge;
+        config.check().map_err(err("config"))?;
+        Ok(config)
+    }
+}
+
 /// Parses a horizon list: single horizons and inclusive ranges separated by commas,
 /// e.g. `6-22`, `6,8,10` or `6-10,15`. The result is sorted and without repeats.
 ///
@@ -470,6 +547,24 @@ pub fn parse_horizons(s: &str) -> Result<Vec<u32>, ConfigError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn default_settings_make_the_default_config() {
+        let config = Settings::default().to_config("p", false, false).unwrap();
+        assert_eq!(config, Config::new("p"));
+        assert_eq!(config.horizons, (6..=22).collect::<Vec<u32>>());
+        let bad = Settings {
+            fanout: "parallel".into(),
+            ..Settings::default()
+        };
+        let e = bad.to_config("p", true, false).unwrap_err();
+        assert_eq!(e.field, "fanout");
+        let bad = Settings {
+            deadline_ms: -1.0,
+            ..Settings::default()
+        };
+        assert_eq!(bad.to_config("p", true, false).unwrap_err().field, "config");
+    }
 
     #[test]
     fn horizon_lists_parse() {

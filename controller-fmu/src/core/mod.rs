@@ -83,7 +83,7 @@ use plant_model::{Design, Equilibrium, ReferenceError};
 
 pub use config::{
     Config, ConfigError, Fanout, GradualConfig, MAX_HORIZON, MAX_HORIZONS, Mode, Node,
-    ObserverConfig, Selection, parse_horizons,
+    ObserverConfig, Selection, Settings, SettingsError, parse_horizons,
 };
 pub use state::StateError;
 pub use validate::{FIRST_STATE_TOL, INPUT_BOUND_TOL};

@@ -3,166 +3,69 @@
 //! Little-endian throughout:
 //!
 //! ```text
-//! "ACST" version:u16 n:u32 m:u32 p:u32
+//! "ACST" version:u16 (2) n:u32 m:u32 p:u32
 //! next_seq:u64
 //! x_prior:   flag:u8 [n f64]
 //! output:    u[m f64] mode:u8 horizon:u32 beta:f64 x_hat[n f64]
 //! pending:   flag:u8 [seq:u64 r:f64 r_local:f64 edge_horizon:u32 x_pred[n f64]]
 //! plan:      flag:u8 [horizon:u32 first_seq:u64 inputs[horizon*m f64]]
-//! stats:     count:u32 [count u64]
+//! stats:     count:u32 [count u64]   (the order of `stats_fields`)
 //! ```
 //!
-//! The equilibria are not stored: they follow from `r` and the design.
+//! The equilibria are not stored: they follow from `r` and the design. Written and read
+//! with the crate's one state codec (`codec`), as the FMU's state is.
 
 use nalgebra::DVector;
 
 use super::config::MAX_HORIZON;
 use super::{Controller, Mode, Pending, Plan, Stats};
 
+pub use crate::codec::StateError;
+use crate::codec::{Reader, Writer};
+
 const MAGIC: &[u8; 4] = b"ACST";
-const VERSION: u16 = 1;
-const STATS_FIELDS: usize = 14;
+const VERSION: u16 = 2;
 
-/// Why bytes could not be restored as a controller state.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum StateError {
-    /// Not a controller state at all.
-    #[error("not an assisted-controller state (bad tag)")]
-    Tag,
-    /// A state of another format version.
-    #[error("state format version {0}, this controller reads version {VERSION}")]
-    Version(u16),
-    /// A state of a problem with other dimensions.
-    #[error("state is for a problem with {field} = {got}, this one has {want}")]
-    Dimension {
-        /// `states`, `inputs` or `outputs`.
-        field: &'static str,
-        /// In the state.
-        got: u32,
-        /// In this controller's problem.
-        want: u32,
-    },
-    /// The bytes end early.
-    #[error("state is truncated (reading {0})")]
-    Truncated(&'static str),
-    /// A value is out of its range.
-    #[error("state field {0} is invalid")]
-    Invalid(&'static str),
-    /// Bytes remain after the state.
-    #[error("{0} unexpected bytes after the state")]
-    Trailing(usize),
-}
-
-fn stats_fields(s: &Stats) -> [u64; STATS_FIELDS] {
+/// Every counter of [`Stats`], in the saved order, by name: the one list that saving
+/// and restoring walk. A new counter is one more line here (and a new [`VERSION`]).
+fn stats_fields(s: &mut Stats) -> [(&'static str, &mut u64); 14] {
     [
-        s.steps,
-        s.step_errors,
-        s.requests,
-        s.responses,
-        s.valid,
-        s.discarded_invalid,
-        s.stale_seq,
-        s.infeasible,
-        s.skipped,
-        s.failed,
-        s.local,
-        s.assisted,
-        s.transition,
-        s.edge_used,
+        ("stats.steps", &mut s.steps),
+        ("stats.step_errors", &mut s.step_errors),
+        ("stats.requests", &mut s.requests),
+        ("stats.responses", &mut s.responses),
+        ("stats.valid", &mut s.valid),
+        ("stats.discarded_invalid", &mut s.discarded_invalid),
+        ("stats.stale_seq", &mut s.stale_seq),
+        ("stats.infeasible", &mut s.infeasible),
+        ("stats.skipped", &mut s.skipped),
+        ("stats.failed", &mut s.failed),
+        ("stats.local", &mut s.local),
+        ("stats.assisted", &mut s.assisted),
+        ("stats.transition", &mut s.transition),
+        ("stats.edge_used", &mut s.edge_used),
     ]
 }
 
-fn stats_from(f: [u64; STATS_FIELDS]) -> Stats {
-    Stats {
-        steps: f[0],
-        step_errors: f[1],
-        requests: f[2],
-        responses: f[3],
-        valid: f[4],
-        discarded_invalid: f[5],
-        stale_seq: f[6],
-        infeasible: f[7],
-        skipped: f[8],
-        failed: f[9],
-        local: f[10],
-        assisted: f[11],
-        transition: f[12],
-        edge_used: f[13],
+fn write_stats(w: &mut Writer, stats: &Stats) {
+    let mut copy = *stats;
+    let fields = stats_fields(&mut copy);
+    w.len(fields.len());
+    for (_, v) in fields {
+        w.u64(*v);
     }
 }
 
-struct Writer(Vec<u8>);
-
-impl Writer {
-    fn u8(&mut self, v: u8) {
-        self.0.push(v);
+fn read_stats(r: &mut Reader<'_>) -> Result<Stats, StateError> {
+    let mut stats = Stats::default();
+    let fields = stats_fields(&mut stats);
+    if r.len("stats")? != fields.len() {
+        return Err(StateError::Invalid("stats"));
     }
-    fn u16(&mut self, v: u16) {
-        self.0.extend_from_slice(&v.to_le_bytes());
+    for (what, v) in fields {
+        *v = r.u64(what)?;
     }
-    fn u32(&mut self, v: u32) {
-        self.0.extend_from_slice(&v.to_le_bytes());
-    }
-    fn u64(&mut self, v: u64) {
-        self.0.extend_from_slice(&v.to_le_bytes());
-    }
-    fn f64(&mut self, v: f64) {
-        self.0.extend_from_slice(&v.to_le_bytes());
-    }
-    fn f64s(&mut self, v: &[f64]) {
-        for &x in v {
-            self.f64(x);
-        }
-    }
-}
-
-struct Reader<'a>(&'a [u8]);
-
-impl Reader<'_> {
-    fn take<const N: usize>(&mut self, what: &'static str) -> Result<[u8; N], StateError> {
-        if self.0.len() < N {
-            return Err(StateError::Truncated(what));
-        }
-        let (head, rest) = self.0.split_at(N);
-        self.0 = rest;
-        let mut out = [0; N];
-        out.copy_from_slice(head);
-        Ok(out)
-    }
-    fn u8(&mut self, what: &'static str) -> Result<u8, StateError> {
-        Ok(self.take::<1>(what)?[0])
-    }
-    fn flag(&mut self, what: &'static str) -> Result<bool, StateError> {
-        match self.u8(what)? {
-            0 => Ok(false),
-            1 => Ok(true),
-            _ => Err(StateError::Invalid(what)),
-        }
-    }
-    fn u16(&mut self, what: &'static str) -> Result<u16, StateError> {
-        Ok(u16::from_le_bytes(self.take(what)?))
-    }
-    fn u32(&mut self, what: &'static str) -> Result<u32, StateError> {
-        Ok(u32::from_le_bytes(self.take(what)?))
-    }
-    fn u64(&mut self, what: &'static str) -> Result<u64, StateError> {
-        Ok(u64::from_le_bytes(self.take(what)?))
-    }
-    fn f64(&mut self, what: &'static str) -> Result<f64, StateError> {
-        let v = f64::from_le_bytes(self.take(what)?);
-        if v.is_finite() {
-            Ok(v)
-        } else {
-            Err(StateError::Invalid(what))
-        }
-    }
-    fn f64s(&mut self, len: usize, what: &'static str) -> Result<Vec<f64>, StateError> {
-        // Check the length first so that a corrupt count cannot make us allocate much.
-        if self.0.len() / 8 < len {
-            return Err(StateError::Truncated(what));
-        }
-        (0..len).map(|_| self.f64(what)).collect()
-    }
+    Ok(stats)
 }
 
 fn dim(v: usize) -> u32 {
@@ -172,64 +75,44 @@ fn dim(v: usize) -> u32 {
 pub(super) fn save(c: &Controller) -> Vec<u8> {
     let n = c.dims.states;
     let m = c.dims.inputs;
-    let mut w = Writer(Vec::with_capacity(128 + 16 * n + 8 * m * 32));
-    w.0.extend_from_slice(MAGIC);
-    w.u16(VERSION);
+    let mut w = Writer::with_capacity(128 + 16 * n + 8 * m * 32);
+    w.tag(MAGIC, VERSION);
     w.u32(dim(n));
     w.u32(dim(m));
     w.u32(dim(c.outputs));
     w.u64(c.next_seq);
-    match &c.x_prior {
-        Some(x) => {
-            w.u8(1);
-            w.f64s(x.as_slice());
-        }
-        None => w.u8(0),
+    w.flag(c.x_prior.is_some());
+    if let Some(x) = &c.x_prior {
+        w.f64s(x.as_slice());
     }
     w.f64s(&c.output.u);
     w.u8(c.output.mode as u8);
     w.u32(c.output.horizon);
     w.f64(c.output.beta);
     w.f64s(&c.output.x_hat);
-    match &c.pending {
-        Some(p) => {
-            w.u8(1);
-            w.u64(p.seq);
-            w.f64(p.r);
-            w.f64(p.r_local);
-            w.u32(p.edge_horizon);
-            w.f64s(p.x_pred.as_slice());
-        }
-        None => w.u8(0),
+    w.flag(c.pending.is_some());
+    if let Some(p) = &c.pending {
+        w.u64(p.seq);
+        w.f64(p.r);
+        w.f64(p.r_local);
+        w.u32(p.edge_horizon);
+        w.f64s(p.x_pred.as_slice());
     }
-    match &c.plan {
-        Some(p) => {
-            w.u8(1);
-            w.u32(p.horizon);
-            w.u64(p.first_seq);
-            w.f64s(&p.inputs);
-        }
-        None => w.u8(0),
+    w.flag(c.plan.is_some());
+    if let Some(p) = &c.plan {
+        w.u32(p.horizon);
+        w.u64(p.first_seq);
+        w.f64s(&p.inputs);
     }
-    let fields = stats_fields(&c.stats);
-    w.u32(dim(fields.len()));
-    for v in fields {
-        w.u64(v);
-    }
+    write_stats(&mut w, &c.stats);
     w.0
 }
 
 pub(super) fn restore(c: &mut Controller, bytes: &[u8]) -> Result<(), StateError> {
     let n = c.dims.states;
     let m = c.dims.inputs;
-    let mut r = Reader(bytes);
-    if r.take::<4>("tag").map_err(|_| StateError::Tag)? != *MAGIC {
-        return Err(StateError::Tag);
-    }
-    let version = r.u16("version")?;
-    if version != VERSION {
-        return Err(StateError::Version(version));
-    }
+    let mut r = Reader::new(bytes);
+    r.tag(MAGIC, VERSION, "assisted controller")?;
     for (field, want) in [("states", n), ("inputs", m), ("outputs", c.outputs)] {
         let got = r.u32(field)?;
         if got != dim(want) {
@@ -318,17 +201,8 @@ pub(super) fn restore(c: &mut Controller, bytes: &[u8]) -> Result<(), StateError
     if !consistent {
         return Err(StateError::Invalid("output.mode"));
     }
-    let count = r.u32("stats")? as usize;
-    if count != STATS_FIELDS {
-        return Err(StateError::Invalid("stats"));
-    }
-    let mut fields = [0; STATS_FIELDS];
-    for f in &mut fields {
-        *f = r.u64("stats")?;
-    }
-    if !r.0.is_empty() {
-        return Err(StateError::Trailing(r.0.len()));
-    }
+    let stats = read_stats(&mut r)?;
+    r.finish()?;
     // Everything parsed: commit at once, so a bad state changes nothing.
     c.next_seq = next_seq;
     c.x_prior = x_prior;
@@ -339,7 +213,7 @@ pub(super) fn restore(c: &mut Controller, bytes: &[u8]) -> Result<(), StateError
     c.output.x_hat = x_hat;
     c.pending = pending;
     c.plan = plan;
-    c.stats = stats_from(fields);
+    c.stats = stats;
     c.last_discard = None;
     Ok(())
 }

@@ -283,7 +283,7 @@ pub unsafe extern "C" fn fmi2SetDebugLogging(
 /// Creates a Co-Simulation instance, or returns NULL with a logged reason.
 ///
 /// NULL when the arguments do not fit this binary: NULL or empty name, Model Exchange,
-/// another GUID.
+/// a resources folder without a valid `problem.json`, another GUID.
 ///
 /// # Safety
 ///
@@ -299,8 +299,8 @@ pub unsafe extern "C" fn fmi2Instantiate(
     visible: fmi2Boolean,
     loggingOn: fmi2Boolean,
 ) -> fmi2Component {
-    // The resources folder is not used; the instance is not visual.
-    let _ = (fmuResourceLocation, visible);
+    // The instance is not visual.
+    let _ = visible;
     let made = catch_unwind(|| {
         // SAFETY: `functions` is NULL or points to a valid struct; copied at once, so
         // the master may free it after the call.
@@ -355,7 +355,17 @@ pub unsafe extern "C" fn fmi2Instantiate(
                 return None;
             }
         };
-        Instance::new(&name, fmu_type, &guid, logger).ok()
+        let resources = if fmuResourceLocation.is_null() {
+            None
+        } else {
+            // SAFETY: non-NULL, NUL-terminated by the FMI calling conventions.
+            Some(
+                unsafe { CStr::from_ptr(fmuResourceLocation) }
+                    .to_string_lossy()
+                    .into_owned(),
+            )
+        };
+        Instance::instantiate(&name, fmu_type, &guid, resources.as_deref(), logger).ok()
     });
     match made {
         Ok(Some(instance)) => Box::into_raw(Box::new(instance)).cast::<c_void>(),

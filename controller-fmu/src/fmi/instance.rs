@@ -1,6 +1,9 @@
-//! The safe FMU instance behind the C ABI: call-state machine, variables, stepping and
-//! FMU states. Every `fmi2*` function of [`abi`](super::abi) is a thin shim over one
-//! method here.
+//! The safe FMU instance behind the C ABI: lifecycle (call-state machine), get/set and
+//! `do_step`. Every `fmi2*` function of [`abi`](super::abi) is a thin shim over one
+//! method here. The parameters and their translation into the controller's
+//! configuration are in [`params`](super::params), the FMU states in
+//! [`fmu_states`](super::fmu_states) and [`snapshot`](super::snapshot), the spec the FMU
+//! is made for in [`resource`](super::resource).
 //!
 //! Errors are answered the FMI way: the method logs a message naming the function and
 //! the problem, and returns [`Status::Error`]. Bad arguments (illegal call sequence,
@@ -9,26 +12,40 @@
 //! controller, an internal error) moves the instance to [`Phase::Error`], from which
 //! only reading, `fmi2Reset`, restoring an FMU state and freeing are allowed.
 
-use std::collections::BTreeMap;
-use std::ffi::{CStr, CString};
+use std::ffi::CStr;
 use std::sync::Arc;
 use std::time::Duration;
 
 use plant_model::{Design, catalog};
 
 use super::calls::{Call, Phase};
+use super::fmu_states::StateStore;
 use super::log::{Category, Logger, Status};
-use super::model_description;
-use super::snapshot::{Outputs, Params, Snapshot};
-use super::variables::{Dims, Param, Start, Var, VarType, VariableTable};
-use crate::core::{Config, Controller, Fanout, Mode, Output, Selection, Stats, parse_horizons};
+pub use super::params::MAX_DEADLINE_MS;
+use super::params::Params;
+use super::resource::{FmuSpec, RESOURCE_PROBLEM};
+use super::snapshot::Snapshot;
+use super::variables::{Dims, Param, Var, VarType, VariableTable};
+use crate::core::{Controller, Mode, Output, Stats};
 use crate::transport::{HttpConfig, HttpTransport, Transport};
 
 /// Relative tolerance on `h = dt` and on the continuity of communication points.
 pub const STEP_TOL: f64 = 1e-6;
 
-/// Largest `deadline_ms` accepted: 10 minutes; a longer budget is a unit mistake.
-pub const MAX_DEADLINE_MS: f64 = 600_000.0;
+/// The outputs of the FMU as the master reads them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outputs {
+    /// `u[j]`.
+    pub u: Vec<f64>,
+    /// `mode`.
+    pub mode: i32,
+    /// `horizon`.
+    pub horizon: i32,
+    /// `beta`.
+    pub beta: f64,
+    /// `x_hat[i]`.
+    pub x_hat: Vec<f64>,
+}
 
 /// Makes the transport of an instance from its endpoints (HTTP by default; tests and
 /// other drivers may substitute their own).
@@ -81,16 +98,19 @@ pub enum InstantiateError {
         "fmi2Instantiate: fmuType is fmi2ModelExchange; this FMU implements Co-Simulation only"
     )]
     ModelExchange,
-    /// The GUID is not that of this binary.
+    /// The GUID is not that of this binary and resource spec.
     #[error(
-        "fmi2Instantiate: fmuGUID {got:?} does not match this binary's {want:?} (modelDescription.xml and binary are from different builds)"
+        "fmi2Instantiate: fmuGUID {got:?} does not match {want:?}, the GUID of this binary and the spec in the FMU's resources (modelDescription.xml, binary and resources are from different FMUs or builds)"
     )]
     Guid {
         /// The GUID given.
         got: String,
-        /// The GUID of this binary's variable table.
+        /// The GUID of this build and spec.
         want: String,
     },
+    /// The spec in the FMU's resources is missing or malformed.
+    #[error("fmi2Instantiate: {0}")]
+    Resources(String),
 }
 
 /// The controller and its transport, built at `fmi2ExitInitializationMode`.
@@ -106,7 +126,8 @@ struct Running {
 /// One FMU instance.
 pub struct Instance {
     name: String,
-    table: VariableTable,
+    /// The spec the FMU is made for (its variable table and GUID).
+    fmu: FmuSpec,
     logger: Logger,
     phase: Phase,
     params: Params,
@@ -119,8 +140,7 @@ pub struct Instance {
     /// The last design built, by `problem` value: a reset or restored state with the
     /// same problem does not recompute the terminal set.
     design_cache: Option<(String, Arc<Design>)>,
-    states: BTreeMap<u64, Vec<u8>>,
-    next_state_id: u64,
+    states: StateStore,
     transport_factory: TransportFactory,
 }
 
@@ -146,15 +166,6 @@ fn start_outputs(table: &VariableTable) -> Outputs {
     }
 }
 
-/// The first FMU state id of an instance: random high bits, so that a handle of one
-/// instance is (with overwhelming probability) unknown to every other, and never 0.
-fn state_id_base() -> u64 {
-    use std::hash::BuildHasher;
-    // std's RandomState is seeded randomly per process and varies per instance.
-    let salt = std::collections::hash_map::RandomState::new().hash_one(0x5eed_u32);
-    (salt & 0xffff_ffff_0000_0000) | 1
-}
-
 fn default_transport_factory() -> TransportFactory {
     Box::new(|config: &HttpConfig| {
         HttpTransport::new(config.clone())
@@ -163,14 +174,32 @@ fn default_transport_factory() -> TransportFactory {
     })
 }
 
-fn c_string(s: &str) -> CString {
-    // Callers pass text without NUL (validated parameter values, our own messages).
-    CString::new(s.replace('\0', "\\0")).unwrap_or_default()
-}
-
 impl Instance {
-    /// `fmi2Instantiate`: checks the arguments against this binary (logging why it
-    /// refuses) and makes an instance of the packaged FMU ([`VariableTable::fmu`]).
+    /// `fmi2Instantiate`: reads the spec from the FMU's resources folder
+    /// (`fmuResourceLocation`), then as [`Instance::new`].
+    ///
+    /// # Errors
+    ///
+    /// [`InstantiateError`], also sent to `logger`.
+    pub fn instantiate(
+        name: &str,
+        fmu_type: FmuType,
+        guid: &str,
+        resource_location: Option<&str>,
+        logger: Logger,
+    ) -> Result<Instance, InstantiateError> {
+        match FmuSpec::from_resource_location(resource_location) {
+            Ok(fmu) => Instance::new(name, fmu_type, guid, fmu, logger),
+            Err(message) => {
+                let e = InstantiateError::Resources(message);
+                logger.log(Status::Error, Category::StatusError, &e.to_string());
+                Err(e)
+            }
+        }
+    }
+
+    /// An instance of the FMU for `fmu`, after checking the arguments (logging why it
+    /// refuses): `guid` must be [`FmuSpec::guid`].
     ///
     /// # Errors
     ///
@@ -179,10 +208,10 @@ impl Instance {
         name: &str,
         fmu_type: FmuType,
         guid: &str,
+        fmu: FmuSpec,
         logger: Logger,
     ) -> Result<Instance, InstantiateError> {
-        let table = VariableTable::fmu();
-        let want = model_description::guid(&table);
+        let want = fmu.guid().to_owned();
         let check = if name.is_empty() {
             Err(InstantiateError::EmptyName)
         } else if fmu_type == FmuType::ModelExchange {
@@ -199,7 +228,7 @@ impl Instance {
             logger.log(Status::Error, Category::StatusError, &e.to_string());
             return Err(e);
         }
-        let dims = table.dims();
+        let table = fmu.table();
         let instance = Instance {
             name: name.to_owned(),
             logger,
@@ -207,14 +236,13 @@ impl Instance {
             params: Params::defaults(),
             start_time_s: 0.0,
             time_s: 0.0,
-            y: vec![0.0; dims.outputs],
+            y: vec![0.0; table.dims().outputs],
             r: 0.0,
-            outputs: start_outputs(&table),
-            table,
+            outputs: start_outputs(table),
+            fmu,
             run: None,
             design_cache: None,
-            states: BTreeMap::new(),
-            next_state_id: state_id_base(),
+            states: StateStore::new(),
             transport_factory: default_transport_factory(),
         };
         instance.logger.log_with(Status::Ok, Category::Calls, || {
@@ -243,7 +271,13 @@ impl Instance {
     /// The variable table.
     #[must_use]
     pub fn table(&self) -> &VariableTable {
-        &self.table
+        self.fmu.table()
+    }
+
+    /// The spec the FMU is made for.
+    #[must_use]
+    pub fn fmu(&self) -> &FmuSpec {
+        &self.fmu
     }
 
     /// The controller's counters, once initialized.
@@ -420,14 +454,21 @@ impl Instance {
         }
     }
 
-    fn design_for(&mut self, problem: &str) -> Result<Arc<Design>, String> {
+    /// The design of `problem` (cached), and whether its spec goes inline with the
+    /// requests: the FMU's own spec and spec files do, catalog problems are named.
+    fn design_for(&mut self, problem: &str) -> Result<(Arc<Design>, bool), String> {
+        let inline = !catalog::NAMES.contains(&problem);
         if let Some((cached, design)) = &self.design_cache {
             if cached == problem {
-                return Ok(Arc::clone(design));
+                return Ok((Arc::clone(design), inline));
             }
         }
-        let spec = catalog::resolve(problem).map_err(|e| format!("problem {problem:?}: {e}"))?;
-        let dims = self.table.dims();
+        let spec = if problem == RESOURCE_PROBLEM {
+            self.fmu.spec().as_ref().clone()
+        } else {
+            catalog::resolve(problem).map_err(|e| format!("problem {problem:?}: {e}"))?
+        };
+        let dims = self.table().dims();
         let got = Dims {
             states: spec.states(),
             inputs: spec.inputs(),
@@ -436,57 +477,32 @@ impl Instance {
         if got != dims {
             return Err(format!(
                 "problem {problem:?} has {got}, but this FMU's modelDescription.xml declares \
-                 {dims} (those of ball-and-beam); use a problem of these dimensions"
+                 {dims} (those of {:?}, the spec it was made for); use a problem of these \
+                 dimensions or package an FMU for it with `fmu-package --problem`",
+                self.fmu.spec().name
             ));
         }
         let design = Arc::new(Design::new(spec).map_err(|e| format!("problem {problem:?}: {e}"))?);
         self.design_cache = Some((problem.to_owned(), Arc::clone(&design)));
-        Ok(design)
+        Ok((design, inline))
     }
 
     fn build(&mut self, params: &Params) -> Result<Running, String> {
-        let problem = params.str(Param::Problem).to_owned();
-        let design = self.design_for(&problem)?;
+        let (design, inline) = self.design_for(params.str(Param::Problem))?;
         let dt_s = design.spec.dt_s;
-        let mut config = Config::new(design.spec.name.clone());
-        // A spec file: the function gets the spec with every request, so it need not
-        // have the file loaded (and cannot answer for a different problem of that name).
-        config.inline_spec = !plant_model::catalog::NAMES.contains(&problem.as_str());
-        config.horizons = parse_horizons(params.str(Param::Horizons)).map_err(|e| e.to_string())?;
-        config.selection = params
-            .str(Param::Selection)
-            .parse::<Selection>()
-            .map_err(|e| e.to_string())?;
-        config.fanout = params
-            .str(Param::Fanout)
-            .parse::<Fanout>()
-            .map_err(|e| e.to_string())?;
-        config.setpoint_limit = params.real(Param::SetpointLimit);
-        config.deadline_ms = params.real(Param::DeadlineMs);
-        let non_empty = |p: Param| {
-            let s = params.str(p).trim();
-            (!s.is_empty()).then(|| s.to_owned())
-        };
-        let endpoints = HttpConfig {
-            cloud_url: non_empty(Param::CloudUrl),
-            edge_url: non_empty(Param::EdgeUrl),
-            api_key: non_empty(Param::ApiKey),
-        };
-        config.cloud = endpoints.cloud_url.is_some();
-        config.edge = endpoints.edge_url.is_some();
+        let config = params.config(&design.spec.name, inline)?;
         let controller = Controller::new(design, config).map_err(|e| e.to_string())?;
+        let endpoints = params.endpoints();
         let transport = if endpoints.cloud_url.is_some() || endpoints.edge_url.is_some() {
             Some((self.transport_factory)(&endpoints)?)
         } else {
             None
         };
-        let deadline = Duration::try_from_secs_f64(params.real(Param::DeadlineMs) / 1e3)
-            .map_err(|e| format!("deadline_ms: {e}"))?;
         Ok(Running {
             params: params.clone(),
             controller,
             transport,
-            deadline,
+            deadline: params.deadline(),
             dt_s,
         })
     }
@@ -518,15 +534,15 @@ impl Instance {
         self.params = Params::defaults();
         self.start_time_s = 0.0;
         self.time_s = 0.0;
-        self.y = vec![0.0; self.table.dims().outputs];
+        self.y = vec![0.0; self.table().dims().outputs];
         self.r = 0.0;
-        self.outputs = start_outputs(&self.table);
+        self.outputs = start_outputs(self.fmu.table());
         self.run = None;
         Status::Ok
     }
 
     fn lookup(&self, call: Call, vr: u32, ty: VarType) -> Result<Var, Status> {
-        match self.table.get(vr) {
+        match self.table().get(vr) {
             Some(v) if v.ty == ty => Ok(v.var),
             Some(v) => Err(self.reject(
                 call,
@@ -541,8 +557,8 @@ impl Instance {
                 call,
                 &format!(
                     "unknown value reference {vr} (this FMU has {} variables, 0..={})",
-                    self.table.variables().len(),
-                    self.table.variables().len().saturating_sub(1)
+                    self.table().variables().len(),
+                    self.table().variables().len().saturating_sub(1)
                 ),
             )),
         }
@@ -607,7 +623,7 @@ impl Instance {
     }
 
     fn no_boolean(&self, call: Call, vr: u32) -> Status {
-        match self.table.get(vr) {
+        match self.table().get(vr) {
             Some(v) => self.reject(
                 call,
                 &format!(
@@ -660,7 +676,7 @@ impl Instance {
     fn checked_var(&self, call: Call, vr: u32, ty: VarType) -> Result<(Var, String), Status> {
         let var = self.lookup(call, vr, ty)?;
         let name = self
-            .table
+            .table()
             .get(vr)
             .map(|v| v.name.clone())
             .unwrap_or_default();
@@ -677,6 +693,8 @@ impl Instance {
         if let Err(s) = self.enter(call, || format!("vr={vrs:?}, value={values:?}")) {
             return s;
         }
+        // Parameters go to a copy that replaces them only when every value passed.
+        let mut params = self.params.clone();
         let mut checked = Vec::with_capacity(vrs.len());
         for (&vr, &x) in vrs.iter().zip(values) {
             let (var, name) = match self.checked_var(call, vr, VarType::Real) {
@@ -687,7 +705,7 @@ impl Instance {
                 Var::Y(_) | Var::R if !x.is_finite() => Some(format!(
                     "{name} = {x} is not a finite number; the inputs and outputs keep their last values"
                 )),
-                Var::Param(p) => check_real_param(p, x).err(),
+                Var::Param(p) => params.set_real(p, x).err(),
                 _ => None,
             };
             if let Some(message) = problem {
@@ -695,9 +713,10 @@ impl Instance {
             }
             checked.push((var, x));
         }
+        self.params = params;
         for (var, x) in checked {
             match var {
-                Var::Param(p) => self.params.set_real(p, x),
+                Var::Param(_) => {}
                 Var::Y(i) => self.y[i] = x,
                 Var::R => self.r = x,
                 // `settable` refused outputs.
@@ -740,7 +759,9 @@ impl Instance {
         if let Err(s) = self.enter(call, || format!("vr={vrs:?}, value={values:?}")) {
             return s;
         }
-        let mut checked = Vec::with_capacity(vrs.len());
+        // Checked and stored into a copy that replaces the parameters only when every
+        // value passed.
+        let mut params = self.params.clone();
         for (&vr, value) in vrs.iter().zip(values) {
             let (var, name) = match self.checked_var(call, vr, VarType::String) {
                 Ok(v) => v,
@@ -752,14 +773,11 @@ impl Instance {
             let Ok(text) = value.to_str() else {
                 return self.reject(call, &format!("{name}: the value is not valid UTF-8"));
             };
-            if let Err(message) = check_string_param(p, text) {
+            if let Err(message) = params.set_str(p, text) {
                 return self.reject(call, &message);
             }
-            checked.push((p, c_string(text)));
         }
-        for (p, value) in checked {
-            self.params.set_str(p, value);
-        }
+        self.params = params;
         Status::Ok
     }
 
@@ -825,13 +843,20 @@ impl Instance {
         let old_mode = self.outputs.mode;
         self.outputs = outputs;
         self.time_s = t + h;
-        if self.outputs.mode != old_mode {
-            let (mode, horizon, time_s) = (self.outputs.mode, self.outputs.horizon, self.time_s);
+        self.report_step(old_mode);
+        Status::Ok
+    }
+
+    /// After a successful `do_step`: what the controller did in it, through the logger
+    /// (category `logEvents`, sent only when debug logging is on). The place for every
+    /// per-step controller diagnostic.
+    fn report_step(&self, old_mode: i32) {
+        let (mode, horizon, time_s) = (self.outputs.mode, self.outputs.horizon, self.time_s);
+        if mode != old_mode {
             self.logger.log_with(Status::Ok, Category::Events, || {
                 format!("t = {time_s} s: mode {old_mode} -> {mode} (horizon {horizon})")
             });
         }
-        Status::Ok
     }
 
     /// `fmi2CancelStep`: never legal, as no step is ever in progress.
@@ -918,7 +943,6 @@ impl Instance {
             time_s: self.time_s,
             y: self.y.clone(),
             r: self.r,
-            outputs: self.outputs.clone(),
             params: self.params.clone(),
             core: self.run.as_ref().map(|r| r.controller.save_state()),
         }
@@ -933,31 +957,13 @@ impl Instance {
         let call = Call::GetFMUstate;
         self.enter(call, || format!("FMUstate={reuse:?}"))?;
         let bytes = self.snapshot().to_bytes();
-        match reuse {
-            Some(id) if self.states.contains_key(&id) => {
-                self.states.insert(id, bytes);
-                Ok(id)
-            }
-            Some(id) => Err(self.reject(
-                call,
-                &format!("FMUstate {id:#x} was not made by this instance or was freed"),
-            )),
-            None => {
-                let id = self.next_state_id;
-                self.next_state_id = self.next_state_id.wrapping_add(1).max(1);
-                self.states.insert(id, bytes);
-                Ok(id)
-            }
-        }
+        self.states
+            .put(bytes, reuse)
+            .map_err(|m| self.reject(call, &m))
     }
 
     fn state_bytes(&self, call: Call, id: u64) -> Result<&[u8], Status> {
-        self.states.get(&id).map(Vec::as_slice).ok_or_else(|| {
-            self.reject(
-                call,
-                &format!("FMUstate {id:#x} was not made by this instance or was freed"),
-            )
-        })
+        self.states.get(id).map_err(|m| self.reject(call, &m))
     }
 
     /// `fmi2SetFMUstate`: restores everything, rebuilding the controller when the
@@ -979,31 +985,9 @@ impl Instance {
     }
 
     fn restore(&mut self, s: Snapshot) -> Result<(), String> {
-        let dims = self.table.dims();
-        if s.y.len() != dims.outputs
-            || s.outputs.u.len() != dims.inputs
-            || s.outputs.x_hat.len() != dims.states
-        {
+        let dims = self.table().dims();
+        if s.y.len() != dims.outputs {
             return Err(format!("the state is not for an FMU with {dims}"));
-        }
-        for p in Param::ALL {
-            let ok = match p.start() {
-                Start::String(_) => check_string_param(p, s.params.str(p)),
-                Start::Real(_) => check_real_param(p, s.params.real(p)),
-                _ => Ok(()),
-            };
-            ok.map_err(|m| format!("the state holds an invalid parameter: {m}"))?;
-        }
-        let finite =
-            s.y.iter()
-                .chain(&s.outputs.u)
-                .chain(&s.outputs.x_hat)
-                .all(|x| x.is_finite())
-                && [s.r, s.outputs.beta, s.time_s, s.start_time_s]
-                    .iter()
-                    .all(|x| x.is_finite());
-        if !finite {
-            return Err("the state holds a non-finite input, output or time".to_owned());
         }
         let consistent = match s.phase {
             Phase::Instantiated | Phase::InitializationMode => s.core.is_none(),
@@ -1042,11 +1026,10 @@ impl Instance {
             }
         };
         // The outputs are the restored controller's own (validated by its restore: within
-        // the input bounds, a known mode), never bytes taken on trust; before
-        // initialization they are the start values.
+        // the input bounds, a known mode); before initialization the start values.
         self.outputs = match &run {
             Some(run) => outputs_of(run.controller.output()),
-            None => start_outputs(&self.table),
+            None => start_outputs(self.fmu.table()),
         };
         self.run = run;
         self.phase = s.phase;
@@ -1064,13 +1047,10 @@ impl Instance {
         if let Err(s) = self.enter(call, || format!("FMUstate={id:#x}")) {
             return s;
         }
-        if self.states.remove(&id).is_none() {
-            return self.reject(
-                call,
-                &format!("FMUstate {id:#x} was not made by this instance or was already freed"),
-            );
+        match self.states.free(id) {
+            Ok(()) => Status::Ok,
+            Err(m) => self.reject(call, &m),
         }
-        Status::Ok
     }
 
     /// `fmi2SerializedFMUstateSize`.
@@ -1125,22 +1105,9 @@ impl Instance {
         if let Err(e) = Snapshot::from_bytes(bytes) {
             return Err(self.reject(call, &e.to_string()));
         }
-        let id = match reuse {
-            Some(id) if self.states.contains_key(&id) => id,
-            Some(id) => {
-                return Err(self.reject(
-                    call,
-                    &format!("FMUstate {id:#x} was not made by this instance or was freed"),
-                ));
-            }
-            None => {
-                let id = self.next_state_id;
-                self.next_state_id = self.next_state_id.wrapping_add(1).max(1);
-                id
-            }
-        };
-        self.states.insert(id, bytes.to_vec());
-        Ok(id)
+        self.states
+            .put(bytes.to_vec(), reuse)
+            .map_err(|m| self.reject(call, &m))
     }
 
     /// `fmi2FreeInstance`: logs the call; dropping the instance frees everything.
@@ -1158,50 +1125,5 @@ fn outputs_of(out: &Output) -> Outputs {
         horizon: i32::try_from(out.horizon).unwrap_or(i32::MAX),
         beta: out.beta,
         x_hat: out.x_hat.clone(),
-    }
-}
-
-/// Checks a String parameter value; the message names the parameter.
-/// The range check of a Real parameter, as `fmi2SetReal` and a restored state apply it.
-fn check_real_param(p: Param, x: f64) -> Result<(), String> {
-    match p {
-        Param::DeadlineMs if !(x.is_finite() && (0.0..=MAX_DEADLINE_MS).contains(&x)) => {
-            Err(format!(
-                "deadline_ms = {x}: expected a number of milliseconds in [0, {MAX_DEADLINE_MS}]"
-            ))
-        }
-        Param::SetpointLimit if !(x.is_finite() && x >= 0.0) => Err(format!(
-            "setpoint_limit = {x}: expected a finite number >= 0 (0 = no limit)"
-        )),
-        _ => Ok(()),
-    }
-}
-
-fn check_string_param(p: Param, text: &str) -> Result<(), String> {
-    match p {
-        Param::Problem if text.trim().is_empty() => {
-            Err("problem must name a catalog problem or a spec file".to_owned())
-        }
-        Param::CloudUrl | Param::EdgeUrl => {
-            let t = text.trim();
-            if t.is_empty() || t.starts_with("http://") || t.starts_with("https://") {
-                Ok(())
-            } else {
-                Err(format!(
-                    "{} = {text:?}: expected an http:// or https:// URL, or empty for none",
-                    p.name()
-                ))
-            }
-        }
-        Param::Horizons => parse_horizons(text).map(|_| ()).map_err(|e| e.to_string()),
-        Param::Selection => text
-            .parse::<Selection>()
-            .map(|_| ())
-            .map_err(|e| e.to_string()),
-        Param::Fanout => text
-            .parse::<Fanout>()
-            .map(|_| ())
-            .map_err(|e| e.to_string()),
-        _ => Ok(()),
     }
 }

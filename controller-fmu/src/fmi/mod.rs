@@ -1,30 +1,32 @@
-//! The controller as an FMI 2.0 Co-Simulation FMU (CONTRACT.md section 3).
+//! The controller as an FMI 2.0 Co-Simulation FMU, made for one problem spec.
 //!
 //! The same [`Instance`] that the 44 exported `fmi2*` functions of [`abi`] drive can
 //! be used from Rust directly:
 //!
 //! ```
-//! use controller_fmu::fmi::{FmuType, Instance, Logger, Status, VariableTable, guid};
+//! use controller_fmu::fmi::{FmuSpec, FmuType, Instance, Logger, Status};
 //!
-//! let table = VariableTable::fmu();
-//! let mut fmu = Instance::new("controller", FmuType::CoSimulation, &guid(&table), Logger::new(None, false))?;
+//! let fmu = FmuSpec::catalog("ball-and-beam").unwrap();
+//! let table = fmu.table().clone();
+//! let guid = fmu.guid().to_owned();
+//! let mut inst = Instance::new("controller", FmuType::CoSimulation, &guid, fmu, Logger::new(None, false))?;
 //! let vr = |name: &str| table.vr(name).unwrap();
-//! assert_eq!(fmu.setup_experiment(None, 0.0, None), Status::Ok);
-//! assert_eq!(fmu.enter_initialization_mode(), Status::Ok);
-//! assert_eq!(fmu.set_real(&[vr("setpoint_limit")], &[0.4]), Status::Ok);
-//! assert_eq!(fmu.exit_initialization_mode(), Status::Ok);
+//! assert_eq!(inst.setup_experiment(None, 0.0, None), Status::Ok);
+//! assert_eq!(inst.enter_initialization_mode(), Status::Ok);
+//! assert_eq!(inst.set_real(&[vr("setpoint_limit")], &[0.4]), Status::Ok);
+//! assert_eq!(inst.exit_initialization_mode(), Status::Ok);
 //!
 //! // Ball 10 cm off, beam level, set-point 0: one sample of the local LQR.
-//! assert_eq!(fmu.set_real(&[vr("y[1]"), vr("y[2]"), vr("r")], &[0.1, 0.0, 0.0]), Status::Ok);
-//! assert_eq!(fmu.do_step(0.0, 0.05, true), Status::Ok);
+//! assert_eq!(inst.set_real(&[vr("y[1]"), vr("y[2]"), vr("r")], &[0.1, 0.0, 0.0]), Status::Ok);
+//! assert_eq!(inst.do_step(0.0, 0.05, true), Status::Ok);
 //! let mut u = [f64::NAN];
-//! assert_eq!(fmu.get_real(&[vr("u[1]")], &mut u), Status::Ok);
+//! assert_eq!(inst.get_real(&[vr("u[1]")], &mut u), Status::Ok);
 //! let mut mode = [-1];
-//! assert_eq!(fmu.get_integer(&[vr("mode")], &mut mode), Status::Ok);
+//! assert_eq!(inst.get_integer(&[vr("mode")], &mut mode), Status::Ok);
 //! assert!(u[0].abs() <= 10.0 && mode[0] == 0);
 //!
 //! // A step of the wrong size is refused with a message, not a crash.
-//! assert_eq!(fmu.do_step(0.05, 0.1, true), Status::Error);
+//! assert_eq!(inst.do_step(0.05, 0.1, true), Status::Error);
 //! # Ok::<(), controller_fmu::fmi::InstantiateError>(())
 //! ```
 //!
@@ -38,40 +40,53 @@
 //!
 //! # Dimensions
 //!
-//! `modelDescription.xml` is static, so the FMU is built for the dimensions of its
-//! default problem `ball-and-beam` ([`FMU_DIMS`]: 3 states, 2 measured outputs
-//! `y[1..2]`, 1 input `u[1]`). Any problem with exactly these dimensions can be
-//! selected with the `problem` parameter; another is refused at
-//! `fmi2ExitInitializationMode` with a message naming both sets of dimensions.
+//! An FMU is made for one spec ([`FmuSpec`], written by `fmu-package --problem`): its
+//! `modelDescription.xml` has that spec's dimensions (`y[1..p]`, `u[1..m]`,
+//! `x_hat[1..n]`), the spec itself is `resources/problem.json`, read by
+//! `fmi2Instantiate` from `fmuResourceLocation`, and the GUID is a hash of that file
+//! and the crate version. The `problem` parameter starts as `resources/problem.json`;
+//! another problem of exactly these dimensions can be selected, another is refused at
+//! `fmi2ExitInitializationMode` with a message naming both sets of dimensions. One
+//! shared library serves every such FMU: it exports the plain `fmi2*` names.
 //!
 //! # Modules
 //!
+//! * [`resource`]: the spec an FMU is made for, its resource file and GUID.
 //! * [`variables`]: the one variable table (names, value references, types,
 //!   causality, variability, start values).
-//! * [`model_description`](mod@model_description): `modelDescription.xml` and the GUID derived from it.
+//! * [`model_description`](mod@model_description): `modelDescription.xml`.
 //! * [`calls`]: the 44 functions and the call-state machine.
-//! * [`instance`]: the safe instance every ABI function forwards to.
-//! * [`snapshot`]: the pointer-free FMU state.
+//! * [`instance`]: the safe instance every ABI function forwards to: lifecycle,
+//!   get/set, `do_step`.
+//! * [`params`]: the parameters, their checks and their translation into the
+//!   controller's configuration.
+//! * [`fmu_states`] and [`snapshot`]: the FMU states of an instance and their
+//!   pointer-free bytes.
 //! * [`log`]: status codes and log categories.
 //! * [`package`]: the `.fmu` archive (used by the `fmu-package` bin).
 //! * [`abi`]: the `extern "C"` shims, the only `unsafe` code.
 
 pub mod abi;
 pub mod calls;
+pub mod fmu_states;
 pub mod instance;
 pub mod log;
 pub mod model_description;
 pub mod package;
+pub mod params;
+pub mod resource;
 pub mod snapshot;
 pub mod variables;
 
 pub use calls::{Call, Phase};
 pub use instance::{FmuType, Instance, InstantiateError, StatusKind, TransportFactory};
 pub use log::{Category, LogFn, Logger, Status};
-pub use model_description::{guid, model_description};
-pub use variables::{Dims, FMU_DIMS, VariableTable};
+pub use model_description::{model_description, model_description_as};
+pub use resource::{FmuSpec, RESOURCE_PROBLEM, RESOURCE_SPEC_FILE};
+pub use variables::{Dims, VariableTable};
 
-/// `modelIdentifier`: the name of the shared library and of the FMU.
+/// The default `modelIdentifier`: the name of the shared library and of the FMU
+/// (`fmu-package --model-identifier` chooses another).
 pub const MODEL_IDENTIFIER: &str = "AssistedController";
 
 /// Version of the FMU (the crate version).

@@ -1,48 +1,31 @@
-//! `modelDescription.xml` and the GUID, both generated from the [`VariableTable`].
+//! `modelDescription.xml`, generated from the [`VariableTable`] of an [`FmuSpec`].
 //!
-//! The GUID is a hash of the description itself (written with an empty GUID), so any
-//! change of a name, value reference, type, causality, variability, start value or
-//! capability flag gives a new GUID, and `fmi2Instantiate` rejects a description that
-//! does not match the binary.
+//! The GUID is the spec's ([`FmuSpec::guid`]: the packaged spec file and the crate
+//! version), so `fmi2Instantiate`, which reads the same file from the FMU's resources,
+//! rejects a description that belongs to another spec or build.
 
 use std::fmt::Write as _;
 
 use super::log::Category;
-use super::variables::{Causality, DEFAULT_STEP_SIZE_S, VariableTable};
+use super::resource::FmuSpec;
+use super::variables::Causality;
 use super::{MODEL_IDENTIFIER, VERSION};
 
 /// `DefaultExperiment stopTime`: the length of the paper's reference schedule, 12 s.
 pub const DEFAULT_STOP_TIME_S: f64 = 12.0;
 
-/// The GUID of the FMU described by `table`, in the usual `{8-4-4-4-12}` form.
+/// The complete `modelDescription.xml` of the FMU for `fmu` with the default model
+/// identifier ([`MODEL_IDENTIFIER`]).
 #[must_use]
-pub fn guid(table: &VariableTable) -> String {
-    let text = render(table, "");
-    // Two FNV-1a passes with different offsets make 128 bits; FNV is stable across
-    // platforms and Rust versions (std's hasher is not).
-    let hi = fnv1a64(text.as_bytes(), 0xcbf2_9ce4_8422_2325);
-    let lo = fnv1a64(text.as_bytes(), 0x6c62_272e_07bb_0142);
-    format!(
-        "{{{:08x}-{:04x}-{:04x}-{:04x}-{:012x}}}",
-        hi >> 32,
-        (hi >> 16) & 0xffff,
-        hi & 0xffff,
-        lo >> 48,
-        lo & 0xffff_ffff_ffff
-    )
+pub fn model_description(fmu: &FmuSpec) -> String {
+    model_description_as(fmu, MODEL_IDENTIFIER)
 }
 
-fn fnv1a64(bytes: &[u8], offset: u64) -> u64 {
-    const PRIME: u64 = 0x0000_0100_0000_01b3;
-    bytes
-        .iter()
-        .fold(offset, |h, &b| (h ^ u64::from(b)).wrapping_mul(PRIME))
-}
-
-/// The complete `modelDescription.xml` of the FMU described by `table`.
+/// The complete `modelDescription.xml` of the FMU for `fmu`, with `model_identifier`
+/// as `modelName` and `modelIdentifier` (the caller checked it is a C identifier).
 #[must_use]
-pub fn model_description(table: &VariableTable) -> String {
-    render(table, &guid(table))
+pub fn model_description_as(fmu: &FmuSpec, model_identifier: &str) -> String {
+    render(fmu, model_identifier)
 }
 
 /// Escapes text for an XML attribute value.
@@ -64,8 +47,11 @@ fn attr(text: &str) -> String {
     out
 }
 
-fn render(table: &VariableTable, guid: &str) -> String {
+fn render(fmu: &FmuSpec, model_identifier: &str) -> String {
+    let table = fmu.table();
+    let spec = fmu.spec();
     let dims = table.dims();
+    let guid = fmu.guid();
     let mut x = String::with_capacity(8192);
     // `write!` into a String cannot fail.
     let _ = writeln!(x, r#"<?xml version="1.0" encoding="UTF-8"?>"#);
@@ -73,23 +59,25 @@ fn render(table: &VariableTable, guid: &str) -> String {
         x,
         r#"<fmiModelDescription
   fmiVersion="2.0"
-  modelName="{MODEL_IDENTIFIER}"
+  modelName="{}"
   guid="{}"
   description="{}"
   version="{VERSION}"
   generationTool="controller-fmu {VERSION}"
   variableNamingConvention="structured"
   numberOfEventIndicators="0">"#,
+        attr(model_identifier),
         attr(guid),
         attr(&format!(
             "Assisted controller: a local LQR assisted by a stateless cloud MPC function \
-             (HTTP/JSON), for problems with {dims}"
+             (HTTP/JSON), made for the problem {:?} ({dims}, sample period {} s)",
+            spec.name, spec.dt_s
         )),
     );
     let _ = writeln!(
         x,
         r#"  <CoSimulation
-    modelIdentifier="{MODEL_IDENTIFIER}"
+    modelIdentifier="{}"
     needsExecutionTool="false"
     canHandleVariableCommunicationStepSize="false"
     canInterpolateInputs="false"
@@ -99,7 +87,8 @@ fn render(table: &VariableTable, guid: &str) -> String {
     canNotUseMemoryManagementFunctions="true"
     canGetAndSetFMUstate="true"
     canSerializeFMUstate="true"
-    providesDirectionalDerivative="false"/>"#
+    providesDirectionalDerivative="false"/>"#,
+        attr(model_identifier)
     );
     let _ = writeln!(x, "  <LogCategories>");
     for c in Category::ALL {
@@ -113,7 +102,8 @@ fn render(table: &VariableTable, guid: &str) -> String {
     let _ = writeln!(x, "  </LogCategories>");
     let _ = writeln!(
         x,
-        r#"  <DefaultExperiment startTime="0" stopTime="{DEFAULT_STOP_TIME_S}" stepSize="{DEFAULT_STEP_SIZE_S}"/>"#
+        r#"  <DefaultExperiment startTime="0" stopTime="{DEFAULT_STOP_TIME_S}" stepSize="{}"/>"#,
+        spec.dt_s
     );
     let _ = writeln!(x, "  <ModelVariables>");
     for (i, v) in table.variables().iter().enumerate() {
@@ -159,33 +149,15 @@ fn render(table: &VariableTable, guid: &str) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::super::variables::{Dims, FMU_DIMS};
     use super::*;
 
     #[test]
-    fn guid_is_stable_and_follows_the_table() {
-        let table = VariableTable::fmu();
-        let g = guid(&table);
-        assert_eq!(g, guid(&VariableTable::fmu()));
-        assert_eq!(g.len(), 38, "{g}");
-        assert!(g.starts_with('{') && g.ends_with('}'));
-        let other = VariableTable::new(Dims {
-            states: 2,
-            ..FMU_DIMS
-        });
-        assert_ne!(g, guid(&other));
-        assert!(model_description(&table).contains(&format!("guid=\"{g}\"")));
-    }
-
-    #[test]
-    fn fnv_matches_the_reference_vectors() {
-        // FNV-1a 64 test vectors (Fowler, Noll, Vo).
-        assert_eq!(fnv1a64(b"", 0xcbf2_9ce4_8422_2325), 0xcbf2_9ce4_8422_2325);
-        assert_eq!(fnv1a64(b"a", 0xcbf2_9ce4_8422_2325), 0xaf63_dc4c_8601_ec8c);
-        assert_eq!(
-            fnv1a64(b"foobar", 0xcbf2_9ce4_8422_2325),
-            0x8594_4171_f739_67e8
-        );
+    fn the_guid_is_the_specs() {
+        let fmu = FmuSpec::catalog("ball-and-beam").unwrap();
+        let xml = model_description(&fmu);
+        assert!(xml.contains(&format!("guid=\"{}\"", fmu.guid())));
+        let other = FmuSpec::catalog("paper-example").unwrap();
+        assert!(!model_description(&other).contains(fmu.guid()));
     }
 
     #[test]
@@ -199,8 +171,9 @@ mod tests {
 
     #[test]
     fn every_output_is_listed_once_in_the_model_structure() {
-        let table = VariableTable::fmu();
-        let xml = model_description(&table);
+        let fmu = FmuSpec::catalog("ball-and-beam").unwrap();
+        let table = fmu.table();
+        let xml = model_description(&fmu);
         let outputs = table
             .variables()
             .iter()
@@ -210,5 +183,8 @@ mod tests {
         assert_eq!(xml.matches("<Unknown ").count(), outputs);
         assert!(xml.contains(r#"stepSize="0.05""#));
         assert!(xml.contains(r#"modelIdentifier="AssistedController""#));
+        let named = model_description_as(&fmu, "MyPlant");
+        assert!(named.contains(r#"modelIdentifier="MyPlant""#));
+        assert!(named.contains(r#"modelName="MyPlant""#));
     }
 }

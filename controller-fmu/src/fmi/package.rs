@@ -1,13 +1,14 @@
-//! The FMU archive: `modelDescription.xml`, the binary, the header and documentation,
-//! written by the `fmu-package` bin.
+//! The FMU archive for one spec: `modelDescription.xml`, the binary, the spec, the
+//! header and documentation, written by the `fmu-package` bin.
 //!
 //! ```text
-//! AssistedController.fmu
+//! <ID>.fmu                         (ID: the model identifier, AssistedController by default)
 //! ├── modelDescription.xml
-//! ├── binaries/linux64/AssistedController.so
+//! ├── binaries/linux64/<ID>.so
+//! ├── resources/problem.json       (the spec; the `problem` parameter's start value)
 //! └── documentation/
-//!     ├── index.html              (usage, semantics, the variable table)
-//!     └── AssistedController.h    (the cbindgen header of the 44 functions)
+//!     ├── index.html               (usage, semantics, this FMU's variables and spec)
+//!     └── AssistedController.h     (the cbindgen header of the 44 functions)
 //! ```
 //!
 //! The archive is reproducible: entries in a fixed order, all dated 1980-01-01.
@@ -19,14 +20,18 @@ use zip::write::SimpleFileOptions;
 use zip::{CompressionMethod, DateTime, ZipWriter};
 
 use super::calls::Call;
-use super::variables::VariableTable;
-use super::{HEADER, HEADER_FILE, MODEL_IDENTIFIER, VERSION, model_description};
+use super::resource::{FmuSpec, RESOURCE_SPEC_FILE};
+use super::{HEADER, HEADER_FILE, MODEL_IDENTIFIER, VERSION, model_description_as};
 
-/// Path of the binary inside the FMU.
-pub const BINARY_PATH: &str = "binaries/linux64/AssistedController.so";
+/// Path of the binary inside the FMU for `model_identifier`.
+#[must_use]
+pub fn binary_path(model_identifier: &str) -> String {
+    format!("binaries/linux64/{model_identifier}.so")
+}
 
-/// The hand-written part of `documentation/index.html`; `<!-- VARIABLES -->` is
-/// replaced by the table and `<!-- GUID -->` by the GUID.
+/// The hand-written part of `documentation/index.html`; `<!-- VARIABLES -->`,
+/// `<!-- SPEC -->`, `<!-- GUID -->`, `<!-- VERSION -->`, `<!-- MODEL -->` and
+/// `<!-- PROBLEM -->` are filled in.
 const DOC_TEMPLATE: &str = include_str!("../../docs/index.html");
 
 /// Why an FMU cannot be written.
@@ -41,6 +46,31 @@ pub enum PackageError {
     /// I/O error.
     #[error("cannot write the FMU archive: {0}")]
     Io(#[from] std::io::Error),
+    /// The model identifier is not a C identifier.
+    #[error(
+        "model identifier {0:?}: expected a C identifier (letters, digits, _; not starting with a digit)"
+    )]
+    ModelIdentifier(String),
+}
+
+/// Checks that `id` can name the shared library and its functions' prefix: a C
+/// identifier of at most 64 characters.
+///
+/// # Errors
+///
+/// [`PackageError::ModelIdentifier`].
+pub fn check_model_identifier(id: &str) -> Result<(), PackageError> {
+    let mut chars = id.chars();
+    let ok = id.len() <= 64
+        && chars
+            .next()
+            .is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+        && chars.all(|c| c.is_ascii_alphanumeric() || c == '_');
+    if ok {
+        Ok(())
+    } else {
+        Err(PackageError::ModelIdentifier(id.to_owned()))
+    }
 }
 
 fn escape_html(text: &str) -> String {
@@ -50,10 +80,12 @@ fn escape_html(text: &str) -> String {
         .replace('"', "&quot;")
 }
 
-/// `documentation/index.html`: the hand-written text with the variable table of
-/// `table` and its GUID filled in.
+/// `documentation/index.html`: the hand-written text with the variables, spec and
+/// GUID of the FMU for `fmu` filled in.
 #[must_use]
-pub fn documentation_html(table: &VariableTable) -> String {
+pub fn documentation_html(fmu: &FmuSpec, model_identifier: &str) -> String {
+    let table = fmu.table();
+    let spec = fmu.spec();
     let mut rows = String::new();
     let _ = writeln!(
         rows,
@@ -75,10 +107,30 @@ pub fn documentation_html(table: &VariableTable) -> String {
         );
     }
     let _ = writeln!(rows, "</table>");
+    let mut about = format!(
+        "<p>Made for the problem <code>{}</code>{}: {}, sample period {} s. This spec is \
+         <code>resources/{RESOURCE_SPEC_FILE}</code>, the start value of \
+         <code>problem</code>:</p>\n",
+        escape_html(&spec.name),
+        spec.description
+            .as_deref()
+            .map(|d| format!(" ({})", escape_html(d)))
+            .unwrap_or_default(),
+        table.dims(),
+        spec.dt_s
+    );
+    let _ = writeln!(
+        about,
+        "<pre>{}</pre>",
+        escape_html(&String::from_utf8_lossy(fmu.bytes()))
+    );
     DOC_TEMPLATE
         .replace("<!-- VARIABLES -->", &rows)
-        .replace("<!-- GUID -->", &escape_html(&super::guid(table)))
+        .replace("<!-- SPEC -->", &about)
+        .replace("<!-- GUID -->", &escape_html(fmu.guid()))
         .replace("<!-- VERSION -->", VERSION)
+        .replace("<!-- MODEL -->", &escape_html(model_identifier))
+        .replace("<!-- DT -->", &format!("{}", spec.dt_s))
 }
 
 /// Checks that `binary` names every one of the 44 `fmi2*` functions in its symbol
@@ -100,27 +152,43 @@ pub fn check_exports(binary: &[u8]) -> Result<(), PackageError> {
     Ok(())
 }
 
-/// Writes the FMU with `binary` (the cdylib) into `out`.
+/// Writes the FMU for `fmu` with `binary` (the cdylib) named `model_identifier` into
+/// `out`.
 ///
 /// # Errors
 ///
-/// [`PackageError`] when the binary lacks an export or writing fails.
-pub fn write_fmu<W: Write + Seek>(binary: &[u8], out: W) -> Result<W, PackageError> {
+/// [`PackageError`] when the binary lacks an export, the identifier is not a C
+/// identifier or writing fails.
+pub fn write_fmu<W: Write + Seek>(
+    binary: &[u8],
+    fmu: &FmuSpec,
+    model_identifier: &str,
+    out: W,
+) -> Result<W, PackageError> {
+    check_model_identifier(model_identifier)?;
     check_exports(binary)?;
-    let table = VariableTable::fmu();
     let options = SimpleFileOptions::default()
         .compression_method(CompressionMethod::Deflated)
         .last_modified_time(DateTime::DEFAULT);
     let mut zip = ZipWriter::new(out);
     zip.start_file("modelDescription.xml", options.unix_permissions(0o644))?;
-    zip.write_all(model_description(&table).as_bytes())?;
+    zip.write_all(model_description_as(fmu, model_identifier).as_bytes())?;
     zip.add_directory("binaries/", options.unix_permissions(0o755))?;
     zip.add_directory("binaries/linux64/", options.unix_permissions(0o755))?;
-    zip.start_file(BINARY_PATH, options.unix_permissions(0o755))?;
+    zip.start_file(
+        binary_path(model_identifier),
+        options.unix_permissions(0o755),
+    )?;
     zip.write_all(binary)?;
+    zip.add_directory("resources/", options.unix_permissions(0o755))?;
+    zip.start_file(
+        format!("resources/{RESOURCE_SPEC_FILE}"),
+        options.unix_permissions(0o644),
+    )?;
+    zip.write_all(fmu.bytes())?;
     zip.add_directory("documentation/", options.unix_permissions(0o755))?;
     zip.start_file("documentation/index.html", options.unix_permissions(0o644))?;
-    zip.write_all(documentation_html(&table).as_bytes())?;
+    zip.write_all(documentation_html(fmu, model_identifier).as_bytes())?;
     zip.start_file(
         format!("documentation/{HEADER_FILE}"),
         options.unix_permissions(0o644),
@@ -129,7 +197,7 @@ pub fn write_fmu<W: Write + Seek>(binary: &[u8], out: W) -> Result<W, PackageErr
     Ok(zip.finish()?)
 }
 
-/// File name of the FMU, `AssistedController.fmu`.
+/// File name of the FMU with the default identifier, `AssistedController.fmu`.
 #[must_use]
 pub fn fmu_file_name() -> String {
     format!("{MODEL_IDENTIFIER}.fmu")
@@ -150,15 +218,27 @@ mod tests {
         b
     }
 
+    fn ball_and_beam() -> FmuSpec {
+        FmuSpec::catalog("ball-and-beam").unwrap()
+    }
+
+    fn read(zip: &mut zip::ZipArchive<Cursor<Vec<u8>>>, name: &str) -> Vec<u8> {
+        let mut out = Vec::new();
+        zip.by_name(name).unwrap().read_to_end(&mut out).unwrap();
+        out
+    }
+
     #[test]
     fn archive_has_the_fmi_layout() {
         let binary = fake_binary();
-        let out = write_fmu(&binary, Cursor::new(Vec::new())).unwrap();
+        let fmu = ball_and_beam();
+        let out = write_fmu(&binary, &fmu, "MyPlant", Cursor::new(Vec::new())).unwrap();
         let mut zip = zip::ZipArchive::new(Cursor::new(out.into_inner())).unwrap();
         let names: Vec<String> = zip.file_names().map(str::to_owned).collect();
         for want in [
             "modelDescription.xml",
-            BINARY_PATH,
+            "binaries/linux64/MyPlant.so",
+            "resources/problem.json",
             "documentation/index.html",
             "documentation/AssistedController.h",
         ] {
@@ -168,55 +248,56 @@ mod tests {
             );
         }
         assert!(names.iter().all(|n| !n.contains('\\')));
-        let mut so = Vec::new();
-        zip.by_name(BINARY_PATH)
-            .unwrap()
-            .read_to_end(&mut so)
-            .unwrap();
-        assert_eq!(so, binary);
-        let mut xml = String::new();
-        zip.by_name("modelDescription.xml")
-            .unwrap()
-            .read_to_string(&mut xml)
-            .unwrap();
-        assert_eq!(xml, model_description(&VariableTable::fmu()));
+        assert_eq!(read(&mut zip, "binaries/linux64/MyPlant.so"), binary);
+        assert_eq!(read(&mut zip, "resources/problem.json"), fmu.bytes());
+        let xml = String::from_utf8(read(&mut zip, "modelDescription.xml")).unwrap();
+        assert_eq!(xml, model_description_as(&fmu, "MyPlant"));
     }
 
     #[test]
     fn archives_are_reproducible() {
         let binary = fake_binary();
-        let a = write_fmu(&binary, Cursor::new(Vec::new()))
-            .unwrap()
-            .into_inner();
-        let b = write_fmu(&binary, Cursor::new(Vec::new()))
-            .unwrap()
-            .into_inner();
-        assert_eq!(a, b);
+        let fmu = ball_and_beam();
+        let write = || {
+            write_fmu(&binary, &fmu, MODEL_IDENTIFIER, Cursor::new(Vec::new()))
+                .unwrap()
+                .into_inner()
+        };
+        assert_eq!(write(), write());
     }
 
     #[test]
-    fn a_binary_without_the_exports_is_refused() {
+    fn a_binary_without_the_exports_or_a_bad_identifier_is_refused() {
         let mut binary = fake_binary();
+        let fmu = ball_and_beam();
+        for bad in ["", "1abc", "my-plant", "a b", "Ü"] {
+            assert!(matches!(
+                write_fmu(&binary, &fmu, bad, Cursor::new(Vec::new())),
+                Err(PackageError::ModelIdentifier(_))
+            ));
+        }
         let cut = binary.len() - "fmi2GetStringStatus".len() - 1;
         binary.truncate(cut);
         assert!(matches!(
-            write_fmu(&binary, Cursor::new(Vec::new())),
+            write_fmu(&binary, &fmu, MODEL_IDENTIFIER, Cursor::new(Vec::new())),
             Err(PackageError::MissingSymbol("fmi2GetStringStatus"))
         ));
     }
 
     #[test]
-    fn documentation_lists_every_variable() {
-        let table = VariableTable::fmu();
-        let html = documentation_html(&table);
-        for v in table.variables() {
+    fn documentation_lists_every_variable_and_the_spec() {
+        let fmu = ball_and_beam();
+        let html = documentation_html(&fmu, "MyPlant");
+        for v in fmu.table().variables() {
             assert!(
                 html.contains(&format!("<code>{}</code>", v.name)),
                 "{}",
                 v.name
             );
         }
-        assert!(html.contains(&super::super::guid(&table)));
-        assert!(!html.contains("<!-- VARIABLES -->"));
+        assert!(html.contains(fmu.guid()));
+        assert!(html.contains("beam angle rad"));
+        assert!(html.contains("<h1>MyPlant</h1>"));
+        assert!(!html.contains("<!--"), "a placeholder is left");
     }
 }

@@ -1,11 +1,16 @@
-//! The one variable table of the FMU (CONTRACT.md section 3).
+//! The one variable table of an FMU, made for the dimensions (and names) of its spec.
 //!
-//! `modelDescription.xml`, its GUID, `fmi2Get*`/`fmi2Set*` and the FMU's documentation
-//! all read this table; nothing else lists the variables. The value reference of a
+//! `modelDescription.xml`, `fmi2Get*`/`fmi2Set*` and the FMU's documentation all read
+//! this table; nothing else lists the variables. The value reference of a
 //! variable is its index in the table, so a lookup is an index, and value references
 //! are unique across all types.
 
 use std::fmt;
+
+use plant_model::ProblemSpec;
+
+use super::resource::RESOURCE_PROBLEM;
+use crate::core::{Config, Fanout, Selection};
 
 /// Sizes the table is built for: states `n`, control inputs `m` and measured outputs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -36,22 +41,6 @@ impl fmt::Display for Dims {
         )
     }
 }
-
-/// The dimensions of the packaged FMU: those of the default problem `ball-and-beam`
-/// (3 states, 2 measured outputs, 1 input). A `modelDescription.xml` is static, so the
-/// FMU accepts any problem of exactly these dimensions and rejects others at
-/// `fmi2ExitInitializationMode`.
-pub const FMU_DIMS: Dims = Dims {
-    states: 3,
-    inputs: 1,
-    outputs: 2,
-};
-
-/// The default problem, the `problem` parameter's start value.
-pub const DEFAULT_PROBLEM: &str = "ball-and-beam";
-
-/// The sample period of [`DEFAULT_PROBLEM`] in seconds: `DefaultExperiment stepSize`.
-pub const DEFAULT_STEP_SIZE_S: f64 = 0.05;
 
 /// FMI base type of a variable.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -153,7 +142,7 @@ fn format_real(x: f64) -> String {
 /// A parameter of the controller.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Param {
-    /// `problem`: catalog name or path to a spec file.
+    /// `problem`: the spec inside the FMU, a catalog name or path to a spec file.
     Problem,
     /// `cloud_url`: base URL of the MPC function; empty = local LQR only.
     CloudUrl,
@@ -187,7 +176,7 @@ impl Param {
         Param::ApiKey,
     ];
 
-    /// The variable name (CONTRACT.md section 3).
+    /// The variable name.
     #[must_use]
     pub fn name(self) -> &'static str {
         match self {
@@ -203,26 +192,27 @@ impl Param {
         }
     }
 
-    /// The start value (CONTRACT.md section 3).
+    /// The start value: the controller's defaults ([`crate::core::Settings`]), and the
+    /// spec inside the FMU for `problem`.
     #[must_use]
     pub fn start(self) -> Start {
         match self {
-            Param::Problem => Start::String(DEFAULT_PROBLEM),
+            Param::Problem => Start::String(RESOURCE_PROBLEM),
             Param::CloudUrl | Param::EdgeUrl | Param::ApiKey => Start::String(""),
-            Param::Horizons => Start::String("6-22"),
-            Param::DeadlineMs => Start::Real(45.0),
-            Param::Selection => Start::String("shortest"),
-            Param::Fanout => Start::String("per-horizon"),
-            Param::SetpointLimit => Start::Real(0.0),
+            Param::Horizons => Start::String(Config::DEFAULT_HORIZONS),
+            Param::DeadlineMs => Start::Real(Config::DEFAULT_DEADLINE_MS),
+            Param::Selection => Start::String(Selection::default().as_str()),
+            Param::Fanout => Start::String(Fanout::default().as_str()),
+            Param::SetpointLimit => Start::Real(Config::DEFAULT_SETPOINT_LIMIT),
         }
     }
 
     fn description(self) -> &'static str {
         match self {
             Param::Problem => {
-                "Control problem: a catalog name (paper-example, paper-example-model-error, \
-                 ball-and-beam) or the path of a JSON/TOML spec file with the dimensions of \
-                 this FMU"
+                "Control problem: resources/problem.json (the spec this FMU is made for), \
+                 a catalog name (paper-example, paper-example-model-error, ball-and-beam) or \
+                 the path of a JSON/TOML spec file with the dimensions of this FMU"
             }
             Param::CloudUrl => {
                 "Base URL of the MPC function, e.g. http://127.0.0.1:8080; empty = local LQR only"
@@ -297,9 +287,19 @@ pub struct VariableTable {
 }
 
 impl VariableTable {
-    /// The table for problems of dimensions `dims`.
+    /// The table for `spec`: its dimensions, and its names in the descriptions.
     #[must_use]
-    pub fn new(dims: Dims) -> VariableTable {
+    pub fn for_spec(spec: &ProblemSpec) -> VariableTable {
+        let dims = Dims {
+            states: spec.states(),
+            inputs: spec.inputs(),
+            outputs: spec.outputs(),
+        };
+        let names = &spec.names;
+        let named = |text: String, name: Option<&str>| match name {
+            Some(name) => format!("{text}: {name}"),
+            None => text,
+        };
         let mut vars = Vec::new();
         let mut push = |name: String,
                         var: Var,
@@ -345,10 +345,13 @@ impl VariableTable {
                 Causality::Input,
                 Variability::Continuous,
                 Start::Real(0.0),
-                format!(
-                    "Measured output {} of the plant (row {} of C)",
-                    i + 1,
-                    i + 1
+                named(
+                    format!(
+                        "Measured output {} of the plant (row {} of C)",
+                        i + 1,
+                        i + 1
+                    ),
+                    names.output(i),
                 ),
             );
         }
@@ -359,8 +362,11 @@ impl VariableTable {
             Causality::Input,
             Variability::Continuous,
             Start::Real(0.0),
-            "Set-point of the first state; the controller completes it into an equilibrium"
-                .to_owned(),
+            named(
+                "Set-point of the first state (the controller completes it into an equilibrium)"
+                    .to_owned(),
+                names.state(0),
+            ),
         );
         for j in 0..dims.inputs {
             push(
@@ -370,9 +376,12 @@ impl VariableTable {
                 Causality::Output,
                 Variability::Discrete,
                 Start::Real(0.0),
-                format!(
-                    "Control signal {} for the next communication interval, within the input bounds",
-                    j + 1
+                named(
+                    format!(
+                        "Control signal {} for the next communication interval, within the input bounds",
+                        j + 1
+                    ),
+                    names.input(j),
                 ),
             );
         }
@@ -412,16 +421,10 @@ impl VariableTable {
                 Causality::Output,
                 Variability::Discrete,
                 Start::Real(0.0),
-                format!("Estimated state {}", i + 1),
+                named(format!("Estimated state {}", i + 1), names.state(i)),
             );
         }
         VariableTable { dims, vars }
-    }
-
-    /// The table of the packaged FMU ([`FMU_DIMS`]).
-    #[must_use]
-    pub fn fmu() -> VariableTable {
-        VariableTable::new(FMU_DIMS)
     }
 
     /// The dimensions the table was built for.
@@ -472,23 +475,44 @@ mod tests {
 
     use super::*;
 
+    fn ball_and_beam() -> VariableTable {
+        VariableTable::for_spec(&catalog::get("ball-and-beam").unwrap())
+    }
+
     #[test]
-    fn fmu_dims_are_those_of_the_default_problem() {
-        let spec = catalog::get(DEFAULT_PROBLEM).unwrap();
+    fn dims_and_names_are_the_specs() {
+        let spec = catalog::get("paper-example").unwrap();
+        let table = VariableTable::for_spec(&spec);
         assert_eq!(
-            FMU_DIMS,
+            table.dims(),
             Dims {
-                states: spec.states(),
-                inputs: spec.inputs(),
-                outputs: spec.outputs(),
+                states: 2,
+                inputs: 1,
+                outputs: 2
             }
         );
-        assert_eq!(spec.dt_s, DEFAULT_STEP_SIZE_S);
+        assert!(table.vr("x_hat[2]").is_some() && table.vr("x_hat[3]").is_none());
+        let table = ball_and_beam();
+        let desc = |name: &str| table.by_name(name).unwrap().description.clone();
+        assert!(
+            desc("x_hat[3]").ends_with(": beam angle rad"),
+            "{}",
+            desc("x_hat[3]")
+        );
+        assert!(desc("y[1]").ends_with(": ball position m"));
+        assert!(desc("u[1]").ends_with(": motor voltage V"));
+        assert!(
+            !VariableTable::for_spec(&spec)
+                .by_name("x_hat[1]")
+                .unwrap()
+                .description
+                .contains(':')
+        );
     }
 
     #[test]
     fn contract_names_in_order_with_unique_value_references() {
-        let table = VariableTable::fmu();
+        let table = ball_and_beam();
         let names: Vec<&str> = table.variables().iter().map(|v| v.name.as_str()).collect();
         assert_eq!(
             names,
@@ -531,7 +555,7 @@ mod tests {
 
     #[test]
     fn contract_types_and_defaults() {
-        let table = VariableTable::fmu();
+        let table = ball_and_beam();
         let check = |name: &str, ty: VarType, causality: Causality, start: Start| {
             let v = table.by_name(name).unwrap();
             assert_eq!(
@@ -545,7 +569,7 @@ mod tests {
             "problem",
             VarType::String,
             Parameter,
-            Start::String("ball-and-beam"),
+            Start::String("resources/problem.json"),
         );
         check("cloud_url", VarType::String, Parameter, Start::String(""));
         check("edge_url", VarType::String, Parameter, Start::String(""));
@@ -581,11 +605,13 @@ mod tests {
 
     #[test]
     fn other_dimensions_change_the_indexed_variables_only() {
-        let table = VariableTable::new(Dims {
-            states: 2,
-            inputs: 2,
-            outputs: 1,
-        });
+        let spec = plant_model::ProblemSpec::from_json(
+            r#"{"name": "two-inputs", "dt": 0.1, "A": [[1, 0.1], [0, 1]],
+                "B": [[0.1, 0], [0, 0.1]], "C": [[1, 0]], "Q": [[1, 0], [0, 1]],
+                "R": [[1, 0], [0, 1]]}"#,
+        )
+        .unwrap();
+        let table = VariableTable::for_spec(&spec);
         assert!(table.by_name("y[1]").is_some() && table.by_name("y[2]").is_none());
         assert!(table.by_name("u[2]").is_some());
         assert!(table.by_name("x_hat[2]").is_some() && table.by_name("x_hat[3]").is_none());
@@ -595,7 +621,7 @@ mod tests {
     #[test]
     fn dims_read_as_english() {
         assert_eq!(
-            FMU_DIMS.to_string(),
+            ball_and_beam().dims().to_string(),
             "3 states, 2 measured outputs and 1 control input"
         );
     }

@@ -1,0 +1,284 @@
+#!/usr/bin/env python3
+"""A closed loop of the controller FMU and a simulated plant, from Python.
+
+    python closed_loop.py AssistedController.fmu my-plant.toml [--function-url URL]
+
+Steps the controller FMU with fmpy against a numpy simulation of the spec's plant (the
+zero-order hold of its model), with a square-wave set-point for the first state, and
+plots the first state, the inputs and the mode to a PNG. Without --function-url the FMU
+runs its local LQR alone; with the URL of an MPC function (`mpc-function --listen
+127.0.0.1:8080`) it is assisted. The FMU is made for the spec with
+`fmu-package --problem my-plant.toml --out MyPlant.fmu`; this script packages nothing.
+
+Timing, as the FMU's documentation says: `doStep(t, h)` reads y(t) and r(t) and sets
+the output for the next interval, so the input the FMU gives after doStep(t, h) is
+applied to the plant over [t + h, t + 2h). Before the first step it is the FMU's start
+value (0).
+"""
+
+import argparse
+import json
+import math
+import pathlib
+import shutil
+import sys
+import tempfile
+import tomllib
+
+import numpy as np
+
+
+def load_spec(path):
+    """The spec document (JSON or TOML) as a dict."""
+    text = pathlib.Path(path).read_text()
+    if str(path).endswith(".toml"):
+        return tomllib.loads(text)
+    return json.loads(text)
+
+
+def expm(m):
+    """Matrix exponential by scaling and squaring with a Taylor series (accurate to
+    rounding for the small, well-scaled matrices of a ZOH)."""
+    norm = np.linalg.norm(m, np.inf)
+    squarings = max(0, int(math.ceil(math.log2(norm))) + 1) if norm > 0.5 else 0
+    a = m / 2.0**squarings
+    result = np.eye(m.shape[0])
+    term = np.eye(m.shape[0])
+    for k in range(1, 30):
+        term = term @ a / k
+        result = result + term
+    for _ in range(squarings):
+        result = result @ result
+    return result
+
+
+def matrix(value):
+    """A spec matrix: rows, or a bare number for 1x1."""
+    return np.atleast_2d(np.array(value, dtype=float))
+
+
+class Plant:
+    """The spec's model as the plant: x+ = A x + B sat(u), y = C x."""
+
+    def __init__(self, spec, x0=None):
+        dt = float(spec["dt"])
+        if "A" in spec:
+            self.A, self.B = matrix(spec["A"]), matrix(spec["B"])
+        else:
+            ac, bc = matrix(spec["Ac"]), matrix(spec["Bc"])
+            n, m = bc.shape
+            aug = np.zeros((n + m, n + m))
+            aug[:n, :n], aug[:n, n:] = ac, bc
+            e = expm(aug * dt)
+            self.A, self.B = e[:n, :n], e[:n, n:]
+        n, m = self.B.shape
+        self.C = matrix(spec["C"]) if "C" in spec else np.eye(n)
+        inf = float("inf")
+        self.x_min = np.array(spec.get("x_min", [-inf] * n), dtype=float)
+        self.x_max = np.array(spec.get("x_max", [inf] * n), dtype=float)
+        self.u_min = np.array(spec.get("u_min", [-inf] * m), dtype=float)
+        self.u_max = np.array(spec.get("u_max", [inf] * m), dtype=float)
+        self.dt = dt
+        self.x = np.zeros(n) if x0 is None else np.array(x0, dtype=float)
+
+    def measure(self):
+        return self.C @ self.x
+
+    def step(self, u):
+        self.x = self.A @ self.x + self.B @ np.clip(u, self.u_min, self.u_max)
+
+
+def square_wave(amplitude, period_s, start_s=0.5):
+    """0 until start_s, then +amplitude and -amplitude for half a period each."""
+
+    def r(t):
+        if t < start_s - 1e-9:
+            return 0.0
+        half = int((t - start_s + 1e-9) // (period_s / 2.0))
+        return amplitude if half % 2 == 0 else -amplitude
+
+    return r
+
+
+class ControllerFmu:
+    """The controller FMU through fmpy's FMU2Slave, value references by name."""
+
+    def __init__(self, fmu_path, instance_name="controller"):
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+
+        self.md = read_model_description(fmu_path)
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.dir = tempfile.mkdtemp(prefix="controller-fmu-")
+        extract(fmu_path, self.dir)
+        self.slave = FMU2Slave(
+            guid=self.md.guid,
+            unzipDirectory=self.dir,
+            modelIdentifier=self.md.coSimulation.modelIdentifier,
+            instanceName=instance_name,
+        )
+        self.p = sum(1 for n in self.vr if n.startswith("y["))
+        self.m = sum(1 for n in self.vr if n.startswith("u["))
+        self.n = sum(1 for n in self.vr if n.startswith("x_hat["))
+
+    def start(self, strings=None, reals=None):
+        self.slave.instantiate()
+        self.slave.setupExperiment(startTime=0.0)
+        self.slave.enterInitializationMode()
+        for name, value in (strings or {}).items():
+            self.slave.setString([self.vr[name]], [value])
+        for name, value in (reals or {}).items():
+            self.slave.setReal([self.vr[name]], [value])
+        self.slave.exitInitializationMode()
+
+    def u(self):
+        return np.array(self.slave.getReal([self.vr[f"u[{j + 1}]"] for j in range(self.m)]))
+
+    def mode(self):
+        return self.slave.getInteger([self.vr["mode"]])[0]
+
+    def step(self, t, h, y, r):
+        refs = [self.vr[f"y[{i + 1}]"] for i in range(self.p)] + [self.vr["r"]]
+        self.slave.setReal(refs, [*map(float, y), float(r)])
+        self.slave.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+
+    def close(self):
+        self.slave.terminate()
+        self.slave.freeInstance()
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def run(fmu_path, spec_path, function_url=None, duration_s=8.0, amplitude=None,
+        period_s=4.0, setpoint_limit=0.0, problem=None):
+    """The closed loop; returns the trace as arrays per sample and a summary."""
+    spec = load_spec(spec_path)
+    plant = Plant(spec)
+    fmu = ControllerFmu(fmu_path)
+    n, m = plant.B.shape
+    if (fmu.n, fmu.m, fmu.p) != (n, m, plant.C.shape[0]):
+        raise SystemExit(
+            f"{fmu_path} is made for {fmu.n} states, {fmu.m} inputs, {fmu.p} outputs; "
+            f"{spec_path} has {n}, {m}, {plant.C.shape[0]}: package the FMU for this spec "
+            "with `fmu-package --problem SPEC --out FMU`"
+        )
+    if amplitude is None:
+        # Half the way to the nearer bound of the first state (1 when unbounded).
+        reach = min(abs(plant.x_min[0]), abs(plant.x_max[0]))
+        amplitude = 0.5 * reach if math.isfinite(reach) else 1.0
+    reference = square_wave(amplitude, period_s)
+    strings = {}
+    if function_url:
+        strings["cloud_url"] = function_url
+    if problem:
+        strings["problem"] = problem
+    fmu.start(strings=strings, reals={"setpoint_limit": setpoint_limit})
+    h = plant.dt
+    t_s, x, u, mode, r = [], [], [], [], []
+    try:
+        for k in range(int(round(duration_s / h))):
+            t = k * h
+            u_now = fmu.u()  # decided by the previous doStep, applied over [t, t + h)
+            t_s.append(t)
+            x.append(plant.x.copy())
+            u.append(u_now)
+            mode.append(fmu.mode())
+            r.append(reference(t))
+            fmu.step(t, h, plant.measure(), reference(t))
+            plant.step(u_now)
+    finally:
+        fmu.close()
+    trace = {
+        "t": np.array(t_s),
+        "x": np.array(x),
+        "u": np.array(u),
+        "mode": np.array(mode),
+        "r": np.array(r),
+    }
+    over = np.maximum(trace["x"] - plant.x_max, plant.x_min - trace["x"])
+    u_over = np.maximum(trace["u"] - plant.u_max, plant.u_min - trace["u"])
+    stepped = trace["mode"][1:]  # the first sample is the start value
+    summary = {
+        "spec": spec["name"],
+        "states": n,
+        "inputs": m,
+        "outputs": int(plant.C.shape[0]),
+        "samples": len(t_s),
+        "assisted": bool(function_url),
+        "mode_shares": {str(k): float(np.mean(stepped == k)) for k in (0, 1, 2)},
+        "max_state_violation": float(max(0.0, over.max())),
+        "max_state_violation_per_state": [float(max(0.0, v)) for v in over.max(axis=0)],
+        "max_input_violation": float(max(0.0, u_over.max())),
+        "max_abs_state": [float(v) for v in np.abs(trace["x"]).max(axis=0)],
+        "final_tracking_error": float(abs(trace["x"][-1, 0] - trace["r"][-1])),
+    }
+    return trace, summary, plant, spec
+
+
+def plot(trace, plant, spec, path, title=None):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True,
+                             gridspec_kw={"height_ratios": [3, 2, 1]})
+    t = trace["t"]
+    names = spec.get("state_names") or [f"x{i + 1}" for i in range(plant.A.shape[0])]
+    inputs = spec.get("input_names") or [f"u{j + 1}" for j in range(plant.B.shape[1])]
+    ax = axes[0]
+    ax.plot(t, trace["x"][:, 0], label=names[0])
+    ax.step(t, trace["r"], where="post", color="gray", linestyle="--", label="set-point")
+    for bound in (plant.x_min[0], plant.x_max[0]):
+        if math.isfinite(bound):
+            ax.axhline(bound, color="red", linewidth=0.8)
+    ax.set_ylabel(names[0])
+    ax.legend(loc="upper right")
+    ax = axes[1]
+    for j in range(trace["u"].shape[1]):
+        ax.step(t, trace["u"][:, j], where="post", label=inputs[j])
+    for bound in np.concatenate([plant.u_min, plant.u_max]):
+        if math.isfinite(bound):
+            ax.axhline(bound, color="red", linewidth=0.8, linestyle=":")
+    ax.set_ylabel("input")
+    ax.legend(loc="upper right")
+    ax = axes[2]
+    ax.step(t, trace["mode"], where="post", color="black")
+    ax.set_yticks([0, 1, 2], ["local", "assisted", "transition"])
+    ax.set_ylim(-0.3, 2.3)
+    ax.set_xlabel("time (s)")
+    fig.suptitle(title or spec["name"])
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("fmu", help="the controller FMU (made with fmu-package for this spec)")
+    ap.add_argument("spec", help="the problem spec file (JSON or TOML) of the plant")
+    ap.add_argument("--function-url", help="base URL of the MPC function; none: local LQR only")
+    ap.add_argument("--duration", type=float, default=8.0, help="simulated seconds (8)")
+    ap.add_argument("--amplitude", type=float,
+                    help="set-point amplitude of the first state (half its nearer bound)")
+    ap.add_argument("--period", type=float, default=4.0, help="set-point period, s (4)")
+    ap.add_argument("--setpoint-limit", type=float, default=0.0,
+                    help="the FMU's setpoint_limit parameter (0: none)")
+    ap.add_argument("--problem", help="the FMU's problem parameter (default: its own spec)")
+    ap.add_argument("--png", default="closed_loop.png", help="where to write the plot")
+    ap.add_argument("--summary", help="also write the summary as JSON to this file")
+    args = ap.parse_args(argv)
+    trace, summary, plant, spec = run(
+        args.fmu, args.spec, args.function_url, args.duration, args.amplitude, args.period,
+        args.setpoint_limit, args.problem,
+    )
+    how = "assisted" if args.function_url else "local LQR"
+    plot(trace, plant, spec, args.png, title=f"{spec['name']} ({how})")
+    text = json.dumps(summary, indent=2)
+    if args.summary:
+        pathlib.Path(args.summary).write_text(text + "\n")
+    print(text)
+    print(f"wrote {args.png}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
