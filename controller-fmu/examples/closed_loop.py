@@ -220,8 +220,8 @@ def plot(trace, plant, spec, path, title=None):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True,
-                             gridspec_kw={"height_ratios": [3, 2, 1]})
+    fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True,
+                             gridspec_kw={"height_ratios": [3, 2, 2, 1]})
     t = trace["t"]
     names = spec.get("state_names") or [f"x{i + 1}" for i in range(plant.A.shape[0])]
     inputs = spec.get("input_names") or [f"u{j + 1}" for j in range(plant.B.shape[1])]
@@ -233,7 +233,18 @@ def plot(trace, plant, spec, path, title=None):
             ax.axhline(bound, color="red", linewidth=0.8)
     ax.set_ylabel(names[0])
     ax.legend(loc="upper right")
+    # Every state as a share of its bound on the side it is on (|share| > 1: outside).
     ax = axes[1]
+    for i in range(trace["x"].shape[1]):
+        x = trace["x"][:, i]
+        bound = np.where(x >= 0, plant.x_max[i], -plant.x_min[i])
+        if np.all(np.isfinite(bound)) and np.all(bound > 0):
+            ax.plot(t, x / bound, label=names[i])
+    for level in (-1.0, 1.0):
+        ax.axhline(level, color="red", linewidth=0.8)
+    ax.set_ylabel("state / bound")
+    ax.legend(loc="upper right", fontsize="small")
+    ax = axes[2]
     for j in range(trace["u"].shape[1]):
         ax.step(t, trace["u"][:, j], where="post", label=inputs[j])
     for bound in np.concatenate([plant.u_min, plant.u_max]):
@@ -241,7 +252,7 @@ def plot(trace, plant, spec, path, title=None):
             ax.axhline(bound, color="red", linewidth=0.8, linestyle=":")
     ax.set_ylabel("input")
     ax.legend(loc="upper right")
-    ax = axes[2]
+    ax = axes[3]
     ax.step(t, trace["mode"], where="post", color="black")
     ax.set_yticks([0, 1, 2], ["local", "assisted", "transition"])
     ax.set_ylim(-0.3, 2.3)
