@@ -857,3 +857,59 @@ fn a_restored_state_gives_back_the_outputs_of_its_time() {
     assert_eq!(fmu.inst.set_fmu_state(id), Status::Ok);
     assert_eq!(outputs(&fmu), then);
 }
+
+/// An FMU made for another spec (two inputs, four states, two outputs): its own spec is
+/// the default problem, its variables have its dimensions, and a catalog problem of
+/// other dimensions is refused naming both.
+#[test]
+fn an_fmu_for_a_two_input_spec_steps_and_refuses_other_dimensions() {
+    let spec = plant_model::ProblemSpec::from_toml(include_str!(
+        "../../tests/python/specs/quad-tank.toml"
+    ))
+    .unwrap();
+    let fmu = FmuSpec::new(&spec);
+    let table = fmu.table().clone();
+    assert!(table.vr("u[2]").is_some() && table.vr("x_hat[4]").is_some());
+    assert!(table.vr("y[3]").is_none() && table.vr("x_hat[5]").is_none());
+    let log: Log = Rc::default();
+    let sink = Rc::clone(&log);
+    let logger = Logger::new(
+        Some(Box::new(move |s, c, m: &str| {
+            sink.borrow_mut().push((s, c, m.to_owned()))
+        })),
+        false,
+    );
+    let guid = fmu.guid().to_owned();
+    let mut inst = Instance::new("tank", FmuType::CoSimulation, &guid, fmu, logger).unwrap();
+    let vr = |name: &str| table.vr(name).unwrap();
+    assert_eq!(inst.setup_experiment(None, 0.0, None), Status::Ok);
+    assert_eq!(inst.enter_initialization_mode(), Status::Ok);
+    let problem = CString::new("ball-and-beam").unwrap();
+    assert_eq!(
+        inst.set_string(&[vr("problem")], &[problem.as_c_str()]),
+        Status::Ok
+    );
+    assert_eq!(inst.exit_initialization_mode(), Status::Error);
+    let message = log.borrow().last().unwrap().2.clone();
+    assert!(
+        message.contains("problem \"ball-and-beam\" has 3 states")
+            && message.contains("declares 4 states, 2 measured outputs and 2 control inputs")
+            && message.contains("\"quad-tank\""),
+        "{message}"
+    );
+    assert_eq!(inst.reset(), Status::Ok);
+    assert_eq!(inst.setup_experiment(None, 0.0, None), Status::Ok);
+    assert_eq!(inst.enter_initialization_mode(), Status::Ok);
+    assert_eq!(inst.exit_initialization_mode(), Status::Ok);
+    let inputs = [vr("y[1]"), vr("y[2]"), vr("r")];
+    assert_eq!(inst.set_real(&inputs, &[0.4, -0.3, 0.0]), Status::Ok);
+    assert_eq!(inst.do_step(0.0, 0.1, true), Status::Ok);
+    let mut u = [f64::NAN; 2];
+    assert_eq!(inst.get_real(&[vr("u[1]"), vr("u[2]")], &mut u), Status::Ok);
+    assert!(
+        u.iter().all(|x| x.abs() <= 1.5) && u.iter().any(|&x| x < 0.0),
+        "{u:?}"
+    );
+    // The step size is this spec's, 0.1 s.
+    assert_eq!(inst.do_step(0.1, 0.05, true), Status::Error);
+}
