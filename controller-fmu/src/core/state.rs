@@ -3,7 +3,7 @@
 //! Little-endian throughout:
 //!
 //! ```text
-//! "ACST" version:u16 (2) n:u32 m:u32 p:u32
+//! "ACST" version:u16 (3) n:u32 m:u32 p:u32
 //! next_seq:u64
 //! x_prior:   flag:u8 [n f64]
 //! output:    u[m f64] mode:u8 horizon:u32 beta:f64 x_hat[n f64]
@@ -24,18 +24,18 @@ pub use crate::codec::StateError;
 use crate::codec::{Reader, Writer};
 
 const MAGIC: &[u8; 4] = b"ACST";
-const VERSION: u16 = 2;
+const VERSION: u16 = 3;
 
 /// Every counter of [`Stats`], in the saved order, by name: the one list that saving
 /// and restoring walk. A new counter is one more line here (and a new [`VERSION`]).
-fn stats_fields(s: &mut Stats) -> [(&'static str, &mut u64); 14] {
+fn stats_fields(s: &mut Stats) -> [(&'static str, &mut u64); 23] {
+    let d = &mut s.discarded;
     [
         ("stats.steps", &mut s.steps),
         ("stats.step_errors", &mut s.step_errors),
         ("stats.requests", &mut s.requests),
         ("stats.responses", &mut s.responses),
         ("stats.valid", &mut s.valid),
-        ("stats.discarded_invalid", &mut s.discarded_invalid),
         ("stats.stale_seq", &mut s.stale_seq),
         ("stats.infeasible", &mut s.infeasible),
         ("stats.skipped", &mut s.skipped),
@@ -44,6 +44,16 @@ fn stats_fields(s: &mut Stats) -> [(&'static str, &mut u64); 14] {
         ("stats.assisted", &mut s.assisted),
         ("stats.transition", &mut s.transition),
         ("stats.edge_used", &mut s.edge_used),
+        ("stats.guarded", &mut s.guarded),
+        ("stats.discarded.problem", &mut d.problem),
+        ("stats.discarded.fingerprint", &mut d.fingerprint),
+        ("stats.discarded.horizon", &mut d.horizon),
+        ("stats.discarded.malformed", &mut d.malformed),
+        ("stats.discarded.input_bound", &mut d.input_bound),
+        ("stats.discarded.first_state", &mut d.first_state),
+        ("stats.discarded.model", &mut d.model),
+        ("stats.discarded.state_bound", &mut d.state_bound),
+        ("stats.discarded.terminal", &mut d.terminal),
     ]
 }
 
@@ -162,7 +172,17 @@ pub(super) fn restore(c: &mut Controller, bytes: &[u8]) -> Result<(), StateError
             .equilibrium_for_first_state(r_local)
             .map_err(|_| StateError::Invalid("pending.r_local"))?;
         let x_req = super::snap_to_bounds(&c.design, &x_pred);
+        let eq_cloud = c
+            .design
+            .equilibrium_for_first_state(r_cloud)
+            .map_err(|_| StateError::Invalid("pending.r"))?;
+        let terminal_rhs = match &c.design.terminal {
+            Some(set) => set.rhs(&eq_cloud.theta),
+            None => DVector::zeros(0),
+        };
         Some(Pending {
+            x_ref: eq_cloud.x,
+            terminal_rhs,
             seq,
             x_req,
             x_pred,
@@ -214,6 +234,6 @@ pub(super) fn restore(c: &mut Controller, bytes: &[u8]) -> Result<(), StateError
     c.pending = pending;
     c.plan = plan;
     c.stats = stats;
-    c.last_discard = None;
+    c.discards.clear();
     Ok(())
 }
