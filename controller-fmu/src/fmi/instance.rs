@@ -19,6 +19,7 @@ use std::time::Duration;
 use plant_model::{Design, catalog};
 
 use super::calls::{Call, Phase};
+use super::diagnostics::Diagnostics;
 use super::fmu_states::StateStore;
 use super::log::{Category, Logger, Status};
 pub use super::params::MAX_DEADLINE_MS;
@@ -121,6 +122,8 @@ struct Running {
     transport: Option<Box<dyn Transport>>,
     deadline: Duration,
     dt_s: f64,
+    /// What the controller discarded, told to the master without flooding it.
+    diagnostics: Diagnostics,
 }
 
 /// One FMU instance.
@@ -504,6 +507,7 @@ impl Instance {
             transport,
             deadline: params.deadline(),
             dt_s,
+            diagnostics: Diagnostics::default(),
         })
     }
 
@@ -847,10 +851,28 @@ impl Instance {
         Status::Ok
     }
 
-    /// After a successful `do_step`: what the controller did in it, through the logger
-    /// (category `logEvents`, sent only when debug logging is on). The place for every
+    /// After a successful `do_step`: what the controller and the transport did in it,
+    /// through the logger. Discarded plans and failed requests are warnings
+    /// ([`Diagnostics`]: the first of each kind, then a summary now and then); mode
+    /// changes are events (sent only when debug logging is on). The place for every
     /// per-step controller diagnostic.
-    fn report_step(&self, old_mode: i32) {
+    fn report_step(&mut self, old_mode: i32) {
+        if let Some(run) = self.run.as_mut() {
+            let (failed, last_error) = run
+                .transport
+                .as_ref()
+                .map_or((0, None), |tr| (tr.failed_requests(), tr.last_error()));
+            for message in run.diagnostics.after_step(
+                self.time_s,
+                run.controller.stats(),
+                run.controller.step_discards(),
+                failed,
+                last_error,
+            ) {
+                self.logger
+                    .log(Status::Warning, Category::StatusWarning, &message);
+            }
+        }
         let (mode, horizon, time_s) = (self.outputs.mode, self.outputs.horizon, self.time_s);
         if mode != old_mode {
             self.logger.log_with(Status::Ok, Category::Events, || {

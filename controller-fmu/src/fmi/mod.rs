@@ -68,6 +68,7 @@
 
 pub mod abi;
 pub mod calls;
+mod diagnostics;
 pub mod fmu_states;
 pub mod instance;
 pub mod log;
