@@ -505,9 +505,9 @@ fn reference_verdict(
     }
     let tol = |tol: f64, b: f64| tol * (1.0 + b.abs());
     for u in inputs {
-        for i in 0..m {
-            if u[i] < spec.u_min[i] - tol(INPUT_BOUND_TOL, spec.u_min[i])
-                || u[i] > spec.u_max[i] + tol(INPUT_BOUND_TOL, spec.u_max[i])
+        for (i, &ui) in u.iter().enumerate().take(m) {
+            if ui < spec.u_min[i] - tol(INPUT_BOUND_TOL, spec.u_min[i])
+                || ui > spec.u_max[i] + tol(INPUT_BOUND_TOL, spec.u_max[i])
             {
                 return Some(DiscardReason::InputBound);
             }

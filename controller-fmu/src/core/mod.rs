@@ -96,7 +96,7 @@ pub use certify::{
 };
 pub use config::{
     Config, ConfigError, Fanout, GradualConfig, MAX_HORIZON, MAX_HORIZONS, Mode, Node,
-    ObserverConfig, Selection, parse_horizons,
+    ObserverConfig, Selection, Settings, SettingsError, parse_horizons,
 };
 pub use state::StateError;
 
