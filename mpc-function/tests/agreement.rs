@@ -90,6 +90,9 @@ fn random_spec(rng: &mut SplitMix, n: usize, m: usize, index: usize) -> RawSpec 
         u_max: Some(ub),
         terminal: Some(if n <= 3 { "invariant" } else { "none" }.into()),
         plant: None,
+        state_names: None,
+        input_names: None,
+        output_names: None,
     }
 }
 
