@@ -46,7 +46,7 @@ pub(crate) fn guard(design: &Design, x: &DVector<f64>, u_b: &DVector<f64>) -> Gu
     let spec = &design.spec;
     let free = &spec.a * x;
     let next = &free + &spec.b * u_b;
-    if inside(design, &next, 0.0) {
+    if design.state_admissible(&next, 0.0) {
         return Guarded::Kept;
     }
     // Rows G u <= g: the state bounds of x+ (finite ones), then the input bounds.
@@ -105,18 +105,9 @@ pub(crate) fn guard(design: &Design, x: &DVector<f64>, u_b: &DVector<f64>) -> Gu
     }
     let u = design.saturate(&DVector::from_column_slice(&solver.solution.x));
     let moved_next = &free + &spec.b * &u;
-    if u.iter().all(|v| v.is_finite()) && inside(design, &moved_next, 0.0) {
+    if u.iter().all(|v| v.is_finite()) && design.state_admissible(&moved_next, 0.0) {
         Guarded::Moved(u)
     } else {
         Guarded::Impossible
     }
-}
-
-/// `x` within the state bounds, to `tol · (1 + |bound|)`.
-fn inside(design: &Design, x: &DVector<f64>, tol: f64) -> bool {
-    let spec = &design.spec;
-    (0..x.len()).all(|i| {
-        let (lo, hi) = (spec.x_min[i], spec.x_max[i]);
-        x[i] >= lo - tol * (1.0 + lo.abs()) && x[i] <= hi + tol * (1.0 + hi.abs())
-    })
 }

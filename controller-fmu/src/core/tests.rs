@@ -924,3 +924,18 @@ fn the_guard_moves_a_blend_that_would_leave_the_bounds_to_the_nearest_safe_input
         assert!(moved > 0, "{name}: the cases must exercise the guard");
     }
 }
+
+#[test]
+fn the_guard_keeps_a_safe_blend_when_a_state_has_no_bound() {
+    // Regression: the guard's own bound check computed 0 · inf = NaN for an unbounded
+    // state and called every blend unsafe.
+    let mut spec = design("paper-example").spec.clone();
+    spec.x_min[1] = f64::NEG_INFINITY;
+    spec.x_max[1] = f64::INFINITY;
+    spec.terminal = plant_model::TerminalKind::None;
+    let d = Design::new(spec).unwrap();
+    assert_eq!(
+        guard::guard(&d, &vec(&[1.0, 0.1]), &vec(&[0.0])),
+        guard::Guarded::Kept
+    );
+}
