@@ -452,11 +452,19 @@ pub(crate) fn certify(
     Ok(CertifiedPlan { horizon: h, inputs })
 }
 
-/// `rhs + TERMINAL_TOL · (1 + |rhs|)` per row: what [`certify`] compares each row with.
-pub(crate) fn terminal_limit(rhs: &DVector<f64>) -> Vec<f64> {
-    rhs.iter()
+/// The terminal rows of a claim for the reference parameter `theta`: `h - G θ`, and it
+/// widened by [`TERMINAL_TOL`] (`rhs + TERMINAL_TOL · (1 + |rhs|)`, what [`certify`]
+/// compares each row with). Both empty without a terminal set.
+pub(crate) fn terminal_rows(design: &Design, theta: &DVector<f64>) -> (DVector<f64>, Vec<f64>) {
+    let rhs = match &design.terminal {
+        Some(set) => set.rhs(theta),
+        None => DVector::zeros(0),
+    };
+    let limit = rhs
+        .iter()
         .map(|&r| r + TERMINAL_TOL * (1.0 + r.abs()))
-        .collect()
+        .collect();
+    (rhs, limit)
 }
 
 /// `value` outside `[lo, hi]` by more than `tol · (1 + |bound|)` (infinite bounds never

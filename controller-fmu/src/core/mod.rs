@@ -405,10 +405,7 @@ impl Controller {
             longest
         };
         let x_req = snap_to_bounds(&self.design, &x_pred);
-        let terminal_rhs = match &self.design.terminal {
-            Some(set) => set.rhs(&eq_cloud.theta),
-            None => DVector::zeros(0),
-        };
+        let (terminal_rhs, terminal_limit) = certify::terminal_rows(&self.design, &eq_cloud.theta);
         let outgoing = self.requests(seq, &x_req, &eq_cloud.x, edge_horizon);
         self.stats.requests += outgoing.len() as u64;
         self.pending = Some(Pending {
@@ -420,7 +417,7 @@ impl Controller {
             eq_local,
             edge_horizon,
             x_ref: eq_cloud.x,
-            terminal_limit: certify::terminal_limit(&terminal_rhs),
+            terminal_limit,
             terminal_rhs,
         });
         Ok(outgoing)

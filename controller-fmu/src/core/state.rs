@@ -176,13 +176,11 @@ pub(super) fn restore(c: &mut Controller, bytes: &[u8]) -> Result<(), StateError
             .design
             .equilibrium_for_first_state(r_cloud)
             .map_err(|_| StateError::Invalid("pending.r"))?;
-        let terminal_rhs = match &c.design.terminal {
-            Some(set) => set.rhs(&eq_cloud.theta),
-            None => DVector::zeros(0),
-        };
+        let (terminal_rhs, terminal_limit) =
+            super::certify::terminal_rows(&c.design, &eq_cloud.theta);
         Some(Pending {
             x_ref: eq_cloud.x,
-            terminal_limit: super::certify::terminal_limit(&terminal_rhs),
+            terminal_limit,
             terminal_rhs,
             seq,
             x_req,
