@@ -27,7 +27,7 @@
 //! # The pieces
 //!
 //! * [`scenario`]: the TOML scenario files and the built-in ones (the paper's eight,
-//!   CONTRACT.md section 4, and the section IV.E example's three).
+//!   [`scenario::PAPER_SCENARIOS`], and the section IV.E example's three).
 //! * [`sim`]: the discrete-event simulator: simulated clock, event queue, plant,
 //!   controller, and the timeline of a sample (one-sample delay, the 50 ms window).
 //! * [`node`], [`latency`]: what happens to an invocation: latency models (fixed,

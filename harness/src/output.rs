@@ -10,7 +10,8 @@ use controller_fmu::core::Node;
 use crate::metrics::{GROUP_COLUMNS, Metrics};
 use crate::sim::RunResult;
 
-/// Header of `table1.csv` (CONTRACT.md section 4).
+/// Header of `table1.csv`: the scenario, its closed-loop share and the six horizon-group
+/// fractions of the paper's Table I.
 pub const TABLE1_HEADER: &str = "scenario,closed_loop_pct,h6,h7_9,h10_12,h13_15,h16_18,h19_22";
 
 /// `x` with `decimals` decimals; negative zero written as zero.

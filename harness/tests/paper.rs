@@ -1,5 +1,5 @@
 //! `harness paper` end to end, run once (the binary, in process): the paper's orderings,
-//! the files of CONTRACT.md section 4, and report.html in headless Chromium.
+//! the files it writes (`harness/README.md`), and report.html in headless Chromium.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
