@@ -517,69 +517,25 @@ impl RiccatiSolver {
 
     /// `G z` into `gz`.
     fn compute_gz<D: Dims>(&mut self, d: D, shape: &QpShape) {
-        let horizon = self.horizon;
-        let (off_t, niu, nix, nt, first_state_row) = (
-            self.off_t(),
-            self.niu,
-            self.nix,
-            self.nt,
-            self.horizon * self.niu,
-        );
+        let layout = self.row_layout();
         let Self { gz, v, e, .. } = &mut *self;
-
-        let (n, m) = (d.n(), d.m());
-        for k in 0..horizon {
-            let o = k * niu;
-            for (i, row) in shape.input_rows.iter().enumerate() {
-                let x = v[k * m + row.index];
-                gz[o + i] = if row.upper { x } else { -x };
-            }
-        }
-        for k in 1..horizon {
-            let o = first_state_row + (k - 1) * nix;
-            for (i, row) in shape.state_rows.iter().enumerate() {
-                let x = e[k * n + row.index];
-                gz[o + i] = if row.upper { x } else { -x };
-            }
-        }
-        let o = off_t;
-        let e_n = &e[horizon * n..];
-        for r in 0..nt {
-            gz[o + r] = dot(&shape.terminal_h_e[r * n..(r + 1) * n], e_n);
-        }
+        apply_g(d, shape, layout, v, e, gz);
     }
 
     /// `G Δz` into `gdz`, for the step in `du`, `dx`.
     fn compute_gdz<D: Dims>(&mut self, d: D, shape: &QpShape) {
-        let horizon = self.horizon;
-        let (off_t, niu, nix, nt, first_state_row) = (
-            self.off_t(),
-            self.niu,
-            self.nix,
-            self.nt,
-            self.horizon * self.niu,
-        );
+        let layout = self.row_layout();
         let Self { gdz, du, dx, .. } = &mut *self;
+        apply_g(d, shape, layout, du, dx, gdz);
+    }
 
-        let (n, m) = (d.n(), d.m());
-        for k in 0..horizon {
-            let o = k * niu;
-            for (i, row) in shape.input_rows.iter().enumerate() {
-                let x = du[k * m + row.index];
-                gdz[o + i] = if row.upper { x } else { -x };
-            }
-        }
-        for k in 1..horizon {
-            let o = first_state_row + (k - 1) * nix;
-            for (i, row) in shape.state_rows.iter().enumerate() {
-                let x = dx[k * n + row.index];
-                gdz[o + i] = if row.upper { x } else { -x };
-            }
-        }
-        let o = off_t;
-        let dx_n = &dx[horizon * n..];
-        for r in 0..nt {
-            gdz[o + r] = dot(&shape.terminal_h_e[r * n..(r + 1) * n], dx_n);
+    fn row_layout(&self) -> RowLayout {
+        RowLayout {
+            horizon: self.horizon,
+            niu: self.niu,
+            nix: self.nix,
+            nt: self.nt,
+            off_t: self.off_t(),
         }
     }
 
@@ -1096,6 +1052,56 @@ impl Dims for Dynamic {
     }
     fn m(self) -> usize {
         self.m
+    }
+}
+
+/// Where the inequality rows sit: `niu` input rows per stage `0..N`, then `nix` state
+/// rows per stage `1..N-1`, then `nt` terminal rows from `off_t`.
+#[derive(Debug, Clone, Copy)]
+struct RowLayout {
+    horizon: usize,
+    niu: usize,
+    nix: usize,
+    nt: usize,
+    off_t: usize,
+}
+
+/// `G (u, x)` into `out`: the signed bounded entries of the inputs `u` (horizon x m)
+/// and states `x` ((horizon + 1) x n), then `H x_N`.
+fn apply_g<D: Dims>(
+    d: D,
+    shape: &QpShape,
+    layout: RowLayout,
+    u: &[f64],
+    x: &[f64],
+    out: &mut [f64],
+) {
+    let RowLayout {
+        horizon,
+        niu,
+        nix,
+        nt,
+        off_t,
+    } = layout;
+    let (n, m) = (d.n(), d.m());
+    let first_state_row = horizon * niu;
+    for k in 0..horizon {
+        let o = k * niu;
+        for (i, row) in shape.input_rows.iter().enumerate() {
+            let value = u[k * m + row.index];
+            out[o + i] = if row.upper { value } else { -value };
+        }
+    }
+    for k in 1..horizon {
+        let o = first_state_row + (k - 1) * nix;
+        for (i, row) in shape.state_rows.iter().enumerate() {
+            let value = x[k * n + row.index];
+            out[o + i] = if row.upper { value } else { -value };
+        }
+    }
+    let x_n = &x[horizon * n..];
+    for r in 0..nt {
+        out[off_t + r] = dot(&shape.terminal_h_e[r * n..(r + 1) * n], x_n);
     }
 }
 
