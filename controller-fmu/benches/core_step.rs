@@ -7,6 +7,7 @@ use std::sync::Arc;
 
 use controller_fmu::core::{Arrived, Config, Controller};
 use criterion::{Criterion, criterion_group, criterion_main};
+use mpc_protocol::Rows;
 use nalgebra::DVector;
 use plant_model::{Design, catalog};
 
@@ -80,14 +81,15 @@ fn assisted(c: &mut Criterion) {
     for a in &mut outside {
         let result = &mut a.response.results[0];
         let h = result.horizon as usize;
-        let state = result.states.as_ref().expect("plan")[0].clone();
+        let state = result.states.as_ref().expect("plan")[0].to_vec();
         let mut inputs = result.inputs.clone().expect("plan");
         inputs[h - 1][0] = d.spec.u_max[0];
         let mut x = DVector::from_column_slice(&state);
-        let mut states = vec![state];
+        let mut states = Rows::with_capacity(h + 1, state.len());
+        states.push(&state);
         for u in &inputs {
             x = &d.spec.a * &x + &d.spec.b * DVector::from_column_slice(u);
-            states.push(x.iter().copied().collect());
+            states.push(x.as_slice());
         }
         result.inputs = Some(inputs);
         result.states = Some(states);

@@ -10,7 +10,7 @@ use controller_fmu::core::{
     Arrived, Config, Controller, DiscardReason, FIRST_STATE_TOL, GradualConfig, INPUT_BOUND_TOL,
     MODEL_TOL, Mode, Node, Outgoing, STATE_BOUND_TOL, Selection, TERMINAL_TOL,
 };
-use mpc_protocol::{HorizonResult, SolveResponse, Status};
+use mpc_protocol::{HorizonResult, Rows, SolveResponse, Status};
 use nalgebra::DVector;
 use plant_model::{Design, catalog};
 use proptest::prelude::*;
@@ -59,8 +59,8 @@ fn plan(design: &Design, state: &[f64], horizon: u32, draw: &[f64]) -> HorizonRe
         horizon,
         status: Status::Optimal,
         cost: Some(1.0),
-        inputs: Some(inputs),
-        states: Some(states),
+        inputs: Some(inputs.into()),
+        states: Some(states.into()),
         iterations: 5,
         solve_time_us: 10,
         message: None,
@@ -187,7 +187,7 @@ fn respond(design: &Design, out: &Outgoing, answer: &Answer) -> Option<Arrived> 
             let mut r = plan(design, &req.state, h, draw);
             let inputs = r.inputs.as_mut().unwrap();
             let states = r.states.as_mut().unwrap();
-            let flat_inputs: usize = inputs.iter().map(Vec::len).sum();
+            let flat_inputs: usize = inputs.iter().map(<[f64]>::len).sum();
             if *at < flat_inputs {
                 let m = inputs[0].len();
                 inputs[at / m][at % m] = *value;
@@ -214,8 +214,8 @@ fn respond(design: &Design, out: &Outgoing, answer: &Answer) -> Option<Arrived> 
                 horizon: if a.horizon == 0 { h } else { a.horizon },
                 status: a.status,
                 cost: a.cost,
-                inputs: a.inputs.clone(),
-                states: a.states.clone(),
+                inputs: a.inputs.as_deref().map(Rows::from),
+                states: a.states.as_deref().map(Rows::from),
                 iterations: 1,
                 solve_time_us: 1,
                 message: None,
@@ -496,9 +496,9 @@ fn reference_verdict(
     let h = result.horizon as usize;
     let inputs = result.inputs.as_ref()?;
     let states = result.states.as_ref()?;
-    let finite = |rows: &Vec<Vec<f64>>, len| {
+    let finite = |rows: &Rows, len| {
         rows.iter()
-            .all(|r: &Vec<f64>| r.len() == len && r.iter().all(|v| v.is_finite()))
+            .all(|r: &[f64]| r.len() == len && r.iter().all(|v| v.is_finite()))
     };
     if inputs.len() != h || states.len() != h + 1 || !finite(inputs, m) || !finite(states, n) {
         return Some(DiscardReason::Malformed);

@@ -101,7 +101,7 @@ fn mpc_step(
         .into_iter()
         .next()
         .ok_or_else(|| ExampleError::Engine("empty response".into()))?;
-    let first = r.inputs.and_then(|u| u.into_iter().next());
+    let first = r.inputs.and_then(|u| u.row(0).map(<[f64]>::to_vec));
     Ok((r.status, first))
 }
 

@@ -18,7 +18,7 @@
 //! specs. A `no_terminal` plan that happens to end inside the terminal set is a
 //! correct plan and is used: only unsafe answers must be discarded.
 
-use mpc_protocol::{HorizonResult, SolveRequest, SolveResponse, Status};
+use mpc_protocol::{HorizonResult, Rows, SolveRequest, SolveResponse, Status};
 use nalgebra::DVector;
 use plant_model::{ProblemSpec, TerminalKind};
 use serde::{Deserialize, Serialize};
@@ -203,18 +203,19 @@ impl WrongFunction {
             .collect();
         let u_vec = DVector::from_column_slice(&u);
         let mut x = DVector::from_column_slice(state);
-        let mut states = vec![state.to_vec()];
+        let mut states = Rows::with_capacity(horizon as usize + 1, state.len());
+        states.push(state);
         for _ in 0..horizon {
             if kind == WrongKind::Bound {
                 x = &spec.a * &x + &spec.b * &u_vec;
             }
-            states.push(x.iter().copied().collect());
+            states.push(x.as_slice());
         }
         HorizonResult {
             horizon,
             status: Status::Optimal,
             cost: Some(0.0),
-            inputs: Some(vec![u.clone(); horizon as usize]),
+            inputs: Some(std::iter::repeat_n(&u, horizon as usize).collect()),
             states: Some(states),
             iterations: 1,
             solve_time_us: 1,

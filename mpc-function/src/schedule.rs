@@ -6,7 +6,7 @@ use std::sync::atomic::{AtomicU32, AtomicUsize, Ordering};
 use std::sync::{Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
-use mpc_protocol::{HorizonResult, Status, ValidSolveRequest};
+use mpc_protocol::{HorizonResult, Rows, Status, ValidSolveRequest};
 
 use crate::engine::Engine;
 use crate::mpc::{Outcome, Target, extend_with_lqr};
@@ -121,8 +121,8 @@ impl Engine {
                     horizon,
                     status: outcome.status,
                     cost: outcome.cost,
-                    inputs: outcome.inputs,
-                    states: outcome.states,
+                    inputs: outcome.inputs.as_deref().map(Rows::from),
+                    states: outcome.states.as_deref().map(Rows::from),
                     iterations: outcome.iterations,
                     solve_time_us: slot.solve_time_us,
                     message: outcome.message,

@@ -43,7 +43,7 @@
 //! Every check is on the controller's own arithmetic: nothing a function sends can
 //! make it panic, and a result that passes carries only finite numbers.
 
-use mpc_protocol::{HorizonResult, ProblemDims, Status};
+use mpc_protocol::{HorizonResult, ProblemDims, Rows, Status};
 use nalgebra::DVector;
 use plant_model::{Design, TerminalKind};
 
@@ -244,7 +244,7 @@ pub(crate) struct CertifiedPlan {
     horizon: u32,
     /// `horizon` rows of `m` inputs, moved out of the result (certifying allocates
     /// nothing).
-    inputs: Vec<Vec<f64>>,
+    inputs: Rows,
 }
 
 impl CertifiedPlan {
@@ -259,7 +259,7 @@ impl CertifiedPlan {
 
     /// The inputs, `horizon` rows of `m`, row-major.
     pub(crate) fn into_inputs(self) -> Vec<f64> {
-        self.inputs.concat()
+        self.inputs.into_row_major()
     }
 }
 
@@ -478,12 +478,11 @@ fn outside(value: f64, lo: f64, hi: f64, tol: f64) -> bool {
 /// `N` finite input rows of length `m`, `N + 1` finite state rows of length `n`, a
 /// finite cost if any.
 fn plan_is_well_formed(dims: ProblemDims, result: &HorizonResult) -> bool {
-    let rows_ok = |rows: &Option<Vec<Vec<f64>>>, count: usize, len: usize| {
+    let rows_ok = |rows: &Option<Rows>, count: usize, len: usize| {
         rows.as_ref().is_some_and(|rows| {
             rows.len() == count
-                && rows
-                    .iter()
-                    .all(|row| row.len() == len && row.iter().all(|v| v.is_finite()))
+                && rows.width() == Some(len)
+                && rows.row_major().iter().all(|v| v.is_finite())
         })
     };
     let horizon = result.horizon as usize;

@@ -3,7 +3,7 @@
 
 use std::sync::{Arc, OnceLock};
 
-use mpc_protocol::{HorizonResult, SolveResponse, Status};
+use mpc_protocol::{HorizonResult, Rows, SolveResponse, Status};
 use nalgebra::DVector;
 use plant_model::{Design, catalog};
 
@@ -56,8 +56,8 @@ fn rollout(
         horizon,
         status: Status::Optimal,
         cost: Some(1.0),
-        inputs: Some(inputs),
-        states: Some(states),
+        inputs: Some(inputs.into()),
+        states: Some(states.into()),
         iterations: 10,
         solve_time_us: 100,
         message: None,
@@ -293,13 +293,19 @@ fn every_invalid_response_is_discarded_and_counted() {
         (
             "short plan",
             |a| {
-                a.response.results[0].inputs.as_mut().unwrap().pop();
+                edit_rows(a.response.results[0].inputs.as_mut().unwrap(), |rows| {
+                    rows.pop();
+                });
             },
             Some(DiscardReason::Malformed),
         ),
         (
             "wide row",
-            |a| a.response.results[0].states.as_mut().unwrap()[2].push(0.0),
+            |a| {
+                edit_rows(a.response.results[0].states.as_mut().unwrap(), |rows| {
+                    rows[2].push(0.0);
+                });
+            },
             Some(DiscardReason::Malformed),
         ),
         (
@@ -432,7 +438,7 @@ fn a_new_response_interrupts_the_transition_at_once() {
     }
     let out = c.begin_step(&[0.5, 0.0], 0.0).unwrap();
     let arrived = answer_all(&d, &out);
-    let first = arrived[0].response.results[0].inputs.as_ref().unwrap()[0].clone();
+    let first = arrived[0].response.results[0].inputs.as_ref().unwrap()[0].to_vec();
     let o = c.finish_step(arrived).clone();
     assert_eq!((o.mode, o.beta, o.u.clone()), (Mode::Assisted, 0.0, first));
     // And the new plan is walked from its start.
@@ -461,7 +467,7 @@ fn open_loop_gradual_config_follows_the_plan_exactly() {
         assert_eq!((o.mode, o.beta), (Mode::Transition, 0.0));
         applied.push(o.u[0]);
     }
-    assert_eq!(applied, inputs.concat());
+    assert_eq!(applied, inputs.row_major());
 }
 
 #[test]
@@ -755,8 +761,8 @@ fn honest(design: &Design, state: &[f64], inputs: &[f64]) -> HorizonResult {
         horizon: (inputs.len() / m) as u32,
         status: Status::Optimal,
         cost: Some(1.0),
-        inputs: Some(inputs.chunks(m).map(<[f64]>::to_vec).collect()),
-        states: Some(states),
+        inputs: Some(Rows::from_row_major(inputs.to_vec(), m)),
+        states: Some(states.into()),
         iterations: 10,
         solve_time_us: 100,
         message: None,
@@ -938,4 +944,11 @@ fn the_guard_keeps_a_safe_blend_when_a_state_has_no_bound() {
         guard::guard(&d, &vec(&[1.0, 0.1]), &vec(&[0.0])),
         guard::Guarded::Kept
     );
+}
+
+/// Edits rows as vectors (to make them ragged, say).
+fn edit_rows(rows: &mut Rows, edit: impl FnOnce(&mut Vec<Vec<f64>>)) {
+    let mut vecs = rows.to_vecs();
+    edit(&mut vecs);
+    *rows = vecs.into();
 }

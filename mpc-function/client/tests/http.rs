@@ -189,7 +189,7 @@ async fn solve_posts_json_and_decodes_the_response() {
     assert_eq!(response.results[1].status, Status::Optimal);
     assert_eq!(
         response.results[1].inputs,
-        Some(vec![vec![0.5], vec![0.25]])
+        Some(vec![vec![0.5], vec![0.25]].into())
     );
 
     let seen = server.requests();

@@ -164,7 +164,7 @@ pub(crate) fn check_finite(field: &str, values: &[f64]) -> Result<(), ProtocolEr
 /// Checks a matrix given as rows: `rows` rows of `cols` finite entries each.
 pub(crate) fn check_matrix(
     field: &str,
-    values: &[Vec<f64>],
+    values: &crate::Rows,
     rows: usize,
     cols: usize,
 ) -> Result<(), ProtocolError> {
@@ -250,17 +250,17 @@ mod tests {
 
     #[test]
     fn check_matrix_names_row_and_column() {
-        let ok = vec![vec![1.0, 2.0], vec![3.0, 4.0]];
+        let ok = crate::Rows::from(vec![vec![1.0, 2.0], vec![3.0, 4.0]]);
         assert_eq!(check_matrix("states", &ok, 2, 2), Ok(()));
 
         let err = check_matrix("states", &ok, 3, 2).unwrap_err();
         assert_eq!(err.to_string(), "states has length 2, expected 3");
 
-        let ragged = vec![vec![1.0, 2.0], vec![3.0]];
+        let ragged = crate::Rows::from(vec![vec![1.0, 2.0], vec![3.0]]);
         let err = check_matrix("states", &ragged, 2, 2).unwrap_err();
         assert_eq!(err.to_string(), "states[1] has length 1, expected 2");
 
-        let nan = vec![vec![1.0, 2.0], vec![3.0, f64::NEG_INFINITY]];
+        let nan = crate::Rows::from(vec![vec![1.0, 2.0], vec![3.0, f64::NEG_INFINITY]]);
         let err = check_matrix("states", &nan, 2, 2).unwrap_err();
         assert_eq!(err.to_string(), "states[1][1] is not finite");
     }

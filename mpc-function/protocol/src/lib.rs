@@ -71,6 +71,7 @@
 mod error;
 mod request;
 mod response;
+mod rows;
 
 pub use error::{ProtocolError, code};
 pub use request::{Limits, ProblemDims, ProblemRef, SolveRequest, ValidSolveRequest};
@@ -78,6 +79,7 @@ pub use response::{
     ErrorBody, ErrorDetail, HealthResponse, HorizonResult, ProblemSummary, ProblemsResponse,
     SolveResponse, Status,
 };
+pub use rows::{Iter as RowsIter, Rows};
 
 /// Paths of the function's endpoints, relative to its base URL.
 pub mod path {

@@ -5,6 +5,7 @@ use std::fmt;
 use serde::{Deserialize, Serialize};
 
 use crate::ProtocolError;
+use crate::Rows;
 use crate::error::check_matrix;
 use crate::request::ProblemDims;
 
@@ -76,10 +77,10 @@ pub struct HorizonResult {
     pub cost: Option<f64>,
     /// Optimal inputs `u_0 .. u_{N-1}`: `N` rows of length `m`, absolute values.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub inputs: Option<Vec<Vec<f64>>>,
+    pub inputs: Option<Rows>,
     /// Predicted states `x_0 .. x_N`: `N + 1` rows of length `n`, absolute values.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub states: Option<Vec<Vec<f64>>>,
+    pub states: Option<Rows>,
     /// Solver iterations spent (0 if skipped).
     pub iterations: u32,
     /// Wall time of this solve, in microseconds (0 if skipped).
@@ -113,12 +114,12 @@ impl HorizonResult {
         let horizon = usize::try_from(self.horizon).unwrap_or(usize::MAX);
         let inputs = self
             .inputs
-            .as_deref()
+            .as_ref()
             .ok_or(ProtocolError::MissingField { field: "inputs" })?;
         check_matrix("inputs", inputs, horizon, dims.inputs)?;
         let states = self
             .states
-            .as_deref()
+            .as_ref()
             .ok_or(ProtocolError::MissingField { field: "states" })?;
         check_matrix("states", states, horizon.saturating_add(1), dims.states)
     }
@@ -227,8 +228,8 @@ mod tests {
             horizon,
             status: Status::Optimal,
             cost: Some(12.3),
-            inputs: Some(vec![vec![0.5]; n]),
-            states: Some(vec![vec![0.1, 0.0]; n + 1]),
+            inputs: Some(vec![vec![0.5]; n].into()),
+            states: Some(vec![vec![0.1, 0.0]; n + 1].into()),
             iterations: 11,
             solve_time_us: 96,
             message: None,
@@ -319,7 +320,7 @@ mod tests {
     #[test]
     fn validate_plan_rejects_wrong_row_counts() {
         let short = HorizonResult {
-            inputs: Some(vec![vec![0.5]; 2]),
+            inputs: Some(vec![vec![0.5]; 2].into()),
             ..optimal(3)
         };
         assert_eq!(
@@ -327,7 +328,7 @@ mod tests {
             "inputs has length 2, expected 3"
         );
         let long = HorizonResult {
-            states: Some(vec![vec![0.1, 0.0]; 3]),
+            states: Some(vec![vec![0.1, 0.0]; 3].into()),
             ..optimal(3)
         };
         assert_eq!(
@@ -340,7 +341,9 @@ mod tests {
     fn validate_plan_rejects_wrong_row_lengths() {
         let mut wide = optimal(3);
         if let Some(inputs) = wide.inputs.as_mut() {
-            inputs[1] = vec![0.5, 0.5];
+            let mut rows = inputs.to_vecs();
+            rows[1] = vec![0.5, 0.5];
+            *inputs = rows.into();
         }
         assert_eq!(
             wide.validate_plan(DIMS).unwrap_err().to_string(),

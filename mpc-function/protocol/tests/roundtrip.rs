@@ -3,7 +3,7 @@
 
 use mpc_protocol::{
     ErrorBody, HealthResponse, HorizonResult, Limits, ProblemDims, ProblemSummary,
-    ProblemsResponse, SolveRequest, SolveResponse, Status,
+    ProblemsResponse, Rows, SolveRequest, SolveResponse, Status,
 };
 use proptest::prelude::*;
 
@@ -115,8 +115,8 @@ fn horizon_result(dims: ProblemDims) -> impl Strategy<Value = HorizonResult> {
                     horizon: u32::try_from(horizon).unwrap_or(u32::MAX),
                     status,
                     cost,
-                    inputs,
-                    states,
+                    inputs: inputs.map(Rows::from),
+                    states: states.map(Rows::from),
                     iterations,
                     solve_time_us,
                     message,
