@@ -6,6 +6,7 @@ use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
 use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
 
 /// `{z : H z <= h}`.
 #[derive(Debug, Clone, PartialEq)]
@@ -63,9 +64,19 @@ pub fn to_csc(m: &DMatrix<f64>) -> CscMatrix<f64> {
 /// A Clarabel solver for LPs over one polytope: built (and factorized symbolically)
 /// once, then each objective or right-hand side is updated in place.
 pub struct LpSolver {
-    solver: Option<DefaultSolver<f64>>,
+    solver: Lp,
     dim: usize,
     rhs: Vec<f64>,
+}
+
+/// What an [`LpSolver`] solves with.
+enum Lp {
+    /// No rows: the whole space (no solver needed).
+    Unconstrained,
+    /// Clarabel, built over the rows.
+    Clarabel(Box<DefaultSolver<f64>>),
+    /// Clarabel refused the data (its message): every LP is [`LpOutcome::Failed`].
+    Refused(String),
 }
 
 impl std::fmt::Debug for LpSolver {
@@ -80,36 +91,64 @@ impl std::fmt::Debug for LpSolver {
 impl LpSolver {
     /// A solver over `{z : H z <= h}`.
     pub fn new(h_mat: &DMatrix<f64>, h_vec: &DVector<f64>) -> Self {
+        Self::with_settings(h_mat, h_vec, lp_settings())
+    }
+
+    fn with_settings(
+        h_mat: &DMatrix<f64>,
+        h_vec: &DVector<f64>,
+        settings: DefaultSettings<f64>,
+    ) -> Self {
         let dim = h_mat.ncols();
         let rhs: Vec<f64> = h_vec.iter().copied().collect();
         let solver = if h_mat.nrows() == 0 {
-            None
+            Lp::Unconstrained
         } else {
             let p = CscMatrix::<f64>::zeros((dim, dim));
             let q = vec![0.0; dim];
             let cones = [SupportedConeT::NonnegativeConeT(h_mat.nrows())];
-            DefaultSolver::new(&p, &q, &to_csc(h_mat), &rhs, &cones, lp_settings()).ok()
+            match DefaultSolver::new(&p, &q, &to_csc(h_mat), &rhs, &cones, settings) {
+                Ok(solver) => Lp::Clarabel(Box::new(solver)),
+                Err(err) => Lp::Refused(err.to_string()),
+            }
         };
         LpSolver { solver, dim, rhs }
+    }
+
+    /// Why Clarabel refused to build this solver, if it did (then every LP is
+    /// [`LpOutcome::Failed`]).
+    #[must_use]
+    pub fn refused(&self) -> Option<&str> {
+        match &self.solver {
+            Lp::Refused(why) => Some(why),
+            Lp::Unconstrained | Lp::Clarabel(_) => None,
+        }
     }
 
     /// Changes the right-hand side of row `i`.
     pub fn set_rhs(&mut self, i: usize, value: f64) {
         self.rhs[i] = value;
-        if let Some(s) = self.solver.as_mut() {
-            // Same length as at construction and presolve is off: cannot fail.
-            let _ = s.update_b(&self.rhs);
+        if let Lp::Clarabel(s) = &mut self.solver {
+            if s.update_b(&self.rhs).is_err() {
+                // Same length as at construction and presolve is off, so Clarabel
+                // accepts it; if it ever did not, no LP may use the stale data.
+                self.solver = Lp::Refused(format!("right-hand side {i} rejected"));
+            }
         }
     }
 
     /// Maximizes `c' z`.
     pub fn maximize(&mut self, c: &[f64]) -> LpOutcome {
-        let Some(solver) = self.solver.as_mut() else {
-            return if c.iter().all(|&x| x == 0.0) {
-                LpOutcome::Max(0.0)
-            } else {
-                LpOutcome::Unbounded
-            };
+        let solver = match &mut self.solver {
+            Lp::Clarabel(solver) => solver,
+            Lp::Refused(_) => return LpOutcome::Failed,
+            Lp::Unconstrained => {
+                return if c.iter().all(|&x| x == 0.0) {
+                    LpOutcome::Max(0.0)
+                } else {
+                    LpOutcome::Unbounded
+                };
+            }
         };
         let q: Vec<f64> = c.iter().map(|x| -x).collect();
         if solver.update_q(&q).is_err() {
@@ -266,32 +305,17 @@ impl Polytope {
         // needed now stays needed after removing redundant ones (the set is unchanged).
         let (h, hv) = active(&keep);
         let remaining: Vec<usize> = (0..rows.len()).filter(|&i| keep[i]).collect();
-        let threads = std::thread::available_parallelism()
-            .map_or(1, |n| n.get())
-            .clamp(1, 4)
-            .min(remaining.len().div_ceil(16).max(1));
-        let chunk = remaining.len().div_ceil(threads).max(1);
-        let needed: Vec<bool> = std::thread::scope(|scope| {
-            let workers: Vec<_> = (0..remaining.len())
-                .collect::<Vec<_>>()
-                .chunks(chunk)
-                .map(|positions| {
-                    let positions = positions.to_vec();
-                    let (h, hv, rows, remaining) = (&h, &hv, &rows, &remaining);
-                    scope.spawn(move || {
-                        let mut lp = LpSolver::new(h, hv);
-                        positions
-                            .iter()
-                            .map(|&pos| is_needed(&mut lp, pos, &rows[remaining[pos]], tol))
-                            .collect::<Vec<bool>>()
-                    })
-                })
-                .collect();
-            workers
-                .into_iter()
-                .flat_map(|w| w.join().unwrap_or_default())
-                .collect()
-        });
+        // On rayon's pool (the caller's, when called from inside one), with one LP
+        // solver per task, built for at least 16 rows (building one costs several LPs).
+        let needed: Vec<bool> = remaining
+            .par_iter()
+            .enumerate()
+            .with_min_len(16)
+            .map_init(
+                || LpSolver::new(&h, &hv),
+                |lp, (pos, &i)| is_needed(lp, pos, &rows[i], tol),
+            )
+            .collect();
         // Phase 2, in order: drop the candidates one at a time, re-testing each against
         // what is left, since two nearly parallel rows may each be redundant only
         // because of the other.
@@ -386,5 +410,64 @@ mod tests {
         let p = Polytope::new(h, v).remove_redundant(1e-9);
         assert_eq!(p.rows(), 5);
         assert_eq!(p.vertices_2d(1e-9).len(), 5);
+    }
+
+    #[test]
+    fn a_solver_clarabel_refuses_fails_every_lp_instead_of_reading_as_no_rows() {
+        let boxed = unit_box();
+        // Built as a struct, so that only the solver's own check sees the bad value.
+        let refused = DefaultSettings {
+            direct_solve_method: "no-such-method".to_owned(),
+            ..lp_settings()
+        };
+        let mut lp = LpSolver::with_settings(&boxed.h_mat, &boxed.h_vec, refused);
+        assert!(
+            lp.refused().is_some_and(|why| why.contains("settings")),
+            "{:?}",
+            lp.refused()
+        );
+        // Not "no rows" (which would read as the whole space: Max(0) or Unbounded).
+        assert_eq!(lp.maximize(&[0.0, 0.0]), LpOutcome::Failed);
+        assert_eq!(lp.maximize(&[1.0, 0.0]), LpOutcome::Failed);
+        assert_eq!(
+            lp.bounding_box(),
+            vec![(f64::NEG_INFINITY, f64::INFINITY); 2],
+            "an LP that failed bounds nothing"
+        );
+        let row = (DVector::from_column_slice(&[1.0, 0.0]), 1.0);
+        assert!(
+            is_needed(&mut lp, 0, &row, 1e-9),
+            "an undecided row is kept"
+        );
+        // The same rows with working settings, and no rows at all.
+        let mut ok = LpSolver::new(&boxed.h_mat, &boxed.h_vec);
+        assert_eq!(ok.refused(), None);
+        assert!(matches!(ok.maximize(&[1.0, 0.0]), LpOutcome::Max(v) if (v - 1.0).abs() < 1e-7));
+        let mut free = LpSolver::new(&DMatrix::zeros(0, 2), &DVector::zeros(0));
+        assert_eq!(free.maximize(&[0.0, 0.0]), LpOutcome::Max(0.0));
+        assert_eq!(free.maximize(&[1.0, 0.0]), LpOutcome::Unbounded);
+    }
+
+    #[test]
+    fn redundancy_removal_inside_a_thread_pool_gives_the_same_rows() {
+        let mut h = unit_box().h_mat;
+        let mut v = unit_box().h_vec;
+        // Many redundant rows, so that the parallel phase splits into several tasks.
+        for k in 0..60 {
+            let angle = f64::from(k) * 0.1;
+            let r = h.nrows();
+            h = h.insert_row(r, 0.0);
+            h[(r, 0)] = angle.cos();
+            h[(r, 1)] = angle.sin();
+            v = v.insert_row(r, 2.0);
+        }
+        let alone = Polytope::new(h.clone(), v.clone()).remove_redundant(1e-9);
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .expect("pool");
+        let inside = pool.install(|| Polytope::new(h, v).remove_redundant(1e-9));
+        assert_eq!(alone, inside);
+        assert_eq!(alone.rows(), 4, "only the box is needed");
     }
 }
