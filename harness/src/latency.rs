@@ -57,6 +57,28 @@ impl Lognormal {
         sigma: 0.5,
     };
 
+    /// `30 + LN(0.8, 0.5)`.
+    pub fn short(&self) -> String {
+        use crate::text::short;
+        format!(
+            "{} + LN({}, {})",
+            short(self.offset_ms),
+            short(self.mu),
+            short(self.sigma)
+        )
+    }
+
+    /// `38 + exp(N(0.8, 0.8^2)) ms`.
+    pub fn describe(&self) -> String {
+        use crate::text::short;
+        format!(
+            "{} + exp(N({}, {}^2)) ms",
+            short(self.offset_ms),
+            short(self.mu),
+            short(self.sigma)
+        )
+    }
+
     fn check(&self, what: &str) -> Result<(), LatencyError> {
         if !(self.offset_ms.is_finite() && self.offset_ms >= 0.0) {
             return Err(LatencyError::Invalid(format!(
@@ -171,6 +193,37 @@ impl LatencyModel {
             weight_low: 0.5,
             low: Lognormal::LAMBDA_LOW,
             high: Lognormal::PAPER_A,
+        }
+    }
+
+    /// For titles and reports: `40 ms`, `14 + exp(N(4, 0.5^2)) ms`, `0.5 x 30 + LN(0.8,
+    /// 0.5) + 0.5 x 38 + LN(0.8, 0.8) ms`, `trace trace.csv`.
+    pub fn describe(&self) -> String {
+        use crate::text::short;
+        match self {
+            LatencyModel::Fixed { ms } => format!("{} ms", short(*ms)),
+            LatencyModel::Lognormal {
+                offset_ms,
+                mu,
+                sigma,
+            } => Lognormal {
+                offset_ms: *offset_ms,
+                mu: *mu,
+                sigma: *sigma,
+            }
+            .describe(),
+            LatencyModel::Bimodal {
+                weight_low,
+                low,
+                high,
+            } => format!(
+                "{} x {} + {} x {} ms",
+                short(*weight_low),
+                low.short(),
+                short(1.0 - weight_low),
+                high.short()
+            ),
+            LatencyModel::Trace { file, .. } => format!("trace {}", file.display()),
         }
     }
 

@@ -36,7 +36,12 @@
 //!   (unsafe plans, lying states, a skewed model).
 //! * [`backend`]: who answers: the in-process engine or a real function over HTTP.
 //! * [`metrics`], [`stats`]: Table I, violations, IAE/ISE, step responses, fates.
-//! * [`paper`], [`plots`], [`report`], [`output`]: `harness paper` and its files.
+//! * [`results`]: what a run and `harness paper` computed ([`results::Outcome`],
+//!   [`results::PaperResult`]) and the paper's Table I; [`paper`] computes it.
+//! * [`files`]: the one writer of the files of `harness paper` and `harness run`, from
+//!   the results: [`output`] (CSVs), [`figures`] (which runs each figure draws, drawn
+//!   by [`plots`]) and [`report`] (`report.html`); [`text`]: numbers as text.
+//! * [`progress`]: progress on stderr for `paper`, `sweep` and `probe`.
 //! * [`example`]: the section IV.E phase-plane example on `paper-example`.
 //! * [`sweep`], [`probe`], [`trace`]: `harness sweep`, `harness probe` and traces.
 //! * [`design_doc`]: `harness design PROBLEM --json`.
@@ -55,6 +60,8 @@
 pub mod backend;
 pub mod design_doc;
 pub mod example;
+pub mod figures;
+pub mod files;
 pub mod latency;
 pub mod metrics;
 pub mod node;
@@ -62,11 +69,14 @@ pub mod output;
 pub mod paper;
 pub mod plots;
 pub mod probe;
+pub mod progress;
 pub mod report;
+pub mod results;
 pub mod rng;
 pub mod scenario;
 pub mod sim;
 pub mod stats;
 pub mod sweep;
+pub mod text;
 pub mod trace;
 pub mod wrong;

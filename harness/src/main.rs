@@ -2,7 +2,7 @@
 //! bad input (arguments, unknown names, bad files), 1 when running failed (an endpoint
 //! unreachable, a file that cannot be written).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -10,9 +10,11 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 use harness::backend::{Backend, Http, InProcess};
-use harness::paper::{PaperOptions, Progress};
+use harness::paper::PaperOptions;
+use harness::progress::Progress;
+use harness::results::Outcome;
 use harness::scenario::Scenario;
-use harness::sim::{Problems, RunOptions};
+use harness::sim::{Prepared, Problems, RunOptions};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -239,9 +241,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 cloud: s.cloud,
                 edge: s.edge,
             };
-            let progress = Progress::new(12, "paper", quiet);
+            let progress = Progress::new(harness::paper::STEPS, "paper", quiet);
             let result = harness::paper::compute(&s.problems, &options, &progress)?;
-            let files = harness::paper::write_all(&result, &options, &out)?;
+            let files = harness::files::write_paper(&result, &out)?;
             progress.finish();
             if !quiet {
                 eprintln!(
@@ -273,10 +275,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 cloud: s.cloud,
                 edge: s.edge,
             };
-            let outcome = harness::paper::run_one(&scenario, &s.problems, &options)
-                .map_err(bad_scenario_is_usage)?;
-            write_run(&outcome, &out)?;
-            if let Some(w) = harness::paper::endpoint_warning(&outcome.run) {
+            let prepared = Prepared::new(&scenario, &s.problems)
+                .map_err(|e| bad_scenario_is_usage(e.into()))?;
+            let outcome = Outcome::run(Arc::new(prepared), &options)
+                .map_err(|e| bad_scenario_is_usage(e.into()))?;
+            harness::files::write_run(&outcome, &out)?;
+            if let Some(w) = outcome.endpoint_warning() {
                 eprintln!("{w}");
             }
             let m = &outcome.metrics;
@@ -430,55 +434,6 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
     }
-}
-
-fn write_run(outcome: &harness::paper::Outcome, out: &Path) -> anyhow::Result<()> {
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let inv = out.join("invocations");
-    std::fs::create_dir_all(&inv).with_context(|| format!("creating {}", inv.display()))?;
-    let name = &outcome.run.name;
-    harness::output::write(
-        out,
-        &format!("{name}.csv"),
-        &harness::output::trajectory_csv(&outcome.run),
-    )?;
-    harness::output::write(
-        &inv,
-        &format!("{name}.csv"),
-        &harness::output::invocations_csv(&outcome.run),
-    )?;
-    harness::output::write(
-        out,
-        "table1.csv",
-        &harness::output::table1_csv(&[&outcome.metrics]),
-    )?;
-    let mut summary = serde_json::to_string_pretty(&serde_json::json!({
-        "harness_version": env!("CARGO_PKG_VERSION"),
-        "seed": outcome.run.seed,
-        "transport": outcome.run.transport,
-        "reproducible": outcome.run.reproducible,
-        "scenario": outcome.run.name,
-        "description": outcome.run.description,
-        "metrics": outcome.metrics,
-    }))
-    .context("encoding summary.json")?;
-    summary.push('\n');
-    harness::output::write(out, "summary.json", &summary)?;
-    let plot = harness::plots::Fig5 {
-        bound: outcome.run.x_max.first().copied().unwrap_or(1.0),
-        panels: vec![harness::plots::TimePanel {
-            title: format!("{name}: x1 against time"),
-            lines: vec![harness::plots::TimeLine {
-                run: &outcome.run,
-                label: name.clone(),
-                color: harness::plots::color::RED,
-                dashed: false,
-            }],
-            shaded: outcome.run.outages.clone(),
-        }],
-    };
-    harness::plots::render(&plot, out, name)?;
-    Ok(())
 }
 
 /// One line: the error chain joined by ": ", with any newline inside flattened.

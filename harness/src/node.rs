@@ -102,6 +102,20 @@ impl ExecModel {
         }
     }
 
+    /// For titles and reports: `paper model 1 ms x iterations x N / 20`.
+    pub fn describe(&self) -> String {
+        use crate::text::short;
+        match self {
+            ExecModel::Paper { ms_at_n20 } => {
+                format!("paper model {} ms x iterations x N / 20", short(*ms_at_n20))
+            }
+            ExecModel::Measured { factor } => {
+                format!("measured solve time x {}", short(*factor))
+            }
+            ExecModel::Fixed { ms } => format!("{} ms per invocation", short(*ms)),
+        }
+    }
+
     /// True when the model reads wall-clock measurements (not reproducible).
     pub fn is_measured(&self) -> bool {
         matches!(self, ExecModel::Measured { .. })

@@ -1,6 +1,6 @@
 //! Files of a run: trajectory CSVs, `table1.csv`, invocation logs. Numbers are written
-//! with a fixed number of decimals (and `-0` as `0`), so the same run gives the same
-//! bytes.
+//! with a fixed number of decimals (and `-0` as `0`, see [`num`]), so the same run gives
+//! the same bytes.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -9,20 +9,11 @@ use controller_fmu::core::Node;
 
 use crate::metrics::{GROUP_COLUMNS, Metrics};
 use crate::sim::RunResult;
+use crate::text::num;
 
 /// Header of `table1.csv`: the scenario, its closed-loop share and the six horizon-group
 /// fractions of the paper's Table I.
 pub const TABLE1_HEADER: &str = "scenario,closed_loop_pct,h6,h7_9,h10_12,h13_15,h16_18,h19_22";
-
-/// `x` with `decimals` decimals; negative zero written as zero.
-pub fn num(x: f64, decimals: usize) -> String {
-    let s = format!("{x:.decimals$}");
-    if s.starts_with('-') && s[1..].chars().all(|c| c == '0' || c == '.') {
-        s[1..].to_string()
-    } else {
-        s
-    }
-}
 
 /// The trajectory CSV: `t,r,x1..xn,u (u1..um),mode,horizon,beta`, one row per sample.
 /// `mode` is the FMU's integer: 0 local, 1 assisted, 2 transition.
@@ -121,17 +112,4 @@ pub fn write(dir: &Path, name: &str, text: &str) -> anyhow::Result<()> {
     use anyhow::Context;
     let path = dir.join(name);
     std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn numbers_are_fixed_and_unsigned_zero() {
-        assert_eq!(num(-0.0, 3), "0.000");
-        assert_eq!(num(-1e-12, 6), "0.000000");
-        assert_eq!(num(-0.5, 2), "-0.50");
-        assert_eq!(num(0.15000000000000002, 3), "0.150");
-    }
 }

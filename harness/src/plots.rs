@@ -8,7 +8,7 @@ use std::sync::Once;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::example::{HorizonFigure, Path2};
+use crate::example::Path2;
 use crate::sim::RunResult;
 use crate::stats::BoxSummary;
 
@@ -198,8 +198,8 @@ impl Figure for Fig5<'_> {
                 .configure_mesh()
                 .x_desc("t (s)")
                 .y_desc("ball position x1 (m)")
-                .y_label_formatter(&|y| crate::output::num(*y, 1))
-                .x_label_formatter(&|x| crate::output::num(*x, 0))
+                .y_label_formatter(&|y| crate::text::num(*y, 1))
+                .x_label_formatter(&|x| crate::text::num(*x, 0))
                 .label_style((FONT, 12))
                 .light_line_style(WHITE.mix(0.0))
                 .draw()
@@ -301,7 +301,7 @@ impl Figure for Fig6 {
             .y_desc("execution time (ms)")
             .x_labels((hi - lo + 1) as usize)
             .x_label_formatter(&|x| format!("{}", x.round() as i64))
-            .y_label_formatter(&|y| crate::output::num(*y, 0))
+            .y_label_formatter(&|y| crate::text::num(*y, 0))
             .label_style((FONT, 12))
             .light_line_style(WHITE.mix(0.0))
             .draw()
@@ -468,47 +468,6 @@ pub struct PhasePlane {
     pub points: Vec<([f64; 2], String)>,
 }
 
-impl PhasePlane {
-    /// The horizon figure of the example.
-    pub fn horizons(fig: &HorizonFigure) -> PhasePlane {
-        let colors = [
-            color::BLUE,
-            color::PURPLE,
-            color::ORANGE,
-            color::MAGENTA,
-            color::CYAN,
-        ];
-        PhasePlane {
-            title:
-                "Section IV.E: LQR and MPC from beta = (3.0, 0.15) (paper-example, nominal model)"
-                    .into(),
-            bounds: fig.bounds,
-            terminal: fig.terminal.clone(),
-            paths: fig
-                .paths
-                .iter()
-                .zip(colors.iter().cycle())
-                .enumerate()
-                .map(|(i, (p, c))| PlotPath {
-                    path: p.clone(),
-                    color: *c,
-                    dashed: false,
-                    // Later (longer) horizons thinner: equal trajectories stay visible.
-                    width: if i == 0 {
-                        2
-                    } else {
-                        6 - u32::try_from(i).unwrap_or(4).min(4)
-                    },
-                })
-                .collect(),
-            points: vec![
-                (fig.beta, "beta".into()),
-                (crate::example::ALPHA, "alpha".into()),
-            ],
-        }
-    }
-}
-
 impl Figure for PhasePlane {
     fn size(&self) -> (u32, u32) {
         (1000, 560)
@@ -537,8 +496,8 @@ impl Figure for PhasePlane {
             .configure_mesh()
             .x_desc("x1")
             .y_desc("x2")
-            .x_label_formatter(&|x| crate::output::num(*x, 1))
-            .y_label_formatter(&|y| crate::output::num(*y, 2))
+            .x_label_formatter(&|x| crate::text::num(*x, 1))
+            .y_label_formatter(&|y| crate::text::num(*y, 2))
             .label_style((FONT, 12))
             .light_line_style(WHITE.mix(0.0))
             .draw()
@@ -691,5 +650,182 @@ impl Figure for SweepPlot {
                 .map_err(pe)?;
         }
         Ok(())
+    }
+}
+
+/// One panel of a sweep over seeds alone: a metric's values over the seeds.
+#[derive(Debug, Clone)]
+pub struct Distribution {
+    /// Metric name (the panel's title and x axis).
+    pub metric: String,
+    /// One value per seed.
+    pub values: Vec<f64>,
+}
+
+/// A sweep over seeds alone: per metric, the histogram of its values over the seeds,
+/// with the mean (a line) and its 95% confidence interval (a band) marked.
+#[derive(Debug, Clone)]
+pub struct SeedSweepPlot {
+    /// The scenario swept.
+    pub scenario: String,
+    /// Panels, two per row.
+    pub panels: Vec<Distribution>,
+}
+
+impl SeedSweepPlot {
+    fn rows(&self) -> usize {
+        self.panels.len().div_ceil(2).max(1)
+    }
+}
+
+/// Bins of a histogram of `values`: `(start, width, count)`, about the square root of
+/// their number (5 to 30), spanning them all; one bin around a constant.
+pub fn bins(values: &[f64]) -> (f64, f64, usize) {
+    let (lo, hi) = values
+        .iter()
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    if !lo.is_finite() {
+        return (0.0, 1.0, 1);
+    }
+    if hi - lo <= 1e-12 * lo.abs().max(1.0) {
+        let width = (lo.abs() * 0.1).max(1.0);
+        return (lo - width / 2.0, width, 1);
+    }
+    let count = ((values.len() as f64).sqrt().ceil() as usize).clamp(5, 30);
+    // A little wider than the span, so that the largest value falls in the last bin.
+    let width = (hi - lo) / count as f64 * (1.0 + 1e-9);
+    (lo, width, count)
+}
+
+impl Figure for SeedSweepPlot {
+    fn size(&self) -> (u32, u32) {
+        (1000, 320 * self.rows() as u32)
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Draw {
+        root.fill(&WHITE).map_err(pe)?;
+        let areas = root.split_evenly((self.rows(), 2));
+        for (panel, area) in self.panels.iter().zip(areas) {
+            let values: Vec<f64> = panel
+                .values
+                .iter()
+                .copied()
+                .filter(|v| v.is_finite())
+                .collect();
+            let stats = crate::stats::mean_ci(&values);
+            let (start, width, count) = bins(&values);
+            let n = values.len();
+            let counts: Vec<f64> = crate::stats::histogram(&values, start, width, count)
+                .into_iter()
+                .map(|f| f * n as f64)
+                .collect();
+            let end = start + width * count as f64;
+            // Room above the bars for the legend.
+            let y_max = counts.iter().copied().fold(1.0, f64::max) * 1.5;
+            // Enough decimals to tell the x labels apart.
+            let decimals = (-(width * count as f64 / 5.0).log10())
+                .ceil()
+                .clamp(0.0, 9.0) as usize;
+            let mut chart = ChartBuilder::on(&area)
+                .caption(
+                    format!(
+                        "{}: {}, {n} seeds, mean {} +- {}",
+                        panel.metric,
+                        self.scenario,
+                        crate::text::num(stats.mean, 4),
+                        crate::text::num(stats.ci95, 4)
+                    ),
+                    (FONT, 14),
+                )
+                .margin(10)
+                .x_label_area_size(36)
+                .y_label_area_size(48)
+                .build_cartesian_2d(start..end, 0.0..y_max)
+                .map_err(pe)?;
+            chart
+                .configure_mesh()
+                .x_desc(panel.metric.as_str())
+                .y_desc("seeds")
+                .x_labels(6)
+                .x_label_formatter(&|x| crate::text::num(*x, decimals))
+                .y_label_formatter(&|y| crate::text::num(*y, 0))
+                .label_style((FONT, 12))
+                .light_line_style(WHITE.mix(0.0))
+                .draw()
+                .map_err(pe)?;
+            chart
+                .draw_series(
+                    counts
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, c)| **c > 0.0)
+                        .map(|(i, c)| {
+                            let x0 = start + width * i as f64;
+                            Rectangle::new(
+                                [(x0, 0.0), (x0 + width * 0.92, *c)],
+                                color::BLUE.mix(0.75).filled(),
+                            )
+                        }),
+                )
+                .map_err(pe)?
+                .label("seeds per bin")
+                .legend(|(x, y)| {
+                    Rectangle::new(
+                        [(x, y - 5), (x + 14, y + 5)],
+                        color::BLUE.mix(0.75).filled(),
+                    )
+                });
+            let (ci_lo, ci_hi) = (stats.mean - stats.ci95, stats.mean + stats.ci95);
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(ci_lo.max(start), 0.0), (ci_hi.min(end), y_max)],
+                    color::ORANGE.mix(0.45).filled(),
+                )))
+                .map_err(pe)?
+                .label("95% interval of the mean")
+                .legend(|(x, y)| {
+                    Rectangle::new(
+                        [(x, y - 5), (x + 14, y + 5)],
+                        color::ORANGE.mix(0.45).filled(),
+                    )
+                });
+            draw_line(
+                &mut chart,
+                vec![(stats.mean, 0.0), (stats.mean, y_max)],
+                color::RED,
+                2,
+                false,
+                Some("mean"),
+            )?;
+            legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bins_span_every_value() {
+        let values: Vec<f64> = (0..100).map(|i| f64::from(i) * 0.37 - 4.0).collect();
+        let (start, width, count) = bins(&values);
+        assert_eq!(count, 10);
+        let counts = crate::stats::histogram(&values, start, width, count);
+        assert!(
+            (counts.iter().sum::<f64>() - 1.0).abs() < 1e-12,
+            "{counts:?}"
+        );
+        let (start, width, count) = bins(&[3.0; 20]);
+        assert_eq!(count, 1);
+        assert_eq!(
+            crate::stats::histogram(&[3.0; 20], start, width, count),
+            [1.0]
+        );
+        assert_eq!(bins(&[]).2, 1);
     }
 }

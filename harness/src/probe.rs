@@ -14,8 +14,8 @@ use std::time::{Duration, Instant};
 use mpc_protocol::SolveRequest;
 
 use crate::backend::Http;
-use crate::output::num;
 use crate::stats::quantile_sorted;
+use crate::text::num;
 
 /// What to send.
 #[derive(Debug, Clone, PartialEq)]

@@ -1,12 +1,20 @@
 //! `report.html`: one self-describing page with Table I, the metrics, every figure and
 //! the run parameters, and a comparison with the paper's Table I. Figures are linked
 //! files next to it (PNG shown, SVG linked), so the page opens from disk in any browser.
+//!
+//! Every fact the page states is read from the results: the runs, the scenarios they
+//! were run from and their problems' specs (bounds, weights, rates, horizons, limits,
+//! the reference schedule, latency and execution-time models), so a changed scenario
+//! or spec changes the page.
 
 use std::fmt::Write as _;
 
+use nalgebra::DMatrix;
+use plant_model::ProblemSpec;
+
 use crate::metrics::{GROUP_COLUMNS, Metrics};
-use crate::output::num;
-use crate::paper::{Outcome, PAPER_TABLE1, PAPER_UNPRINTED_COLUMN, PaperOptions, PaperResult};
+use crate::results::{Outcome, PAPER_TABLE1, PAPER_UNPRINTED_COLUMN, PaperResult};
+use crate::text::{decimal, horizons_text, interval, num, point, short};
 
 /// Escapes text for HTML.
 pub fn esc(s: &str) -> String {
@@ -42,11 +50,7 @@ fn mean_opt(vals: impl Iterator<Item = Option<f64>>) -> Option<f64> {
 fn table1(out: &mut String, result: &PaperResult) {
     out.push_str("<table><tr><th>scenario</th><th>closed loop %</th>");
     for c in GROUP_COLUMNS {
-        let _ = write!(
-            out,
-            "<th>{}</th>",
-            c.trim_start_matches('h').replace('_', "-")
-        );
+        let _ = write!(out, "<th>{}</th>", group_label(c));
     }
     out.push_str("<th>paper: closed loop %</th></tr>\n");
     for o in &result.scenarios {
@@ -77,11 +81,7 @@ fn table1(out: &mut String, result: &PaperResult) {
 fn paper_table(out: &mut String) {
     out.push_str("<table><tr><th>paper column</th><th>closed loop %</th>");
     for c in GROUP_COLUMNS {
-        let _ = write!(
-            out,
-            "<th>{}</th>",
-            c.trim_start_matches('h').replace('_', "-")
-        );
+        let _ = write!(out, "<th>{}</th>", group_label(c));
     }
     out.push_str("</tr>\n");
     for (name, label, pct, groups) in PAPER_TABLE1 {
@@ -167,7 +167,8 @@ fn comparison(out: &mut String, result: &PaperResult) {
         checks.push((
             full.leaves_x1_bounds && !lim.leaves_x1_bounds,
             format!(
-                "the LQR with full set-point steps leaves +-0.55 (max |x1| = {}) and the limited one does not ({})",
+                "the LQR with full set-point steps leaves {} (max |x1| = {}) and the limited one does not ({})",
+                x1_bounds(&result.scenarios, |o| o.run.name == "lqr-full"),
                 num(full.max_abs_x1, 4),
                 num(lim.max_abs_x1, 4)
             ),
@@ -183,9 +184,10 @@ fn comparison(out: &mut String, result: &PaperResult) {
         .map(|o| o.metrics.max_abs_x1)
         .fold(0.0, f64::max);
     checks.push((
-        worst <= 0.55 + 1e-6,
+        assisted.iter().all(|o| !o.metrics.leaves_x1_bounds),
         format!(
-            "no assisted scenario leaves +-0.55 (largest max |x1| = {})",
+            "no assisted scenario leaves {} (largest max |x1| = {})",
+            x1_bounds(&result.scenarios, |o| o.run.name.starts_with("assisted")),
             num(worst, 6)
         ),
     ));
@@ -210,7 +212,7 @@ fn comparison(out: &mut String, result: &PaperResult) {
         let share = 100.0 * wrong.invocations.wrong_delivered as f64
             / wrong.invocations.delivered.max(1) as f64;
         checks.push((
-            wrong.max_abs_x1 <= 0.55 + 1e-6
+            !wrong.leaves_x1_bounds
                 && wrong.results.discarded > 0
                 && wrong.closed_loop_pct >= honest.closed_loop_pct - share,
             format!(
@@ -252,15 +254,16 @@ fn comparison(out: &mut String, result: &PaperResult) {
     for (name, label, paper_pct, groups) in PAPER_TABLE1 {
         let ours = pct(name);
         let h6 = m(name)
-            .and_then(|m| m.horizon_groups.get("h6").copied())
+            .and_then(|m| m.horizon_groups.get(GROUP_COLUMNS[0]).copied())
             .unwrap_or(f64::NAN);
         let _ = writeln!(
             out,
-            "<li>{label} ({name}): {}% here, {}% in the paper ({}{} points); horizon 6 used in {}% of the samples here, {}% there.</li>",
+            "<li>{label} ({name}): {}% here, {}% in the paper ({}{} points); horizon {} used in {}% of the samples here, {}% there.</li>",
             num(ours, 1),
             num(paper_pct, 1),
             if ours >= paper_pct { "+" } else { "" },
             num(ours - paper_pct, 1),
+            group_label(GROUP_COLUMNS[0]),
             num(100.0 * h6, 1),
             num(100.0 * groups[0], 1)
         );
@@ -274,16 +277,17 @@ fn comparison(out: &mut String, result: &PaperResult) {
     let (worst_diff, worst_name) = diffs
         .iter()
         .fold((0.0, ""), |a, d| if d.0 > a.0 { (d.0, d.1) } else { a });
+    let shortest = result.get("assisted-shortest");
     let h6_here = m("assisted-shortest")
-        .and_then(|m| m.horizon_groups.get("h6").copied())
+        .and_then(|m| m.horizon_groups.get(GROUP_COLUMNS[0]).copied())
         .unwrap_or(f64::NAN);
     let _ = writeln!(
         out,
-        "<p class=\"note\">In short: {within5} of the paper's 6 closed-loop shares are matched within 5 points; the \
+        "<p class=\"note\">In short: {within5} of the paper's {papers} closed-loop shares are matched within 5 points; the \
          largest difference is {} points ({}). The horizon usage differs more: with the shortest-horizon \
-         selection N = 6 carries {}% of the samples here against {}% in the paper. Likely causes, none of which \
+         selection N = {first_group} carries {}% of the samples here against {}% in the paper. Likely causes, none of which \
          the paper lets us check: the MPC, its terminal set and the set-point steps follow this project's \
-         ball-and-beam spec (Q = diag(400, 5, 0), R = 0.25, |x1| &lt;= 0.55, |u| &lt;= 10) and reference schedule \
+         {problem} spec ({spec}) and reference schedule \
          (the paper's ref.csv and controller tuning are unpublished), and they decide how often the short \
          horizons are feasible and how long the \"gradually decreasing horizon after a set-point change\" of \
          Fig. 5-II red lasts; \
@@ -291,17 +295,23 @@ fn comparison(out: &mut String, result: &PaperResult) {
          times of eq. (exectime), and with them which invocations are late under distributions A and B, differ \
          from Fig. 6; a run has {samples} samples here (sample 0 is never assisted) where the paper's \
          percentages suggest about 400. The paper's source prints data column 8 under both II green and IV \
-         orange and never prints column 5 (0.99 in 19-22, what a longest-horizon run gives; \
-         assisted-longest has {longest} in 19-22 here), so its II green row is probably a typesetting error.</p>",
+         orange and never prints column 5 ({unprinted} in {last_group}, what a longest-horizon run gives; \
+         assisted-longest has {longest} in {last_group} here), so its II green row is probably a typesetting error.</p>",
         num(worst_diff, 1),
         esc(worst_name),
         num(100.0 * h6_here, 1),
         num(100.0 * PAPER_TABLE1[0].3[0], 1),
-        solver = mpc_function::EngineConfig::default().solver,
+        papers = PAPER_TABLE1.len(),
+        first_group = group_label(GROUP_COLUMNS[0]),
+        problem = esc(shortest.map_or("-", |o| o.run.problem.as_str())),
+        spec = esc(&shortest.map_or_else(|| "-".into(), |o| spec_text(o.prepared.spec()))),
+        solver = result.solver,
         samples = m("assisted-shortest").map_or(0, |m| m.samples),
+        unprinted = num(PAPER_UNPRINTED_COLUMN[5], 2),
+        last_group = group_label(GROUP_COLUMNS[5]),
         longest = num(
             m("assisted-longest")
-                .and_then(|m| m.horizon_groups.get("h19_22").copied())
+                .and_then(|m| m.horizon_groups.get(GROUP_COLUMNS[5]).copied())
                 .unwrap_or(f64::NAN),
             2
         ),
@@ -309,49 +319,256 @@ fn comparison(out: &mut String, result: &PaperResult) {
     paper_table(out);
 }
 
+/// `6` for the column `h6`, `19-22` for `h19_22`.
+fn group_label(column: &str) -> String {
+    column.trim_start_matches('h').replace('_', "-")
+}
+
+/// The bounds on x1 of the selected outcomes' problems (`+-0.55`), one per distinct
+/// interval.
+fn x1_bounds(outcomes: &[Outcome], select: impl Fn(&Outcome) -> bool) -> String {
+    let mut seen: Vec<String> = Vec::new();
+    for o in outcomes.iter().filter(|o| select(o)) {
+        let lo = o.run.x_min.first().copied().unwrap_or(f64::NEG_INFINITY);
+        let hi = o.run.x_max.first().copied().unwrap_or(f64::INFINITY);
+        let text = interval(lo, hi);
+        if !seen.contains(&text) {
+            seen.push(text);
+        }
+    }
+    seen.join(" or ")
+}
+
+/// A matrix: `0.25`, `diag(400, 5, 0)` or `[[1, 2], [3, 4]]`.
+fn matrix_text(m: &DMatrix<f64>) -> String {
+    if m.nrows() == 1 && m.ncols() == 1 {
+        return short(m[(0, 0)]);
+    }
+    let diagonal =
+        m.is_square() && (0..m.nrows()).all(|i| (0..m.ncols()).all(|j| i == j || m[(i, j)] == 0.0));
+    if diagonal {
+        let d: Vec<String> = m.diagonal().iter().map(|v| short(*v)).collect();
+        return format!("diag({})", d.join(", "));
+    }
+    let rows: Vec<String> = m
+        .row_iter()
+        .map(|r| {
+            let r: Vec<String> = r.iter().map(|v| short(*v)).collect();
+            format!("[{}]", r.join(", "))
+        })
+        .collect();
+    format!("[{}]", rows.join(", "))
+}
+
+/// `|x1| <= 0.55`, `-1 <= u <= 2`, `u >= 0`; `None` when unbounded.
+fn bound_text(name: &str, lo: f64, hi: f64) -> Option<String> {
+    match (lo.is_finite(), hi.is_finite()) {
+        (true, true) if lo == -hi => Some(format!("|{name}| <= {}", short(hi))),
+        (true, true) => Some(format!("{} <= {name} <= {}", short(lo), short(hi))),
+        (false, true) => Some(format!("{name} <= {}", short(hi))),
+        (true, false) => Some(format!("{name} >= {}", short(lo))),
+        (false, false) => None,
+    }
+}
+
+/// The weights and the bounds the comparison names: `Q = diag(400, 5, 0), R = 0.25,
+/// |x1| <= 0.55, |u| <= 10` (the ball's position and the inputs).
+fn spec_text(spec: &ProblemSpec) -> String {
+    let mut parts = vec![
+        format!("Q = {}", matrix_text(&spec.q)),
+        format!("R = {}", matrix_text(&spec.r)),
+    ];
+    parts.extend(bound_text("x1", spec.x_min[0], spec.x_max[0]));
+    for j in 0..spec.inputs() {
+        let name = if spec.inputs() == 1 {
+            "u".to_string()
+        } else {
+            format!("u{}", j + 1)
+        };
+        parts.extend(bound_text(&name, spec.u_min[j], spec.u_max[j]));
+    }
+    parts.join(", ")
+}
+
+/// Where the true plant differs from the controller's model: `A[0][0] = 0.95`.
+fn model_error(o: &Outcome) -> String {
+    let spec = o.prepared.spec();
+    let (pa, pb) = o.prepared.plant.plant_model();
+    let mut diffs = Vec::new();
+    for (label, model, plant) in [("A", &spec.a, pa), ("B", &spec.b, pb)] {
+        for i in 0..model.nrows() {
+            for j in 0..model.ncols() {
+                if model[(i, j)] != plant[(i, j)] {
+                    diffs.push(format!("{label}[{i}][{j}] = {}", short(plant[(i, j)])));
+                }
+            }
+        }
+    }
+    if diffs.is_empty() {
+        "the nominal model".into()
+    } else {
+        diffs.join(", ")
+    }
+}
+
+/// `value` for the most common text among the outcomes that have one, with the others
+/// named: `0.4 (lqr-full: none)`.
+fn shared(outcomes: &[Outcome], text: impl Fn(&Outcome) -> Option<String>) -> String {
+    let texts: Vec<(&str, String)> = outcomes
+        .iter()
+        .filter_map(|o| text(o).map(|t| (o.run.name.as_str(), t)))
+        .collect();
+    let mut common: Option<(&String, usize)> = None;
+    for (_, t) in &texts {
+        let n = texts.iter().filter(|(_, u)| u == t).count();
+        if common.is_none_or(|(_, m)| n > m) {
+            common = Some((t, n));
+        }
+    }
+    let Some((common, _)) = common else {
+        return "-".into();
+    };
+    let others: Vec<String> = texts
+        .iter()
+        .filter(|(_, t)| t != common)
+        .map(|(name, t)| format!("{name}: {t}"))
+        .collect();
+    if others.is_empty() {
+        common.clone()
+    } else {
+        format!("{common} ({})", others.join("; "))
+    }
+}
+
+/// The reference schedule: `0 -> +0.52 at 0.5 s, -0.52 at 4.0 s, end 12 s`.
+fn reference_text(o: &Outcome) -> String {
+    let file = &o.prepared.scenario.file;
+    let signed = |v: f64| {
+        if v > 0.0 {
+            format!("+{}", short(v))
+        } else {
+            short(v)
+        }
+    };
+    let mut text = format!("{} -&gt; ", short(file.reference.initial));
+    let steps: Vec<String> = o
+        .run
+        .steps
+        .iter()
+        .map(|(t, _, to)| format!("{} at {} s", signed(*to), decimal(*t)))
+        .collect();
+    text.push_str(&steps.join(", "));
+    let _ = write!(text, ", end {} s", short(file.duration_s));
+    text
+}
+
+/// The rows of the run-parameter table, as HTML.
+fn run_parameters(result: &PaperResult) -> Vec<(&'static str, String)> {
+    let all = &result.scenarios;
+    let reproducible = result.all().all(|o| o.run.reproducible);
+    let clock = if result.realtime {
+        "paced on the wall clock (--realtime)"
+    } else {
+        "simulated"
+    };
+    let controller = [
+        shared(all, |o| Some(esc(&o.run.problem))),
+        format!("{} Hz", shared(all, |o| Some(short(1.0 / o.run.dt_s)))),
+        format!(
+            "horizons {}",
+            shared(all, |o| Some(horizons_text(&o.run.horizons)))
+        ),
+        format!(
+            "{} fan-out",
+            shared(all, |o| Some(o.prepared.config.fanout.as_str().into()))
+        ),
+        format!(
+            "set-point limit {}",
+            shared(all, |o| {
+                let limit = o.prepared.config.setpoint_limit;
+                Some(if limit > 0.0 {
+                    format!("{} in local mode", short(limit))
+                } else {
+                    "none".into()
+                })
+            })
+        ),
+        format!(
+            "requests' deadline_ms {}",
+            shared(all, |o| Some(short(o.prepared.config.deadline_ms)))
+        ),
+    ];
+    let acceptance = shared(all, |o| {
+        let period = (o.run.dt_s * 1000.0 - o.run.accept_ms).abs() < 1e-9;
+        Some(format!(
+            "{} ms{}",
+            short(o.run.accept_ms),
+            if period { " (the period)" } else { "" }
+        ))
+    });
+    let solver = match result.solver {
+        mpc_function::SolverKind::Riccati => format!(
+            "{} (in process; a horizon it hands to Clarabel counts the iterations of both)",
+            result.solver
+        ),
+        mpc_function::SolverKind::Clarabel => format!("{} (in process)", result.solver),
+    };
+    let exec = shared(all, |o| {
+        let cloud = o.prepared.scenario.file.cloud.as_ref()?;
+        Some(match cloud.exec {
+            crate::node::ExecModel::Paper { ms_at_n20 } => format!(
+                "{} ms x iterations x N / 20 (eq. exectime), iterations of that solver",
+                short(ms_at_n20)
+            ),
+            other => esc(&other.describe()),
+        })
+    });
+    vec![
+        (
+            "command",
+            format!("<code>harness paper --seed {}</code>", result.seed),
+        ),
+        ("harness version", env!("CARGO_PKG_VERSION").to_string()),
+        ("cloud function", esc(&result.cloud)),
+        ("edge function", esc(&result.edge)),
+        ("clock", clock.to_string()),
+        (
+            "reproducible (same seed, same CSVs)",
+            if reproducible {
+                "yes"
+            } else {
+                "no (real endpoints, measured times or --realtime)"
+            }
+            .to_string(),
+        ),
+        (
+            "simulation wall time",
+            format!("{} s", num(result.elapsed_s, 2)),
+        ),
+        ("plant and controller", controller.join(", ")),
+        ("reference", shared(all, |o| Some(reference_text(o)))),
+        (
+            "acceptance",
+            format!("a response counts if latency + execution time &lt;= {acceptance}"),
+        ),
+        ("MPC solver", solver),
+        ("execution time", exec),
+    ]
+}
+
 /// The whole page.
-pub fn paper_html(result: &PaperResult, options: &PaperOptions) -> String {
+pub fn paper_html(result: &PaperResult) -> String {
     let mut out = String::new();
     let _ = write!(
         out,
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>Cloud-assisted control: the paper's evaluation</title>\
          <style>{STYLE}</style></head><body>\n<h1>Cloud-assisted control: the paper's evaluation</h1>\n"
     );
-    let reproducible = result
-        .scenarios
-        .iter()
-        .chain(&result.examples)
-        .all(|o| o.run.reproducible);
-    let _ = writeln!(
-        out,
-        "<h2>Run</h2><table class=\"params\"><tr><th>parameter</th><th>value</th></tr>\
-         <tr><td>command</td><td><code>harness paper --seed {}</code></td></tr>\
-         <tr><td>harness version</td><td>{}</td></tr>\
-         <tr><td>cloud function</td><td>{}</td></tr><tr><td>edge function</td><td>{}</td></tr>\
-         <tr><td>clock</td><td>{}</td></tr><tr><td>reproducible (same seed, same CSVs)</td><td>{}</td></tr>\
-         <tr><td>simulation wall time</td><td>{} s</td></tr>\
-         <tr><td>plant and controller</td><td>ball-and-beam, 20 Hz, horizons 6-22, per-horizon fan-out, set-point limit 0.4 in local mode, requests' deadline_ms 45</td></tr>\
-         <tr><td>reference</td><td>0 -&gt; +0.52 at 0.5 s, -0.52 at 4.0 s, +0.52 at 6.5 s, -0.52 at 9.0 s, end 12 s</td></tr>\
-         <tr><td>acceptance</td><td>a response counts if latency + execution time &lt;= 50 ms (the period)</td></tr>\
-         <tr><td>MPC solver</td><td>{} (in process; a horizon it hands to Clarabel counts the iterations of both)</td></tr>\
-         <tr><td>execution time</td><td>1 ms x iterations x N / 20 (eq. exectime), iterations of that solver</td></tr></table>",
-        options.seed,
-        env!("CARGO_PKG_VERSION"),
-        esc(&options.cloud.describe()),
-        esc(&options.edge.describe()),
-        if options.realtime {
-            "paced on the wall clock (--realtime)"
-        } else {
-            "simulated"
-        },
-        if reproducible {
-            "yes"
-        } else {
-            "no (real endpoints, measured times or --realtime)"
-        },
-        num(result.elapsed_s, 2),
-        mpc_function::EngineConfig::default().solver,
-    );
+    out.push_str("<h2>Run</h2><table class=\"params\"><tr><th>parameter</th><th>value</th></tr>");
+    for (parameter, value) in run_parameters(result) {
+        let _ = write!(out, "<tr><td>{parameter}</td><td>{value}</td></tr>");
+    }
+    out.push_str("</table>\n");
     out.push_str("<h2>Table I: closed loop and horizon use</h2>\n<p class=\"note\">Closed loop %: samples whose input is a fresh MPC answer. \
         Group columns: fraction of all samples assisted by a horizon in the group (they add up to the closed-loop share). \
         From <a href=\"table1.csv\">table1.csv</a>.</p>\n");
@@ -362,7 +579,10 @@ pub fn paper_html(result: &PaperResult, options: &PaperOptions) -> String {
     figure(
         &mut out,
         "fig5",
-        "Fig. 5 I-IV: ball position x1 against time, with the +-0.55 m ends of the beam and the reference (gray, dashed)",
+        &format!(
+            "Fig. 5 I-IV: ball position x1 against time, with the {} m ends of the beam and the reference (gray, dashed)",
+            x1_bounds(&result.scenarios, |_| true)
+        ),
     );
     figure(
         &mut out,
@@ -372,22 +592,45 @@ pub fn paper_html(result: &PaperResult, options: &PaperOptions) -> String {
     figure(
         &mut out,
         "fig7_latency",
-        "Fig. 7: network delays drawn in assisted-lambda-a (A) and assisted-badnet-b (B); the dashed line is the 50 ms period",
+        &format!(
+            "Fig. 7: network delays drawn in assisted-lambda-a (A) and assisted-badnet-b (B); the dashed line is the {} ms period",
+            result
+                .get("assisted-lambda-a")
+                .map_or_else(|| "-".into(), |o| short(o.run.dt_s * 1000.0))
+        ),
     );
+    let horizons: Vec<String> = crate::example::HORIZONS
+        .iter()
+        .map(u32::to_string)
+        .collect();
     figure(
         &mut out,
         "example_horizons",
-        "Section IV.E (Fig. lqr_and_mpc, cloudcontrol): constraint box, terminal set, the LQR and MPCs with N = 5, 8, 10, 13 from beta = (3.0, 0.15); a cross marks where an MPC became infeasible. The paper's beta (3.2, 0.15) is infeasible for every horizon with the nominal model",
+        &format!(
+            "Section IV.E (Fig. lqr_and_mpc, cloudcontrol): constraint box, terminal set, the LQR and MPCs with N = {} from beta = {}; a cross marks where an MPC became infeasible. The paper's beta {} is infeasible for every horizon with the nominal model",
+            horizons.join(", "),
+            point(result.horizons.beta),
+            point(crate::example::PAPER_BETA)
+        ),
     );
     figure(
         &mut out,
         "example_connection_loss",
-        "Section IV.E (Fig. openloop, finale): the assisted controller with N = 10 on the model-error plant (A[0][0] = 0.95); after the first answer the connection is lost: open loop (orange), gradual shift (magenta), no loss (blue)",
+        &format!(
+            "Section IV.E (Fig. openloop, finale): the assisted controller with N = {} on the model-error plant ({}); after the first answer the connection is lost: open loop (orange), gradual shift (magenta), no loss (blue)",
+            result
+                .example_horizon()
+                .map_or_else(|| "-".into(), |n| n.to_string()),
+            result
+                .examples
+                .first()
+                .map_or_else(|| "-".into(), model_error)
+        ),
     );
     out.push_str("<h2>Metrics</h2>\n<p class=\"note\">Rise (10-90%) and settling (2%) times are means over the reference steps; \
         overshoot is the largest. Lost = request, response or connection-loss window. Every number is in \
         <a href=\"summary.json\">summary.json</a>.</p>\n");
-    let all: Vec<&Outcome> = result.scenarios.iter().chain(&result.examples).collect();
+    let all: Vec<&Outcome> = result.all().collect();
     metrics_table(&mut out, &all);
     out.push_str("<h2>Files</h2><ul>\n");
     for o in &all {
@@ -400,4 +643,121 @@ pub fn paper_html(result: &PaperResult, options: &PaperOptions) -> String {
     }
     out.push_str("</ul>\n</body></html>\n");
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeMap;
+    use std::sync::Arc;
+
+    use super::*;
+    use crate::backend::{Backend, InProcess};
+    use crate::example::HorizonFigure;
+    use crate::scenario::Scenario;
+    use crate::sim::{Prepared, Problems, RunOptions};
+
+    /// A built-in scenario cut to 1 s with `overrides` (TOML values), run with seed 1.
+    fn outcome(name: &str, overrides: &[(&str, &str)]) -> Outcome {
+        let engine = mpc_function::Engine::with_catalog(Default::default()).unwrap();
+        let backend: Arc<dyn Backend> = Arc::new(InProcess::new(engine.clone()));
+        let mut scenario = Scenario::builtin(name).unwrap();
+        for (path, value) in [("duration_s", "1.0")].iter().chain(overrides) {
+            let value: toml::Table = toml::from_str(&format!("v = {value}")).unwrap();
+            scenario = scenario.with_override(path, value["v"].clone()).unwrap();
+        }
+        let prepared = Prepared::new(&scenario, &Problems::new(engine)).unwrap();
+        let options = RunOptions {
+            seed: 1,
+            realtime: false,
+            cloud: Arc::clone(&backend),
+            edge: backend,
+        };
+        Outcome::run(Arc::new(prepared), &options).unwrap()
+    }
+
+    fn result(scenarios: Vec<Outcome>) -> PaperResult {
+        PaperResult {
+            scenarios,
+            examples: Vec::new(),
+            horizons: HorizonFigure {
+                bounds: ([0.0; 2], [0.0; 2]),
+                terminal: Vec::new(),
+                paths: Vec::new(),
+                beta: [0.0; 2],
+            },
+            predicted: Vec::new(),
+            seed: 7,
+            realtime: false,
+            cloud: "in-process".into(),
+            edge: "in-process".into(),
+            solver: mpc_function::SolverKind::Riccati,
+            elapsed_s: 0.0,
+        }
+    }
+
+    #[test]
+    fn the_run_parameters_are_read_from_the_scenarios() {
+        let changed = outcome(
+            "assisted-shortest",
+            &[
+                ("controller.deadline_ms", "30.0"),
+                ("controller.horizons", "\"6-10,15\""),
+                ("reference.steps", "[{ t_s = 0.25, value = 0.3 }]"),
+                ("timing.accept_ms", "40.0"),
+                ("cloud.exec.ms_at_n20", "2.0"),
+            ],
+        );
+        let full = outcome("lqr-full", &[]);
+        let rows: BTreeMap<&str, String> =
+            run_parameters(&result(vec![changed.clone(), changed, full]))
+                .into_iter()
+                .collect();
+        assert_eq!(
+            rows["plant and controller"],
+            "ball-and-beam, 20 Hz, horizons 6-10,15 (lqr-full: 6-22), per-horizon fan-out, \
+             set-point limit 0.4 in local mode (lqr-full: none), requests' deadline_ms 30 (lqr-full: 45)"
+        );
+        assert_eq!(
+            rows["reference"],
+            "0 -&gt; +0.3 at 0.25 s, end 1 s (lqr-full: 0 -&gt; +0.52 at 0.5 s, end 1 s)"
+        );
+        assert_eq!(
+            rows["acceptance"],
+            "a response counts if latency + execution time &lt;= 40 ms (lqr-full: 50 ms (the period))"
+        );
+        assert_eq!(
+            rows["execution time"],
+            "2 ms x iterations x N / 20 (eq. exectime), iterations of that solver"
+        );
+        assert_eq!(rows["command"], "<code>harness paper --seed 7</code>");
+    }
+
+    #[test]
+    fn the_spec_facts_are_read_from_the_spec() {
+        let o = outcome("assisted-shortest", &[]);
+        let mut spec = o.prepared.spec().clone();
+        assert_eq!(
+            spec_text(&spec),
+            "Q = diag(400, 5, 0), R = 0.25, |x1| <= 0.55, |u| <= 10"
+        );
+        spec.q[(0, 0)] = 100.0;
+        spec.q[(0, 1)] = 1.0;
+        spec.r[(0, 0)] = 2.0;
+        spec.x_min[0] = -0.5;
+        spec.x_max[0] = 0.6;
+        spec.u_min[0] = f64::NEG_INFINITY;
+        assert_eq!(
+            spec_text(&spec),
+            "Q = [[100, 1, 0], [0, 5, 0], [0, 0, 0]], R = 2, -0.5 <= x1 <= 0.6, u <= 10"
+        );
+        assert_eq!(x1_bounds(&[o], |_| true), "+-0.55");
+    }
+
+    #[test]
+    fn the_model_error_is_where_the_plant_differs_from_the_model() {
+        let o = outcome("example-open-loop", &[]);
+        assert_eq!(model_error(&o), "A[0][0] = 0.95");
+        let nominal = outcome("example-continuous", &[("problem", "\"paper-example\"")]);
+        assert_eq!(model_error(&nominal), "the nominal model");
+    }
 }

@@ -8,7 +8,11 @@
 //! else on `,`; each is read as a TOML value, falling back to a string).
 //!
 //! Files: `sweep.csv` (one row per run), `sweep_summary.csv` (mean and 95% CI per
-//! value), `sweep.svg`/`sweep.png` (closed-loop share and max |x1| against the value).
+//! value), `sweep.svg`/`sweep.png`: with `--param`, the closed-loop share and max |x1|
+//! (mean and 95% interval) against the value; over seeds alone, the distribution of
+//! each metric over the seeds (a histogram with the mean and its 95% interval marked).
+//!
+//! Each variant is resolved once ([`Prepared`]) and run for every seed.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -18,12 +22,13 @@ use anyhow::Context;
 use rayon::prelude::*;
 
 use crate::metrics::Metrics;
-use crate::output::num;
-use crate::paper::Progress;
-use crate::plots::{self, SweepPlot};
+use crate::plots::{self, Distribution, SeedSweepPlot, SweepPlot};
+use crate::progress::Progress;
+use crate::results::Outcome;
 use crate::scenario::Scenario;
-use crate::sim::{Problems, RunOptions};
+use crate::sim::{Prepared, Problems, RunOptions};
 use crate::stats::{MeanCi, mean_ci};
+use crate::text::num;
 
 /// Why a sweep specification is unusable.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -153,6 +158,8 @@ fn metric(m: &Metrics, name: &str) -> f64 {
 /// The result of a sweep.
 #[derive(Debug, Clone)]
 pub struct SweepResult {
+    /// The scenario's name.
+    pub scenario: String,
     /// Parameter path (`seed` without `--param`).
     pub parameter: String,
     /// Parameter values as text.
@@ -189,16 +196,11 @@ pub fn run(
             })
             .collect::<anyhow::Result<_>>()?,
     };
-    // A variant whose problem cannot be loaded fails before any run, not after all.
-    for (_, variant) in &variants {
-        problems.design(&variant.file.problem).map_err(|message| {
-            crate::sim::SimError::Problem {
-                scenario: variant.file.name.clone(),
-                problem: variant.file.problem.clone(),
-                message,
-            }
-        })?;
-    }
+    // Every variant resolved before any run: one that cannot be fails at once.
+    let prepared: Vec<Arc<Prepared>> = variants
+        .iter()
+        .map(|(_, v)| Prepared::new(v, problems).map(Arc::new))
+        .collect::<Result<_, _>>()?;
     let jobs: Vec<(usize, u64)> = (0..variants.len())
         .flat_map(|i| seeds.iter().map(move |&s| (i, s)))
         .collect();
@@ -211,8 +213,11 @@ pub fn run(
                 cloud: Arc::clone(&base.cloud),
                 edge: Arc::clone(&base.edge),
             };
-            let outcome = crate::paper::run_one(&variants[i].1, problems, &options)?;
-            progress.step(&format!("{} seed {seed}", variants[i].0));
+            let outcome = Outcome::run(Arc::clone(&prepared[i]), &options)?;
+            progress.step(&match param {
+                Some(p) => format!("{}={} seed {seed}", p.path, variants[i].0),
+                None => format!("seed {seed}"),
+            });
             Ok(SweepRow {
                 value_index: i,
                 value: variants[i].0.clone(),
@@ -223,6 +228,7 @@ pub fn run(
         .collect();
     let rows = rows.into_iter().collect::<anyhow::Result<Vec<_>>>()?;
     Ok(SweepResult {
+        scenario: scenario.name().to_string(),
         parameter: param.map_or("seed".to_string(), |p| p.path.clone()),
         values: variants.into_iter().map(|(v, _)| v).collect(),
         rows,
@@ -288,32 +294,35 @@ impl SweepResult {
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
         crate::output::write(out, "sweep.csv", &self.rows_csv())?;
         crate::output::write(out, "sweep_summary.csv", &self.summary_csv())?;
+        if self.parameter == "seed" {
+            let plot = SeedSweepPlot {
+                scenario: self.scenario.clone(),
+                panels: SWEEP_METRICS
+                    .iter()
+                    .map(|m| Distribution {
+                        metric: (*m).to_string(),
+                        values: self.rows.iter().map(|r| metric(&r.metrics, m)).collect(),
+                    })
+                    .collect(),
+            };
+            plots::render(&plot, out, "sweep")?;
+            return Ok(());
+        }
         let numeric: Option<Vec<f64>> = self.values.iter().map(|v| v.parse::<f64>().ok()).collect();
-        let per_seed = self.parameter == "seed";
-        let (xs, labels): (Vec<f64>, Vec<String>) = if per_seed {
-            (Vec::new(), Vec::new())
-        } else {
-            match numeric {
-                Some(xs) => (xs, Vec::new()),
-                None => (
-                    (0..self.values.len()).map(|i| i as f64).collect(),
-                    self.values.clone(),
-                ),
-            }
+        let (xs, labels): (Vec<f64>, Vec<String>) = match numeric {
+            Some(xs) => (xs, Vec::new()),
+            None => (
+                (0..self.values.len()).map(|i| i as f64).collect(),
+                self.values.clone(),
+            ),
         };
         let panel = |m: &str, label: &str| -> (String, plots::SweepSeries) {
-            let pts = if per_seed {
-                self.rows
-                    .iter()
-                    .map(|r| (r.seed as f64, metric(&r.metrics, m), 0.0))
-                    .collect()
-            } else {
-                self.summary(m)
-                    .iter()
-                    .zip(&xs)
-                    .map(|(s, &x)| (x, s.mean, s.ci95))
-                    .collect()
-            };
+            let pts = self
+                .summary(m)
+                .iter()
+                .zip(&xs)
+                .map(|(s, &x)| (x, s.mean, s.ci95))
+                .collect();
             (label.to_string(), pts)
         };
         let plot = SweepPlot {

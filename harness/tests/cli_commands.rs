@@ -124,6 +124,57 @@ fn sweep_writes_its_files() {
 }
 
 #[test]
+fn a_sweep_over_seeds_plots_the_distribution_of_each_metric_and_prints_a_line_per_tenth() {
+    let dir = tempdir("sweep-seeds");
+    let out = harness(&[
+        "sweep",
+        "lqr-limited",
+        "--seeds",
+        "40",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    // stderr is a pipe here, not a terminal: a progress line per tenth of the runs (and
+    // the first), then the summary line; not one per seed.
+    let progress: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.starts_with("harness: sweep "))
+        .collect();
+    assert_eq!(progress.len(), 11, "{stderr}");
+    assert!(
+        progress[10].starts_with("harness: sweep 40/40 (100%): seed "),
+        "{stderr}"
+    );
+    assert_eq!(stderr.lines().count(), 12, "{stderr}");
+    // One histogram per metric, with the mean and its 95% interval marked; no line
+    // against the seed number.
+    let svg = std::fs::read_to_string(dir.join("sweep.svg")).unwrap();
+    for metric in harness::sweep::SWEEP_METRICS {
+        assert!(
+            svg.contains(&format!("{metric}: lqr-limited, 40 seeds, mean ")),
+            "no histogram of {metric}"
+        );
+    }
+    assert_eq!(svg.matches("95% interval of the mean").count(), 6);
+    assert_eq!(svg.matches("seeds per bin").count(), 6);
+    assert!(
+        !svg.contains("against seed"),
+        "a line against the seed number"
+    );
+    // The bars: filled rectangles in the bars' blue (31, 119, 180), at least one per
+    // panel, besides the legends' 14 px swatches.
+    let bars = svg
+        .lines()
+        .filter(|l| {
+            l.starts_with("<rect") && l.contains("fill=\"#1F77B4\"") && !l.contains("width=\"14\"")
+        })
+        .count();
+    assert!(bars >= 6, "{bars} bars");
+}
+
+#[test]
 fn sweep_over_the_share_of_wrong_answers_keeps_the_ball_on_the_beam() {
     let dir = tempdir("sweep-wrong");
     let out = harness(&[

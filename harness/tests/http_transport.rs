@@ -156,18 +156,31 @@ fn probe_records_a_trace_that_the_trace_model_replays() {
     std::fs::create_dir_all(&dir).unwrap();
     let trace = dir.join("trace.csv");
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_harness"))
-        .args(["probe", &url, "--count", "6", "--interval-ms", "5", "--out"])
+        .args([
+            "probe",
+            &url,
+            "--count",
+            "40",
+            "--interval-ms",
+            "1",
+            "--out",
+        ])
         .arg(&trace)
         .output()
         .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("40 probes, 0 failed"));
+    // stderr is a pipe here, not a terminal: a progress line per tenth, not per probe.
+    let lines: Vec<&str> = stderr.lines().collect();
     assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+        (5..=11).contains(&lines.len()),
+        "{} lines: {stderr}",
+        lines.len()
     );
-    assert!(String::from_utf8_lossy(&out.stdout).contains("6 probes, 0 failed"));
+    assert_eq!(lines.last(), Some(&"harness: probe 40/40 (100%): probe 39"));
     let rtts = harness::trace::read_column(&trace, "rtt_ms").unwrap();
-    assert_eq!(rtts.len(), 6);
+    assert_eq!(rtts.len(), 40);
     assert!(rtts.iter().all(|&r| r > 0.0 && r < 2000.0), "{rtts:?}");
 
     // Replayed in file order, wrapping around.

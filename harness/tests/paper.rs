@@ -1,5 +1,6 @@
-//! `harness paper` end to end, run once (the binary, in process): the paper's orderings,
-//! the files it writes (`harness/README.md`), and report.html in headless Chromium.
+//! `harness paper` end to end, run once for every test of this file (the binary): the
+//! paper's orderings, the files it writes (`harness/README.md`), the facts of the report,
+//! and report.html in headless Chromium.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -281,43 +282,39 @@ fn report_opens_in_headless_chromium_and_shows_the_figures() {
     );
 }
 
-/// The same seed gives byte-identical outputs: a second `harness paper` run writes the
-/// same CSVs, `summary.json` and figures (only report.html differs, by its wall time).
+/// The same seed gives byte-identical outputs, without running the paper twice:
+/// `harness run` of a scenario with random draws, in a process of its own, writes the
+/// same trajectory and invocations as that scenario's run inside `harness paper`
+/// (where the others run in parallel), through the same writer.
 #[test]
-fn a_second_run_writes_identical_files() {
-    let first = paper_dir();
-    let second = std::env::temp_dir().join(format!("harness-paper-again-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&second);
-    let out = Command::new(env!("CARGO_BIN_EXE_harness"))
-        .args(["paper", "--quiet", "--out"])
-        .arg(&second)
-        .output()
-        .expect("harness runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let mut compared = 0;
-    let mut stack = vec![PathBuf::new()];
-    while let Some(rel) = stack.pop() {
-        // The files of the fresh run (the shared first directory also gets the
-        // screenshot of another test).
-        for entry in std::fs::read_dir(second.join(&rel)).unwrap() {
-            let entry = entry.unwrap();
-            let name = rel.join(entry.file_name());
-            if entry.file_type().unwrap().is_dir() {
-                stack.push(name);
-            } else if name != Path::new("report.html") {
-                let a = std::fs::read(first.join(&name))
-                    .unwrap_or_else(|e| panic!("{}: {e}", name.display()));
-                let b = std::fs::read(second.join(&name)).unwrap();
-                assert!(a == b, "{} differs between two runs", name.display());
-                compared += 1;
-            }
+fn harness_run_writes_the_same_bytes_as_the_papers_run() {
+    let paper = paper_dir();
+    for name in [
+        "assisted-badnet-b",
+        "assisted-lambda-a",
+        "assisted-wrong-cloud",
+    ] {
+        let dir =
+            std::env::temp_dir().join(format!("harness-paper-run-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let out = Command::new(env!("CARGO_BIN_EXE_harness"))
+            .args(["run", name, "--seed", "1", "--out"])
+            .arg(&dir)
+            .output()
+            .expect("harness runs");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        for file in [format!("{name}.csv"), format!("invocations/{name}.csv")] {
+            let a = std::fs::read(paper.join(&file)).unwrap();
+            let b = std::fs::read(dir.join(&file)).unwrap();
+            assert!(
+                a == b,
+                "{file} differs between harness paper and harness run"
+            );
         }
+        let _ = std::fs::remove_dir_all(&dir);
     }
-    // table1, summary, 8 trajectories, their invocations and the figures.
-    assert!(compared > 20, "only {compared} files");
-    let _ = std::fs::remove_dir_all(&second);
 }

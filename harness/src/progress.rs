@@ -1,0 +1,132 @@
+//! Progress on stderr for the long commands (`paper`, `sweep`, `probe`): a bar on a
+//! terminal; elsewhere (CI logs, pipes) a line each time another tenth of the steps is
+//! done, so that a run of any length prints about ten lines.
+
+use std::io::IsTerminal;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Progress of `total` steps.
+#[derive(Debug)]
+pub struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    quiet: bool,
+    what: String,
+    total: u64,
+    done: AtomicU64,
+}
+
+impl Progress {
+    /// A progress display for `total` steps of `what` (e.g. `sweep`); nothing but notes
+    /// when `quiet`.
+    pub fn new(total: u64, what: &str, quiet: bool) -> Progress {
+        let bar = (!quiet && std::io::stderr().is_terminal()).then(|| {
+            let bar = indicatif::ProgressBar::new(total);
+            if let Ok(style) = indicatif::ProgressStyle::with_template(
+                "{prefix} [{bar:40}] {pos}/{len} {elapsed} {msg}",
+            ) {
+                bar.set_style(style.progress_chars("=> "));
+            }
+            bar.set_prefix(what.to_string());
+            bar
+        });
+        Progress {
+            bar,
+            quiet,
+            what: what.to_string(),
+            total,
+            done: AtomicU64::new(0),
+        }
+    }
+
+    /// One step done; `message` says which. Safe to call from many threads.
+    pub fn step(&self, message: &str) {
+        let done = self.done.fetch_add(1, Ordering::Relaxed) + 1;
+        match &self.bar {
+            Some(bar) => {
+                bar.set_message(message.to_string());
+                bar.inc(1);
+            }
+            None if !self.quiet => {
+                if let Some(line) = self.line(done, message) {
+                    eprintln!("{line}");
+                }
+            }
+            None => {}
+        }
+    }
+
+    /// The line a non-terminal prints after `done` steps, if it prints one.
+    fn line(&self, done: u64, message: &str) -> Option<String> {
+        let total = self.total.max(1);
+        // The first step, the first that reaches each further tenth, and the last.
+        let tenth = |n: u64| (n * 10) / total;
+        (done == 1 || tenth(done) > tenth(done - 1) || done == self.total).then(|| {
+            format!(
+                "harness: {} {done}/{} ({}%): {message}",
+                self.what,
+                self.total,
+                100 * done / total
+            )
+        })
+    }
+
+    /// A line that is not a step (a warning: shown even when quiet).
+    pub fn note(&self, message: &str) {
+        match &self.bar {
+            Some(bar) => bar.println(message),
+            None => eprintln!("{message}"),
+        }
+    }
+
+    /// Done.
+    pub fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn printed(total: u64) -> Vec<u64> {
+        let p = Progress {
+            bar: None,
+            quiet: false,
+            what: "t".into(),
+            total,
+            done: AtomicU64::new(0),
+        };
+        (1..=total).filter(|&d| p.line(d, "m").is_some()).collect()
+    }
+
+    #[test]
+    fn a_non_terminal_prints_about_ten_lines_whatever_the_total() {
+        for total in [1, 2, 7, 10, 12, 100, 200, 1000, 12_345] {
+            let lines = printed(total);
+            assert!(lines.len() <= 11, "{total}: {lines:?}");
+            assert!(lines.len() >= total.min(10) as usize, "{total}: {lines:?}");
+            assert_eq!(lines.first(), Some(&1), "{total}");
+            assert_eq!(lines.last(), Some(&total), "{total}");
+        }
+        assert_eq!(printed(100), [1, 10, 20, 30, 40, 50, 60, 70, 80, 90, 100]);
+        assert_eq!(printed(3), [1, 2, 3]);
+    }
+
+    #[test]
+    fn the_line_names_the_count_and_the_step() {
+        let p = Progress {
+            bar: None,
+            quiet: false,
+            what: "sweep".into(),
+            total: 20,
+            done: AtomicU64::new(0),
+        };
+        assert_eq!(
+            p.line(2, "seed 2").as_deref(),
+            Some("harness: sweep 2/20 (10%): seed 2")
+        );
+        assert_eq!(p.line(3, "seed 3"), None);
+    }
+}

@@ -1,0 +1,148 @@
+//! What the evaluation computed: a finished scenario ([`Outcome`], with what it was run
+//! from), everything of `harness paper` ([`PaperResult`]) and the paper's own Table I.
+//! The files, the figures and the report are written from these.
+
+use std::sync::Arc;
+
+use crate::example::HorizonFigure;
+use crate::metrics::{self, Metrics};
+use crate::sim::{Fate, Prepared, RunOptions, RunResult, SimError};
+
+/// A finished scenario.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    /// What was run: the scenario, its problem's spec and design, the controller's
+    /// configuration and the true plant.
+    pub prepared: Arc<Prepared>,
+    /// The run.
+    pub run: RunResult,
+    /// Its metrics.
+    pub metrics: Metrics,
+}
+
+impl Outcome {
+    /// Runs a prepared scenario and computes its metrics.
+    pub fn run(prepared: Arc<Prepared>, options: &RunOptions) -> Result<Outcome, SimError> {
+        let run = prepared.run(options)?;
+        let metrics = metrics::compute(&run);
+        Ok(Outcome {
+            prepared,
+            run,
+            metrics,
+        })
+    }
+
+    /// A one-line warning when invocations were rejected by, or could not reach, a real
+    /// function (the run then fell back to local control for them).
+    pub fn endpoint_warning(&self) -> Option<String> {
+        let run = &self.run;
+        let mut first = None;
+        let mut count = 0;
+        for inv in &run.invocations {
+            if let Fate::Rejected(why) | Fate::Failed(why) = &inv.fate {
+                count += 1;
+                first.get_or_insert_with(|| why.clone());
+            }
+        }
+        first.map(|why| {
+            format!(
+                "warning: {}: {count} of {} invocations got no answer from the function, first: {why}",
+                run.name,
+                run.invocations.len()
+            )
+        })
+    }
+}
+
+/// Everything `harness paper` computed, and how it was run.
+#[derive(Debug, Clone)]
+pub struct PaperResult {
+    /// The paper's eight, in [`PAPER_SCENARIOS`](crate::scenario::PAPER_SCENARIOS)
+    /// order, then [`EXTRA_SCENARIOS`](crate::scenario::EXTRA_SCENARIOS).
+    pub scenarios: Vec<Outcome>,
+    /// The three connection-loss runs, in
+    /// [`EXAMPLE_SCENARIOS`](crate::scenario::EXAMPLE_SCENARIOS) order.
+    pub examples: Vec<Outcome>,
+    /// The horizon figure's data.
+    pub horizons: HorizonFigure,
+    /// The nominal prediction of the first plan of the connection-loss runs.
+    pub predicted: Vec<[f64; 2]>,
+    /// Seed of every random stream.
+    pub seed: u64,
+    /// The loop was paced on the wall clock.
+    pub realtime: bool,
+    /// The cloud backend (`in-process` or its URL).
+    pub cloud: String,
+    /// The edge backend.
+    pub edge: String,
+    /// The in-process function's QP solver.
+    pub solver: mpc_function::SolverKind,
+    /// Wall time of the simulations, s.
+    pub elapsed_s: f64,
+}
+
+impl PaperResult {
+    /// A scenario's outcome by name.
+    pub fn get(&self, name: &str) -> Option<&Outcome> {
+        self.all().find(|o| o.run.name == name)
+    }
+
+    /// Every outcome: the scenarios, then the examples.
+    pub fn all(&self) -> impl Iterator<Item = &Outcome> {
+        self.scenarios.iter().chain(&self.examples)
+    }
+
+    /// The horizon of the connection-loss example (its scenarios' first horizon).
+    pub fn example_horizon(&self) -> Option<u32> {
+        self.examples
+            .first()
+            .and_then(|o| o.run.horizons.first().copied())
+    }
+}
+
+/// The paper's Table I as printed (closed-loop %, then the six horizon-group
+/// fractions), decoded from its LaTeX source. The source's `\csvreader` assigns data
+/// column 8 to both "II green" and "IV orange" and never prints column 5 (0.99 in
+/// 19-22, 0 elsewhere: what a longest-horizon run gives), so "II green" is most likely
+/// misprinted; the rows are kept as printed.
+pub const PAPER_TABLE1: [(&str, &str, f64, [f64; 6]); 6] = [
+    (
+        "assisted-shortest",
+        "II red",
+        99.0,
+        [0.70823, 0.082294, 0.074814, 0.064838, 0.039901, 0.01995],
+    ),
+    (
+        "assisted-longest",
+        "II green",
+        98.5,
+        [0.5586, 0.17456, 0.037406, 0.099751, 0.044887, 0.074813],
+    ),
+    (
+        "assisted-netdown",
+        "III",
+        80.5,
+        [0.5985, 0.067332, 0.05985, 0.1197, 0.024938, 0.009975],
+    ),
+    (
+        "assisted-lambda-a",
+        "IV green",
+        97.0,
+        [0.69327, 0.097257, 0.069826, 0.069825, 0.049875, 0.009975],
+    ),
+    (
+        "assisted-badnet-b",
+        "IV blue",
+        75.6,
+        [0.1197, 0.20948, 0.2818, 0.1596, 0.089776, 0.12968],
+    ),
+    (
+        "assisted-badnet-b-edge",
+        "IV orange",
+        96.5,
+        [0.5586, 0.17456, 0.037406, 0.099751, 0.044887, 0.074813],
+    ),
+];
+
+/// Column 5 of the paper's Table I data, never printed (see [`PAPER_TABLE1`]).
+pub const PAPER_UNPRINTED_COLUMN: [f64; 6] = [0.0, 0.0, 0.0, 0.0, 0.0, 0.99002];
