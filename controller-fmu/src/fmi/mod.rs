@@ -83,7 +83,8 @@ pub use calls::{Call, Phase};
 pub use instance::{FmuType, Instance, InstantiateError, StatusKind, TransportFactory};
 pub use log::{Category, LogFn, Logger, Status};
 pub use model_description::{model_description, model_description_as};
-pub use resource::{FmuSpec, RESOURCE_PROBLEM, RESOURCE_SPEC_FILE};
+pub use resource::{FmuSpec, RESOURCE_SPEC_FILE};
+pub use variables::RESOURCE_PROBLEM;
 pub use variables::{Dims, VariableTable};
 
 /// The default `modelIdentifier`: the name of the shared library and of the FMU

@@ -27,9 +27,6 @@ use super::variables::VariableTable;
 /// The file name of the spec inside the FMU's `resources/` folder.
 pub const RESOURCE_SPEC_FILE: &str = "problem.json";
 
-/// The `problem` parameter's start value: the spec inside the FMU.
-pub const RESOURCE_PROBLEM: &str = "resources/problem.json";
-
 /// The spec of one FMU with its variable table and GUID.
 #[derive(Debug, Clone)]
 pub struct FmuSpec {

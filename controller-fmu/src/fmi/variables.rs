@@ -9,8 +9,11 @@ use std::fmt;
 
 use plant_model::ProblemSpec;
 
-use super::resource::RESOURCE_PROBLEM;
 use crate::core::{Config, Fanout, Selection};
+
+/// The `problem` parameter's start value: the spec inside the FMU (its
+/// `resources/` folder holds it as `problem.json`, see `resource.rs`).
+pub const RESOURCE_PROBLEM: &str = "resources/problem.json";
 
 /// Sizes the table is built for: states `n`, control inputs `m` and measured outputs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
