@@ -90,6 +90,12 @@ use crate::mpc::{Outcome, QpShape, Target, plan_outcome, precheck};
 /// terminal row and still be `optimal`.
 pub const PLAN_TOL: f64 = 1e-7;
 
+/// Smallest slack of the starting point.
+const START_SLACK: f64 = 0.1;
+
+/// Independent accumulators of the reductions over the rows.
+const LANES: usize = 4;
+
 /// Smallest value of a slack or multiplier after a step.
 const POSITIVE_FLOOR: f64 = 1e-14;
 
@@ -149,30 +155,37 @@ pub struct RiccatiSolver {
     niu: usize,
     nix: usize,
     nt: usize,
+    /// Box rows (input and state bounds, `off_t` of them), then the terminal rows.
+    nbox: usize,
     rows: usize,
     settings: RiccatiSettings,
-    // Primal (v: N m, e: (N + 1) n with e_0 first), slacks and multipliers (rows).
-    v: Vec<f64>,
-    e: Vec<f64>,
+    /// The primal iterate `z = (v, e)`: `v_k` at `k m`, `e_k` at `N m + k n` (`e_0` is
+    /// data), and the step `Δz` in the same layout (`Δe_0 = 0`).
+    z: Vec<f64>,
+    dz: Vec<f64>,
+    /// Box row `i` is `sign[i] z[index[i]] <= g[i]`.
+    index: Vec<usize>,
+    sign: Vec<f64>,
+    // Per row: slacks, multipliers, right-hand sides, G z, residual, weights, linear
+    // term of the step, G Δz, the step in s and λ and the predictor's step.
     s: Vec<f64>,
     lam: Vec<f64>,
-    // Right-hand sides, G z, residuals and scratch per row.
     g: Vec<f64>,
     gz: Vec<f64>,
     rp: Vec<f64>,
-    t: Vec<f64>,
     w: Vec<f64>,
+    t: Vec<f64>,
     gdz: Vec<f64>,
     ds: Vec<f64>,
     dlam: Vec<f64>,
     ds_aff: Vec<f64>,
     dlam_aff: Vec<f64>,
-    // Dual residual (N m), linear terms of the LQ step (N m and (N + 1) n), the step.
+    /// `G'λ` and the linear terms of the step (`G't`, plus the dual residual in the `v`
+    /// part), in the layout of `z`.
+    glam: Vec<f64>,
+    lin: Vec<f64>,
+    /// Dual residual `r_k` (N m).
     rv: Vec<f64>,
-    lin_u: Vec<f64>,
-    lin_x: Vec<f64>,
-    du: Vec<f64>,
-    dx: Vec<f64>,
     // Factorization: K_k (m x n row-major) and the Cholesky factor of M_k (m x m).
     gain: Vec<f64>,
     chol: Vec<f64>,
@@ -185,7 +198,38 @@ pub struct RiccatiSolver {
     bpa: Vec<f64>,
     vec_n: Vec<f64>,
     vec_n2: Vec<f64>,
+    vec_n3: Vec<f64>,
     vec_m: Vec<f64>,
+}
+
+/// What one pass over the rows (update, residual, weights, linear terms) sums up.
+#[derive(Debug, Clone, Copy)]
+struct RowSums {
+    /// `‖r_p‖∞`.
+    rp_inf: f64,
+    /// `s'λ`.
+    gap: f64,
+}
+
+/// What a pass over the rows that completes a step (`Δλ`, `Δs`) sums up.
+#[derive(Debug, Clone, Copy)]
+struct StepSums {
+    /// Longest step (possibly above 1) that keeps `s` and `λ` non-negative.
+    max_step: f64,
+    /// `Σ s Δλ + λ Δs` and `Σ Δs Δλ`, for `μ` after a step of any length (finite unless
+    /// the step is not: `s, λ > 0`).
+    cross: f64,
+    square: f64,
+}
+
+/// What the backward pass of the dual residual returns.
+#[derive(Debug, Clone, Copy)]
+struct DualSums {
+    /// `‖r‖∞` and the scale of its terms (for the relative tolerance).
+    rv_inf: f64,
+    scale: f64,
+    /// Whether the multipliers certify infeasibility (computed only when asked).
+    certified: bool,
 }
 
 impl RiccatiSolver {
@@ -207,8 +251,24 @@ impl RiccatiSolver {
         let niu = shape.input_rows.len();
         let nix = shape.state_rows.len();
         let nt = shape.terminal_h.len();
-        let rows = horizon * niu + (horizon - 1) * nix + nt;
+        let nbox = horizon * niu + (horizon - 1) * nix;
+        let rows = nbox + nt;
+        let mut index = Vec::with_capacity(nbox);
+        let mut sign = Vec::with_capacity(nbox);
+        for k in 0..horizon {
+            for row in &shape.input_rows {
+                index.push(k * m + row.index);
+                sign.push(if row.upper { 1.0 } else { -1.0 });
+            }
+        }
+        for k in 1..horizon {
+            for row in &shape.state_rows {
+                index.push(horizon * m + k * n + row.index);
+                sign.push(if row.upper { 1.0 } else { -1.0 });
+            }
+        }
         let z = |len: usize| vec![0.0; len];
+        let vars = horizon * m + (horizon + 1) * n;
         Ok(Self {
             n,
             m,
@@ -216,27 +276,28 @@ impl RiccatiSolver {
             niu,
             nix,
             nt,
+            nbox,
             rows,
             settings: settings.clone(),
-            v: z(horizon * m),
-            e: z((horizon + 1) * n),
+            z: z(vars),
+            dz: z(vars),
+            index,
+            sign,
             s: z(rows),
             lam: z(rows),
             g: z(rows),
             gz: z(rows),
             rp: z(rows),
-            t: z(rows),
             w: z(rows),
+            t: z(rows),
             gdz: z(rows),
             ds: z(rows),
             dlam: z(rows),
             ds_aff: z(rows),
             dlam_aff: z(rows),
+            glam: z(vars),
+            lin: z(vars),
             rv: z(horizon * m),
-            lin_u: z(horizon * m),
-            lin_x: z((horizon + 1) * n),
-            du: z(horizon * m),
-            dx: z((horizon + 1) * n),
             gain: z(horizon * m * n),
             chol: z(horizon * m * m),
             p_next: z(n * n),
@@ -247,6 +308,7 @@ impl RiccatiSolver {
             bpa: z(m * n),
             vec_n: z(n),
             vec_n2: z(n),
+            vec_n3: z(n),
             vec_m: z(m),
         })
     }
@@ -266,7 +328,7 @@ impl RiccatiSolver {
     }
 
     fn off_t(&self) -> usize {
-        self.horizon * self.niu + (self.horizon - 1) * self.nix
+        self.nbox
     }
 
     /// Solves the MPC from the absolute state `x0` towards `target` (both of `shape`, the
@@ -310,11 +372,8 @@ impl RiccatiSolver {
     }
 
     fn run<D: Dims>(&mut self, d: D, shape: &QpShape, x0: &[f64], target: &Target) -> Outcome {
-        let (n, horizon) = (d.n(), self.horizon);
+        let (n, m, horizon) = (d.n(), d.m(), self.horizon);
         // Data: e_0 and the right-hand sides.
-        for i in 0..n {
-            self.e[i] = x0[i] - target.x_r[i];
-        }
         for k in 0..horizon {
             let o = self.off_u(k);
             self.g[o..o + self.niu].copy_from_slice(&target.input_rhs);
@@ -327,41 +386,72 @@ impl RiccatiSolver {
         self.g[o..o + self.nt].copy_from_slice(&target.terminal_rhs);
         let g_inf = inf_norm(&self.g);
 
-        // Start: zero input deviations, their rollout, slacks at least 1, λ = 1.
-        self.v.fill(0.0);
-        self.rollout(d, shape);
-        self.compute_gz(d, shape);
+        // Start (see the module docs).
+        self.z.fill(0.0);
+        for i in 0..n {
+            self.z[horizon * m + i] = x0[i] - target.x_r[i];
+        }
+        // The LQR policy v_k = -K e_k (the unconstrained optimum: P solves the DARE),
+        // clamped to the input bounds, and its rollout.
+        for k in 0..horizon {
+            let (v, e) = self.z.split_at_mut(horizon * m);
+            for j in 0..m {
+                let mut u = 0.0;
+                for i in 0..n {
+                    u -= shape.k[j * n + i] * e[k * n + i];
+                }
+                let lo = shape.u_min[j] - target.u_r[j];
+                let hi = shape.u_max[j] - target.u_r[j];
+                v[k * m + j] = u.max(lo).min(hi);
+            }
+            for i in 0..n {
+                let mut acc = 0.0;
+                for l in 0..n {
+                    acc += shape.a[i * n + l] * e[k * n + l];
+                }
+                for l in 0..m {
+                    acc += shape.b[i * m + l] * v[k * m + l];
+                }
+                e[(k + 1) * n + i] = acc;
+            }
+        }
+        {
+            let Self {
+                z, gz, index, sign, ..
+            } = &mut *self;
+            gather(d, shape, horizon, index, sign, z, gz);
+        }
         for i in 0..self.rows {
-            self.s[i] = (self.g[i] - self.gz[i]).max(1.0);
+            self.s[i] = (self.g[i] - self.gz[i]).max(START_SLACK);
             self.lam[i] = 1.0;
         }
+        self.ds.fill(0.0);
+        self.dlam.fill(0.0);
+        self.gdz.fill(0.0);
 
         let settings = self.settings.clone();
         let rows = self.rows as f64;
+        let mut alpha = 0.0;
         for iteration in 0..=settings.max_iter {
-            self.compute_gz(d, shape);
-            for ((rp, gz), (s, g)) in self
-                .rp
-                .iter_mut()
-                .zip(&self.gz)
-                .zip(self.s.iter().zip(&self.g))
-            {
-                *rp = gz + s - g;
+            // The last step's s, λ and G z, then r_p, W, the predictor's t and G'λ, G't.
+            let sums = self.residual_rows(d, shape, alpha);
+            let primal_done = sums.rp_inf <= settings.tol * (1.0 + g_inf);
+            let certify = self.rows > 0 && !primal_done;
+            let dual = self.dual_residual(d, shape, target, certify);
+            if !(sums.gap.is_finite() && dual.scale.is_finite()) {
+                return Outcome::without_plan(
+                    Status::Failed,
+                    iteration,
+                    Some("the Riccati solver produced non-finite iterates".to_owned()),
+                );
             }
-            let dual_scale = self.dual_residual(d, shape);
-            let gap: f64 = dot(&self.s, &self.lam);
-            let rp_inf = inf_norm(&self.rp);
-            let rv_inf = inf_norm(&self.rv);
-            if rp_inf <= settings.tol * (1.0 + g_inf)
-                && rv_inf <= settings.tol * (1.0 + dual_scale)
-                && gap <= settings.tol_gap
+            if primal_done
+                && dual.rv_inf <= settings.tol * (1.0 + dual.scale)
+                && sums.gap <= settings.tol_gap
             {
                 return self.finish(shape, x0, target, iteration);
             }
-            if self.rows > 0
-                && rp_inf > settings.tol * (1.0 + g_inf)
-                && self.certify_infeasible(d, shape, target)
-            {
+            if dual.certified {
                 return Outcome::without_plan(
                     Status::Infeasible,
                     iteration,
@@ -374,18 +464,7 @@ impl RiccatiSolver {
             if iteration == settings.max_iter {
                 break;
             }
-            let mu = if self.rows > 0 { gap / rows } else { 0.0 };
-
-            // W = λ/s and the predictor's (affine scaling, r_c = s∘λ) t = λ∘r_p/s - λ.
-            for ((w, t), ((l, s), rp)) in self
-                .w
-                .iter_mut()
-                .zip(self.t.iter_mut())
-                .zip(self.lam.iter().zip(&self.s).zip(&self.rp))
-            {
-                *w = l / s;
-                *t = *w * rp - l;
-            }
+            let mu = if self.rows > 0 { sums.gap / rows } else { 0.0 };
             if !self.factor(d, shape) {
                 return Outcome::without_plan(
                     Status::Failed,
@@ -393,60 +472,37 @@ impl RiccatiSolver {
                     Some("the Riccati recursion lost positive definiteness".to_owned()),
                 );
             }
-
-            self.step(d, shape);
-            let alpha_aff = self.max_step().min(1.0);
-            let mut sigma = 0.0;
-            if self.rows > 0 && mu > 0.0 {
-                let mut mu_aff = 0.0;
-                for ((s, ds), (l, dl)) in self
-                    .s
-                    .iter()
-                    .zip(&self.ds)
-                    .zip(self.lam.iter().zip(&self.dlam))
-                {
-                    mu_aff += (s + alpha_aff * ds) * (l + alpha_aff * dl);
-                }
-                mu_aff /= rows;
-                sigma = (mu_aff / mu).clamp(0.0, 1.0).powi(3);
-            }
-
-            // Corrector: r_c = s∘λ + Δs_aff∘Δλ_aff - σμ.
+            // Predictor (affine scaling, r_c = s∘λ).
+            self.solve_lq(d, shape);
+            let affine = self.step_rows(d, shape, true);
+            let mut step = affine;
             if self.rows > 0 {
-                std::mem::swap(&mut self.ds, &mut self.ds_aff);
-                std::mem::swap(&mut self.dlam, &mut self.dlam_aff);
-                let target_mu = sigma * mu;
-                for ((t, (s, l)), ((ds, dl), rp)) in self
-                    .t
-                    .iter_mut()
-                    .zip(self.s.iter().zip(&self.lam))
-                    .zip(self.ds_aff.iter().zip(&self.dlam_aff).zip(&self.rp))
-                {
-                    let rc = s * l + ds * dl - target_mu;
-                    *t = (l * rp - rc) / s;
+                let alpha_aff = affine.max_step.min(1.0);
+                let mut sigma = 0.0;
+                if mu > 0.0 {
+                    let mu_aff = (sums.gap
+                        + alpha_aff * affine.cross
+                        + alpha_aff * alpha_aff * affine.square)
+                        .max(0.0)
+                        / rows;
+                    sigma = (mu_aff / mu).clamp(0.0, 1.0).powi(3);
                 }
-                self.step(d, shape);
+                // Corrector: r_c = s∘λ + Δs_aff∘Δλ_aff - σμ.
+                self.corrector_rows(d, shape, sigma * mu);
+                self.solve_lq(d, shape);
+                step = self.step_rows(d, shape, false);
             }
-            let fraction = STEP_FRACTION.max(1.0 - mu);
-            let alpha = (fraction * self.max_step()).min(1.0);
-            let alpha = if self.rows == 0 { 1.0 } else { alpha };
-
-            for (v, dv) in self.v.iter_mut().zip(&self.du) {
-                *v += alpha * dv;
+            alpha = if self.rows == 0 {
+                1.0
+            } else {
+                (STEP_FRACTION.max(1.0 - mu) * step.max_step).min(1.0)
+            };
+            let mut magnitude = step.cross;
+            for (z, dz) in self.z.iter_mut().zip(&self.dz) {
+                *z += alpha * dz;
+                magnitude += dz.abs();
             }
-            self.rollout(d, shape);
-            // Floored, so that the weights λ/s stay finite when a step lands (almost)
-            // on the boundary.
-            for ((s, ds), (l, dl)) in self
-                .s
-                .iter_mut()
-                .zip(&self.ds)
-                .zip(self.lam.iter_mut().zip(&self.dlam))
-            {
-                *s = (*s + alpha * ds).max(POSITIVE_FLOOR);
-                *l = (*l + alpha * dl).max(POSITIVE_FLOOR);
-            }
-            if !(self.v.iter().all(|x| x.is_finite()) && self.lam.iter().all(|x| x.is_finite())) {
+            if !magnitude.is_finite() {
                 return Outcome::without_plan(
                     Status::Failed,
                     iteration + 1,
@@ -471,7 +527,7 @@ impl RiccatiSolver {
             .map(|k| {
                 (0..m)
                     .map(|j| {
-                        (target.u_r[j] + self.v[k * m + j]).clamp(shape.u_min[j], shape.u_max[j])
+                        (target.u_r[j] + self.z[k * m + j]).clamp(shape.u_min[j], shape.u_max[j])
                     })
                     .collect()
             })
@@ -492,208 +548,351 @@ impl RiccatiSolver {
         outcome
     }
 
-    /// `e_{k+1} = A e_k + B v_k` from `e_0`.
-    fn rollout<D: Dims>(&mut self, d: D, shape: &QpShape) {
-        let horizon = self.horizon;
-        let Self { e, v, .. } = &mut *self;
-
-        let (n, m) = (d.n(), d.m());
-        for k in 0..horizon {
-            let (head, tail) = e.split_at_mut((k + 1) * n);
-            let ek = &head[k * n..];
-            let next = &mut tail[..n];
-            for i in 0..n {
-                let mut acc = 0.0;
-                for j in 0..n {
-                    acc += shape.a[i * n + j] * ek[j];
-                }
-                for j in 0..m {
-                    acc += shape.b[i * m + j] * v[k * m + j];
-                }
-                next[i] = acc;
-            }
-        }
-    }
-
-    /// `G z` into `gz`.
-    fn compute_gz<D: Dims>(&mut self, d: D, shape: &QpShape) {
-        let layout = self.row_layout();
-        let Self { gz, v, e, .. } = &mut *self;
-        apply_g(d, shape, layout, v, e, gz);
-    }
-
-    /// `G Δz` into `gdz`, for the step in `du`, `dx`.
-    fn compute_gdz<D: Dims>(&mut self, d: D, shape: &QpShape) {
-        let layout = self.row_layout();
-        let Self { gdz, du, dx, .. } = &mut *self;
-        apply_g(d, shape, layout, du, dx, gdz);
-    }
-
-    fn row_layout(&self) -> RowLayout {
-        RowLayout {
-            horizon: self.horizon,
-            niu: self.niu,
-            nix: self.nix,
-            nt: self.nt,
-            off_t: self.off_t(),
-        }
-    }
-
-    /// The costates and the dual residual `r_k` into `rv`; returns the scale of the
-    /// terms that make it up (for the relative tolerance).
-    fn dual_residual<D: Dims>(&mut self, d: D, shape: &QpShape) -> f64 {
-        let horizon = self.horizon;
-        let (off_t, niu, nix, nt, first_state_row) = (
-            self.off_t(),
-            self.niu,
-            self.nix,
-            self.nt,
-            self.horizon * self.niu,
-        );
+    /// One pass over the rows: the step of length `alpha` in `s`, `λ` and `G z` (from
+    /// the last `Δs`, `Δλ`, `G Δz`; `s` and `λ` floored, so that the weights stay finite
+    /// when a step lands on the boundary), then `r_p = G z + s - g`, `W = λ/s`, the
+    /// predictor's `t = W r_p - λ`; then the scatters `G'λ` into `glam` and `G't` into
+    /// `lin`.
+    fn residual_rows<D: Dims>(&mut self, d: D, shape: &QpShape, alpha: f64) -> RowSums {
+        let n = d.n();
+        let (nbox, horizon, m, rows) = (self.nbox, self.horizon, self.m, self.rows);
+        let e_n = horizon * m + horizon * n;
         let Self {
-            vec_n,
-            vec_n2,
-            e,
+            s,
             lam,
-            rv,
-            v,
+            g,
+            gz,
+            rp,
+            w,
+            t,
+            gdz,
+            ds,
+            dlam,
+            glam,
+            lin,
+            index,
+            sign,
             ..
         } = &mut *self;
-
-        let (n, m, horizon) = (d.n(), d.m(), horizon);
-        let mut scale = 0.0f64;
-        // ν_{N-1} = P e_N + H'λ_N.
-        let e_n = &e[horizon * n..];
-        for i in 0..n {
-            vec_n[i] = dot(&shape.p[i * n..(i + 1) * n], e_n);
+        let (s, lam, g, gz, rp, w, t) = (
+            &mut s[..rows],
+            &mut lam[..rows],
+            &g[..rows],
+            &mut gz[..rows],
+            &mut rp[..rows],
+            &mut w[..rows],
+            &mut t[..rows],
+        );
+        let (gdz, ds, dlam) = (&gdz[..rows], &ds[..rows], &dlam[..rows]);
+        let (mut gap, mut rp_inf) = ([0.0; LANES], [0.0f64; LANES]);
+        let full = rows / LANES * LANES;
+        for i in 0..rows {
+            let lane = if i < full { i % LANES } else { 0 };
+            let si = (s[i] + alpha * ds[i]).max(POSITIVE_FLOOR);
+            let li = (lam[i] + alpha * dlam[i]).max(POSITIVE_FLOOR);
+            let gzi = gz[i] + alpha * gdz[i];
+            let r = gzi + si - g[i];
+            let wi = li / si;
+            s[i] = si;
+            lam[i] = li;
+            gz[i] = gzi;
+            rp[i] = r;
+            w[i] = wi;
+            t[i] = wi * r - li;
+            gap[lane] += si * li;
+            let ra = r.abs();
+            rp_inf[lane] = if ra > rp_inf[lane] { ra } else { rp_inf[lane] };
         }
-        let o = off_t;
-        for r in 0..nt {
-            let l = lam[o + r];
-            for i in 0..n {
-                vec_n[i] += shape.terminal_h_e[r * n + i] * l;
+        let gap: f64 = gap.iter().sum();
+        let rp_inf = rp_inf
+            .iter()
+            .fold(0.0f64, |a, &b| if b > a { b } else { a });
+        glam.fill(0.0);
+        lin.fill(0.0);
+        for i in 0..nbox.min(index.len()).min(sign.len()) {
+            let (j, sg) = (index[i], sign[i]);
+            glam[j] += sg * lam[i];
+            lin[j] += sg * t[i];
+        }
+        let (gl_n, lin_n) = (&mut glam[e_n..e_n + n], &mut lin[e_n..e_n + n]);
+        for (h, (&li, &ti)) in shape
+            .terminal_h_e
+            .chunks_exact(n)
+            .zip(lam[nbox..].iter().zip(&t[nbox..]))
+        {
+            for j in 0..n {
+                gl_n[j] += h[j] * li;
+                lin_n[j] += h[j] * ti;
             }
         }
-        for k in (0..horizon).rev() {
-            // r_k = R v_k + C_k'λ + B'ν_k.
-            for a in 0..m {
-                let rv_a = dot(&shape.r[a * m..(a + 1) * m], &v[k * m..(k + 1) * m]);
-                let mut btn = 0.0;
-                for i in 0..n {
-                    btn += shape.b[i * m + a] * vec_n[i];
-                }
-                scale = scale.max(rv_a.abs()).max(btn.abs());
-                rv[k * m + a] = rv_a + btn;
-            }
-            let ou = k * niu;
-            for (i, row) in shape.input_rows.iter().enumerate() {
-                let l = lam[ou + i];
-                rv[k * m + row.index] += if row.upper { l } else { -l };
-            }
-            if k >= 1 {
-                // ν_{k-1} = Q e_k + S_k'λ + A'ν_k.
-                let ek = &e[k * n..(k + 1) * n];
-                for i in 0..n {
-                    let mut acc = dot(&shape.q[i * n..(i + 1) * n], ek);
-                    for l in 0..n {
-                        acc += shape.a[l * n + i] * vec_n[l];
-                    }
-                    vec_n2[i] = acc;
-                }
-                let ox = first_state_row + (k - 1) * nix;
-                for (i, row) in shape.state_rows.iter().enumerate() {
-                    let l = lam[ox + i];
-                    vec_n2[row.index] += if row.upper { l } else { -l };
-                }
-                std::mem::swap(vec_n, vec_n2);
-            }
-        }
-        scale
+        RowSums { rp_inf, gap }
     }
 
-    /// The Farkas test of the module docs on the current multipliers.
-    fn certify_infeasible<D: Dims>(&mut self, d: D, shape: &QpShape, target: &Target) -> bool {
-        let (horizon, rows) = (self.horizon, self.rows);
-        let (off_t, niu, nix, nt) = (self.off_t(), self.niu, self.nix, self.nt);
+    /// The costates and the dual residual `r_k` (into `rv`, and added to the `v` part of
+    /// `lin`), and when `certify`, the Farkas test of the module docs on `λ` (the same
+    /// backward pass with `Q`, `P`, `R` and `e` left out).
+    fn dual_residual<D: Dims>(
+        &mut self,
+        d: D,
+        shape: &QpShape,
+        target: &Target,
+        certify: bool,
+    ) -> DualSums {
+        let (n, m, horizon) = (d.n(), d.m(), self.horizon);
+        let first_state_row = horizon * self.niu;
         let Self {
             vec_n,
             vec_n2,
-            e,
+            vec_n3,
+            z,
+            glam,
+            lin,
+            rv,
             lam,
             g,
             ..
         } = &mut *self;
-
-        let (n, m, horizon) = (d.n(), d.m(), horizon);
-        let mut magnitude = 0.0;
-        // λ'g over the state and terminal rows.
-        let mut lam_g = 0.0;
-        let first_state_row = horizon * niu;
-        for i in first_state_row..rows {
-            lam_g += lam[i] * g[i];
-            magnitude += (lam[i] * g[i]).abs();
+        let (a, b, q, r, p) = (
+            &shape.a[..n * n],
+            &shape.b[..n * m],
+            &shape.q[..n * n],
+            &shape.r[..m * m],
+            &shape.p[..n * n],
+        );
+        let (v, e) = z.split_at(horizon * m);
+        let (glam_v, glam_e) = glam.split_at(horizon * m);
+        let lin_v = &mut lin[..horizon * m];
+        let (nu, nu2, mu) = (&mut vec_n[..n], &mut vec_n2[..n], &mut vec_n3[..n]);
+        let mut scale = 0.0f64;
+        let mut rv_inf = 0.0f64;
+        // ν_{N-1} = P e_N + H'λ_N, μ_{N-1} = H'λ_N.
+        let e_n = &e[horizon * n..(horizon + 1) * n];
+        let gl_n = &glam_e[horizon * n..(horizon + 1) * n];
+        for i in 0..n {
+            let mut acc = gl_n[i];
+            for j in 0..n {
+                acc += p[i * n + j] * e_n[j];
+            }
+            nu[i] = acc;
+            mu[i] = gl_n[i];
         }
-        // μ_{N-1} = H'λ_N.
-        vec_n.fill(0.0);
-        let o = off_t;
-        for r in 0..nt {
-            let l = lam[o + r];
-            for i in 0..n {
-                vec_n[i] += shape.terminal_h_e[r * n + i] * l;
+        // λ'g over the state and terminal rows, the magnitude of its terms and the
+        // largest of those λ.
+        let (mut lam_g, mut magnitude, mut lam_max) = (0.0, 0.0, 0.0f64);
+        if certify {
+            for (&l, &gi) in lam[first_state_row..].iter().zip(&g[first_state_row..]) {
+                lam_g += l * gi;
+                magnitude += (l * gi).abs();
+                lam_max = lam_max.max(l);
             }
         }
+        let lam_floor = lam_max.max(f64::MIN_POSITIVE);
         let mut bound = 0.0;
-        let mut lam_max = inf_norm(&lam[first_state_row..]);
-        lam_max = lam_max.max(f64::MIN_POSITIVE);
+        let mut bounded = true;
         for k in (0..horizon).rev() {
-            for j in 0..m {
-                let mut rho = 0.0;
+            // r_k = R v_k + C_k'λ + B'ν_k.
+            let vk = &v[k * m..(k + 1) * m];
+            for c in 0..m {
+                let mut rvc = 0.0;
+                for j in 0..m {
+                    rvc += r[c * m + j] * vk[j];
+                }
+                let mut btn = 0.0;
                 for i in 0..n {
-                    rho += shape.b[i * m + j] * vec_n[i];
+                    btn += b[i * m + c] * nu[i];
                 }
-                let lo = shape.u_min[j] - target.u_r[j];
-                let hi = shape.u_max[j] - target.u_r[j];
-                let at = if rho > 0.0 { lo } else { hi };
-                if rho.abs() <= 1e-14 * lam_max {
-                    continue;
+                scale = scale.max(rvc.abs()).max(btn.abs());
+                let res = rvc + btn + glam_v[k * m + c];
+                rv_inf = rv_inf.max(res.abs());
+                rv[k * m + c] = res;
+                lin_v[k * m + c] += res;
+            }
+            if certify {
+                for c in 0..m {
+                    let mut rho = 0.0;
+                    for i in 0..n {
+                        rho += b[i * m + c] * mu[i];
+                    }
+                    if rho.abs() <= 1e-14 * lam_floor {
+                        continue;
+                    }
+                    let at = if rho > 0.0 {
+                        shape.u_min[c] - target.u_r[c]
+                    } else {
+                        shape.u_max[c] - target.u_r[c]
+                    };
+                    if !at.is_finite() {
+                        bounded = false;
+                    }
+                    bound += rho * at;
+                    magnitude += (rho * at).abs();
                 }
-                if !at.is_finite() {
-                    return false;
-                }
-                bound += rho * at;
-                magnitude += (rho * at).abs();
             }
             if k >= 1 {
+                // ν_{k-1} = Q e_k + S_k'λ + A'ν_k, μ_{k-1} = S_k'λ + A'μ_k.
+                let ek = &e[k * n..(k + 1) * n];
+                let glk = &glam_e[k * n..(k + 1) * n];
                 for i in 0..n {
-                    let mut acc = 0.0;
-                    for l in 0..n {
-                        acc += shape.a[l * n + i] * vec_n[l];
+                    let mut acc = glk[i];
+                    for j in 0..n {
+                        acc += q[i * n + j] * ek[j] + a[j * n + i] * nu[j];
                     }
-                    vec_n2[i] = acc;
+                    nu2[i] = acc;
                 }
-                let ox = first_state_row + (k - 1) * nix;
-                for (i, row) in shape.state_rows.iter().enumerate() {
-                    let l = lam[ox + i];
-                    vec_n2[row.index] += if row.upper { l } else { -l };
+                nu.copy_from_slice(nu2);
+                if certify {
+                    for i in 0..n {
+                        let mut acc = glk[i];
+                        for j in 0..n {
+                            acc += a[j * n + i] * mu[j];
+                        }
+                        nu2[i] = acc;
+                    }
+                    mu.copy_from_slice(nu2);
                 }
-                std::mem::swap(vec_n, vec_n2);
             }
         }
-        // + μ_0'A e_0.
-        let e0 = &e[..n];
-        for l in 0..n {
-            let ae = dot(&shape.a[l * n..(l + 1) * n], e0);
-            bound += vec_n[l] * ae;
-            magnitude += (vec_n[l] * ae).abs();
+        let mut certified = false;
+        if certify && bounded {
+            // + μ_0'A e_0.
+            let e0 = &e[..n];
+            for i in 0..n {
+                let mut ae = 0.0;
+                for j in 0..n {
+                    ae += a[i * n + j] * e0[j];
+                }
+                bound += mu[i] * ae;
+                magnitude += (mu[i] * ae).abs();
+            }
+            certified = lam_g < bound - 1e-9 * magnitude - f64::MIN_POSITIVE;
         }
-        lam_g < bound - 1e-9 * magnitude - f64::MIN_POSITIVE
+        DualSums {
+            rv_inf,
+            scale,
+            certified,
+        }
+    }
+
+    /// The corrector's linear terms: `t = (λ∘r_p - r_c)/s` with
+    /// `r_c = s∘λ + Δs_aff∘Δλ_aff - σμ` (`target_mu = σμ`), scattered as `G't` into `lin`
+    /// with the dual residual added to its `v` part.
+    fn corrector_rows<D: Dims>(&mut self, d: D, shape: &QpShape, target_mu: f64) {
+        let n = d.n();
+        let (nbox, horizon, m, rows) = (self.nbox, self.horizon, self.m, self.rows);
+        let e_n = horizon * m + horizon * n;
+        let Self {
+            s,
+            lam,
+            rp,
+            t,
+            ds_aff,
+            dlam_aff,
+            lin,
+            rv,
+            index,
+            sign,
+            ..
+        } = &mut *self;
+        let (s, lam, rp, t, ds_aff, dlam_aff) = (
+            &s[..rows],
+            &lam[..rows],
+            &rp[..rows],
+            &mut t[..rows],
+            &ds_aff[..rows],
+            &dlam_aff[..rows],
+        );
+        for i in 0..rows {
+            let (si, li) = (s[i], lam[i]);
+            let rc = si * li + ds_aff[i] * dlam_aff[i] - target_mu;
+            t[i] = (li * rp[i] - rc) / si;
+        }
+        lin.fill(0.0);
+        lin[..horizon * m].copy_from_slice(rv);
+        for i in 0..nbox.min(index.len()).min(sign.len()) {
+            lin[index[i]] += sign[i] * t[i];
+        }
+        let lin_n = &mut lin[e_n..e_n + n];
+        for (h, &ti) in shape.terminal_h_e.chunks_exact(n).zip(&t[nbox..]) {
+            for j in 0..n {
+                lin_n[j] += h[j] * ti;
+            }
+        }
+    }
+
+    /// `Δλ = W G Δz + t` and `Δs = -r_p - G Δz` for the step in `dz` (into
+    /// `ds_aff`/`dlam_aff` for the predictor, else into `ds`/`dlam`), with `G Δz` in
+    /// `gdz` (kept for the update), the longest step and the sums for `μ`.
+    fn step_rows<D: Dims>(&mut self, d: D, shape: &QpShape, predictor: bool) -> StepSums {
+        let (horizon, rows) = (self.horizon, self.rows);
+        let Self {
+            s,
+            lam,
+            rp,
+            w,
+            t,
+            dz,
+            gdz,
+            ds,
+            dlam,
+            ds_aff,
+            dlam_aff,
+            index,
+            sign,
+            ..
+        } = &mut *self;
+        gather(d, shape, horizon, index, sign, dz, gdz);
+        let (ds, dlam) = if predictor {
+            (ds_aff, dlam_aff)
+        } else {
+            (ds, dlam)
+        };
+        let (s, lam, rp, w, t, gdz, ds, dlam) = (
+            &s[..rows],
+            &lam[..rows],
+            &rp[..rows],
+            &w[..rows],
+            &t[..rows],
+            &gdz[..rows],
+            &mut ds[..rows],
+            &mut dlam[..rows],
+        );
+        // Independent lanes, so that the reductions do not serialize the rows.
+        let (mut max_step, mut cross, mut square) =
+            ([f64::INFINITY; LANES], [0.0; LANES], [0.0; LANES]);
+        let full = rows / LANES * LANES;
+        for i in 0..rows {
+            let lane = if i < full { i % LANES } else { 0 };
+            let gd = gdz[i];
+            let dl = w[i] * gd + t[i];
+            let dsi = -rp[i] - gd;
+            ds[i] = dsi;
+            dlam[i] = dl;
+            let (si, li) = (s[i], lam[i]);
+            let rs = if dsi < 0.0 { -si / dsi } else { f64::INFINITY };
+            let rl = if dl < 0.0 { -li / dl } else { f64::INFINITY };
+            let r = if rs < rl { rs } else { rl };
+            max_step[lane] = if r < max_step[lane] {
+                r
+            } else {
+                max_step[lane]
+            };
+            cross[lane] += si * dl + li * dsi;
+            square[lane] += dsi * dl;
+        }
+        StepSums {
+            max_step: max_step
+                .iter()
+                .fold(f64::INFINITY, |a, &b| if b < a { b } else { a }),
+            cross: cross.iter().sum(),
+            square: square.iter().sum(),
+        }
     }
 
     /// Backward Riccati factorization with the barrier weights `w`; `false` if a pivot
     /// is not positive.
     fn factor<D: Dims>(&mut self, d: D, shape: &QpShape) -> bool {
         let (n, m, horizon) = (d.n(), d.m(), self.horizon);
-        let (off_t, niu, nix) = (self.off_t(), self.niu, self.nix);
+        let (nbox, niu, nix) = (self.nbox, self.niu, self.nix);
         let first_state_row = horizon * niu;
         // Local slices, so that the compiler sees they do not alias.
         let Self {
@@ -705,7 +904,6 @@ impl RiccatiSolver {
             acl,
             chol,
             gain,
-            vec_m,
             w,
             ..
         } = self;
@@ -715,25 +913,27 @@ impl RiccatiSolver {
             &shape.q[..n * n],
             &shape.r[..m * m],
         );
-        let (pa, pb, bpa, acl, vec_m) = (
+        let (pa, pb, bpa, acl) = (
             &mut pa[..n * n],
             &mut pb[..n * m],
             &mut bpa[..m * n],
             &mut acl[..n * n],
-            &mut vec_m[..m],
         );
-        // P_N = P + H'WH.
-        p_next.copy_from_slice(&shape.p);
-        for (h, &wr) in shape
-            .terminal_h_e
-            .chunks_exact(n)
-            .zip(&w[off_t..off_t + self.nt])
+        // P_N = P + H'WH (upper triangle accumulated, then mirrored).
         {
             let pn = &mut p_next[..n * n];
+            pn.copy_from_slice(&shape.p[..n * n]);
+            for (h, &wr) in shape.terminal_h_e.chunks_exact(n).zip(&w[nbox..]) {
+                for i in 0..n {
+                    let whi = wr * h[i];
+                    for j in i..n {
+                        pn[i * n + j] += whi * h[j];
+                    }
+                }
+            }
             for i in 0..n {
-                let whi = wr * h[i];
-                for j in 0..n {
-                    pn[i * n + j] += whi * h[j];
+                for j in 0..i {
+                    pn[i * n + j] = pn[j * n + i];
                 }
             }
         }
@@ -756,7 +956,7 @@ impl RiccatiSolver {
                     pa[i * n + j] = acc;
                 }
             }
-            // M = R + C'WC + B'PB into the Cholesky slot, B'PA.
+            // M = R + C'WC + B'PB into the Cholesky slot, B'PA = (PB)'A.
             let ck = &mut chol[k * m * m..(k + 1) * m * m];
             for i in 0..m {
                 for j in 0..m {
@@ -769,7 +969,7 @@ impl RiccatiSolver {
                 for j in 0..n {
                     let mut acc = 0.0;
                     for l in 0..n {
-                        acc += b[l * m + i] * pa[l * n + j];
+                        acc += pb[l * m + i] * a[l * n + j];
                     }
                     bpa[i * n + j] = acc;
                 }
@@ -781,38 +981,27 @@ impl RiccatiSolver {
             if !cholesky(ck, m) {
                 return false;
             }
-            // K = -M⁻¹ B'PA, column by column.
+            // K = -M⁻¹ B'PA, all columns at once.
             let gk = &mut gain[k * m * n..(k + 1) * m * n];
-            for j in 0..n {
-                for i in 0..m {
-                    vec_m[i] = -bpa[i * n + j];
-                }
-                cholesky_solve(ck, m, vec_m);
-                for i in 0..m {
-                    gk[i * n + j] = vec_m[i];
-                }
+            for (g, x) in gk.iter_mut().zip(bpa.iter()) {
+                *g = -x;
             }
+            cholesky_solve_rows(ck, m, n, gk);
             if k == 0 {
                 break;
             }
             // P_k = Q + S'WS + (A + BK)'P(A + BK) + K'R̂K (Joseph form: a sum of
-            // positive semidefinite terms, so rounding cannot make it indefinite).
+            // positive semidefinite terms, so rounding cannot make it indefinite), with
+            // P(A + BK) = PA + PB K.
             for i in 0..n {
                 for j in 0..n {
-                    let mut acc = a[i * n + j];
+                    let (mut acc, mut pacc) = (a[i * n + j], pa[i * n + j]);
                     for l in 0..m {
                         acc += b[i * m + l] * gk[l * n + j];
+                        pacc += pb[i * m + l] * gk[l * n + j];
                     }
                     acl[i * n + j] = acc;
-                }
-            }
-            for i in 0..n {
-                for j in 0..n {
-                    let mut acc = 0.0;
-                    for l in 0..n {
-                        acc += pn[i * n + l] * acl[l * n + j];
-                    }
-                    pa[i * n + j] = acc;
+                    pa[i * n + j] = pacc;
                 }
             }
             // bpa := R̂ K.
@@ -853,141 +1042,83 @@ impl RiccatiSolver {
         true
     }
 
-    /// One Newton step for the linear terms `rv + G't` with the current factorization:
-    /// `du`, `dx`, then `dlam = W G Δz + t` and `ds = -r_p - G Δz`.
-    fn step<D: Dims>(&mut self, d: D, shape: &QpShape) {
+    /// The step `Δz` for the linear terms in `lin` with the current factorization:
+    /// backward `κ_k = -M_k⁻¹ (r̂_k + B'p_{k+1})`, `p_k = q̂_k + A'p_{k+1} + K_k'(r̂_k +
+    /// B'p_{k+1})` from `p_N = q̂_N`, then forward `Δv_k = K_k Δe_k + κ_k`,
+    /// `Δe_{k+1} = A Δe_k + B Δv_k` from `Δe_0 = 0`.
+    fn solve_lq<D: Dims>(&mut self, d: D, shape: &QpShape) {
         let (n, m, horizon) = (d.n(), d.m(), self.horizon);
-        let (off_t, niu, nix, nt) = (self.off_t(), self.niu, self.nix, self.nt);
-        let first_state_row = horizon * niu;
-        {
-            let Self {
-                lin_u,
-                lin_x,
-                rv,
-                t,
-                du,
-                dx,
-                gain,
-                chol,
-                vec_n,
-                vec_n2,
-                vec_m,
-                ..
-            } = &mut *self;
-            let (a, b) = (&shape.a[..n * n], &shape.b[..n * m]);
-            // Linear terms.
-            lin_u.copy_from_slice(rv);
-            lin_x.fill(0.0);
-            for k in 0..horizon {
-                let tk = &t[k * niu..(k + 1) * niu];
-                let lu = &mut lin_u[k * m..(k + 1) * m];
-                for (row, &ti) in shape.input_rows.iter().zip(tk) {
-                    lu[row.index] += if row.upper { ti } else { -ti };
+        let Self {
+            lin,
+            dz,
+            gain,
+            chol,
+            vec_n,
+            vec_n2,
+            vec_m,
+            ..
+        } = &mut *self;
+        let (a, b) = (&shape.a[..n * n], &shape.b[..n * m]);
+        let (lin_u, lin_x) = lin.split_at(horizon * m);
+        let (du, dx) = dz.split_at_mut(horizon * m);
+        // κ_k is kept in du (completed by the forward pass).
+        let (p, p2, wm) = (&mut vec_n[..n], &mut vec_n2[..n], &mut vec_m[..m]);
+        p.copy_from_slice(&lin_x[horizon * n..(horizon + 1) * n]);
+        for k in (0..horizon).rev() {
+            let lu = &lin_u[k * m..(k + 1) * m];
+            for i in 0..m {
+                let mut acc = lu[i];
+                for l in 0..n {
+                    acc += b[l * m + i] * p[l];
                 }
+                wm[i] = acc;
             }
-            for k in 1..horizon {
-                let o = first_state_row + (k - 1) * nix;
-                let tk = &t[o..o + nix];
-                let lx = &mut lin_x[k * n..(k + 1) * n];
-                for (row, &ti) in shape.state_rows.iter().zip(tk) {
-                    lx[row.index] += if row.upper { ti } else { -ti };
-                }
-            }
-            {
-                let lx = &mut lin_x[horizon * n..(horizon + 1) * n];
-                for (h, &ti) in shape
-                    .terminal_h_e
-                    .chunks_exact(n)
-                    .zip(&t[off_t..off_t + nt])
-                {
-                    for i in 0..n {
-                        lx[i] += h[i] * ti;
-                    }
-                }
-            }
-            // Backward: p = p̂_N; κ_k = -M⁻¹ (r̂_k + B'p); p_k = q̂_k + A'p + K'(r̂_k + B'p).
-            // κ_k is kept in du (completed by the forward pass).
-            let (p, p2, wm) = (&mut vec_n[..n], &mut vec_n2[..n], &mut vec_m[..m]);
-            p.copy_from_slice(&lin_x[horizon * n..(horizon + 1) * n]);
-            for k in (0..horizon).rev() {
-                let lu = &lin_u[k * m..(k + 1) * m];
-                for i in 0..m {
-                    let mut acc = lu[i];
-                    for l in 0..n {
-                        acc += b[l * m + i] * p[l];
-                    }
-                    wm[i] = acc;
-                }
-                if k >= 1 {
-                    let gk = &gain[k * m * n..(k + 1) * m * n];
-                    let lx = &lin_x[k * n..(k + 1) * n];
-                    for i in 0..n {
-                        let mut acc = lx[i];
-                        for l in 0..n {
-                            acc += a[l * n + i] * p[l];
-                        }
-                        for l in 0..m {
-                            acc += gk[l * n + i] * wm[l];
-                        }
-                        p2[i] = acc;
-                    }
-                    p.copy_from_slice(p2);
-                }
-                cholesky_solve(&chol[k * m * m..(k + 1) * m * m], m, wm);
-                let duk = &mut du[k * m..(k + 1) * m];
-                for i in 0..m {
-                    duk[i] = -wm[i];
-                }
-            }
-            // Forward: Δe_0 = 0, Δv_k = K_k Δe_k + κ_k, Δe_{k+1} = A Δe_k + B Δv_k.
-            dx[..n].fill(0.0);
-            for k in 0..horizon {
+            if k >= 1 {
                 let gk = &gain[k * m * n..(k + 1) * m * n];
-                let (head, tail) = dx.split_at_mut((k + 1) * n);
-                let dxk = &head[k * n..];
-                let duk = &mut du[k * m..(k + 1) * m];
-                for i in 0..m {
-                    let mut acc = duk[i];
-                    for l in 0..n {
-                        acc += gk[i * n + l] * dxk[l];
-                    }
-                    duk[i] = acc;
-                }
-                let next = &mut tail[..n];
+                let lx = &lin_x[k * n..(k + 1) * n];
                 for i in 0..n {
-                    let mut acc = 0.0;
+                    let mut acc = lx[i];
                     for l in 0..n {
-                        acc += a[i * n + l] * dxk[l];
+                        acc += a[l * n + i] * p[l];
                     }
                     for l in 0..m {
-                        acc += b[i * m + l] * duk[l];
+                        acc += gk[l * n + i] * wm[l];
                     }
-                    next[i] = acc;
+                    p2[i] = acc;
                 }
+                p.copy_from_slice(p2);
+            }
+            cholesky_solve(&chol[k * m * m..(k + 1) * m * m], m, wm);
+            let duk = &mut du[k * m..(k + 1) * m];
+            for i in 0..m {
+                duk[i] = -wm[i];
             }
         }
-        self.compute_gdz(d, shape);
-        for ((dl, ds), ((w, gdz), (t, rp))) in self.dlam.iter_mut().zip(self.ds.iter_mut()).zip(
-            self.w
-                .iter()
-                .zip(&self.gdz)
-                .zip(self.t.iter().zip(&self.rp)),
-        ) {
-            *dl = w * gdz + t;
-            *ds = -rp - gdz;
+        dx[..n].fill(0.0);
+        for k in 0..horizon {
+            let gk = &gain[k * m * n..(k + 1) * m * n];
+            let (head, tail) = dx.split_at_mut((k + 1) * n);
+            let dxk = &head[k * n..];
+            let duk = &mut du[k * m..(k + 1) * m];
+            for i in 0..m {
+                let mut acc = duk[i];
+                for l in 0..n {
+                    acc += gk[i * n + l] * dxk[l];
+                }
+                duk[i] = acc;
+            }
+            let next = &mut tail[..n];
+            for i in 0..n {
+                let mut acc = 0.0;
+                for l in 0..n {
+                    acc += a[i * n + l] * dxk[l];
+                }
+                for l in 0..m {
+                    acc += b[i * m + l] * duk[l];
+                }
+                next[i] = acc;
+            }
         }
-    }
-
-    /// Longest step (possibly above 1) that keeps `s + α Δs` and `λ + α Δλ`
-    /// non-negative.
-    fn max_step(&self) -> f64 {
-        let ratio = |x: &[f64], dx: &[f64]| {
-            x.iter()
-                .zip(dx)
-                .filter(|&(_, &d)| d < 0.0)
-                .fold(f64::INFINITY, |acc, (&x, &d)| acc.min(-x / d))
-        };
-        ratio(&self.s, &self.ds).min(ratio(&self.lam, &self.dlam))
     }
 }
 
@@ -1055,53 +1186,25 @@ impl Dims for Dynamic {
     }
 }
 
-/// Where the inequality rows sit: `niu` input rows per stage `0..N`, then `nix` state
-/// rows per stage `1..N-1`, then `nt` terminal rows from `off_t`.
-#[derive(Debug, Clone, Copy)]
-struct RowLayout {
-    horizon: usize,
-    niu: usize,
-    nix: usize,
-    nt: usize,
-    off_t: usize,
-}
-
-/// `G (u, x)` into `out`: the signed bounded entries of the inputs `u` (horizon x m)
-/// and states `x` ((horizon + 1) x n), then `H x_N`.
-fn apply_g<D: Dims>(
+/// `G z` into `out`: the signed entries of `z` that the box rows bound, then `H e_N`.
+fn gather<D: Dims>(
     d: D,
     shape: &QpShape,
-    layout: RowLayout,
-    u: &[f64],
-    x: &[f64],
+    horizon: usize,
+    index: &[usize],
+    sign: &[f64],
+    z: &[f64],
     out: &mut [f64],
 ) {
-    let RowLayout {
-        horizon,
-        niu,
-        nix,
-        nt,
-        off_t,
-    } = layout;
     let (n, m) = (d.n(), d.m());
-    let first_state_row = horizon * niu;
-    for k in 0..horizon {
-        let o = k * niu;
-        for (i, row) in shape.input_rows.iter().enumerate() {
-            let value = u[k * m + row.index];
-            out[o + i] = if row.upper { value } else { -value };
-        }
+    let nbox = index.len();
+    let (boxes, terminal) = out.split_at_mut(nbox);
+    for ((o, &j), &sg) in boxes.iter_mut().zip(index).zip(sign) {
+        *o = sg * z[j];
     }
-    for k in 1..horizon {
-        let o = first_state_row + (k - 1) * nix;
-        for (i, row) in shape.state_rows.iter().enumerate() {
-            let value = x[k * n + row.index];
-            out[o + i] = if row.upper { value } else { -value };
-        }
-    }
-    let x_n = &x[horizon * n..];
-    for r in 0..nt {
-        out[off_t + r] = dot(&shape.terminal_h_e[r * n..(r + 1) * n], x_n);
+    let e_n = &z[horizon * m + horizon * n..horizon * m + (horizon + 1) * n];
+    for (o, h) in terminal.iter_mut().zip(shape.terminal_h_e.chunks_exact(n)) {
+        *o = dot(h, e_n);
     }
 }
 
@@ -1113,8 +1216,10 @@ fn inf_norm(a: &[f64]) -> f64 {
     a.iter().fold(0.0f64, |acc, x| acc.max(x.abs()))
 }
 
-/// In-place Cholesky `M = L L'` of a row-major `dim x dim` matrix (lower triangle
-/// written, upper left as is); `false` if a pivot is not positive.
+/// In-place Cholesky `M = L L'` of a row-major `dim x dim` matrix: the strictly lower
+/// triangle of `L` written below the diagonal and `1 / L_jj` on it (so that solves
+/// multiply instead of divide), upper triangle left as is; `false` if a pivot is not
+/// positive.
 fn cholesky(a: &mut [f64], dim: usize) -> bool {
     for j in 0..dim {
         let mut d = a[j * dim + j];
@@ -1124,14 +1229,14 @@ fn cholesky(a: &mut [f64], dim: usize) -> bool {
         if !(d > 0.0 && d.is_finite()) {
             return false;
         }
-        let d = d.sqrt();
-        a[j * dim + j] = d;
+        let inv = 1.0 / d.sqrt();
+        a[j * dim + j] = inv;
         for i in j + 1..dim {
             let mut acc = a[i * dim + j];
             for k in 0..j {
                 acc -= a[i * dim + k] * a[j * dim + k];
             }
-            a[i * dim + j] = acc / d;
+            a[i * dim + j] = acc * inv;
         }
     }
     true
@@ -1139,19 +1244,58 @@ fn cholesky(a: &mut [f64], dim: usize) -> bool {
 
 /// Solves `L L' x = b` in place with the factor of [`cholesky`].
 fn cholesky_solve(l: &[f64], dim: usize, b: &mut [f64]) {
+    if dim == 1 {
+        b[0] *= l[0] * l[0];
+        return;
+    }
     for i in 0..dim {
         let mut acc = b[i];
         for k in 0..i {
             acc -= l[i * dim + k] * b[k];
         }
-        b[i] = acc / l[i * dim + i];
+        b[i] = acc * l[i * dim + i];
     }
     for i in (0..dim).rev() {
         let mut acc = b[i];
         for k in i + 1..dim {
             acc -= l[k * dim + i] * b[k];
         }
-        b[i] = acc / l[i * dim + i];
+        b[i] = acc * l[i * dim + i];
+    }
+}
+
+/// Solves `L L' X = B` in place for a row-major `dim x cols` right-hand side `B`.
+fn cholesky_solve_rows(l: &[f64], dim: usize, cols: usize, b: &mut [f64]) {
+    if dim == 1 {
+        let f = l[0] * l[0];
+        for x in &mut b[..cols] {
+            *x *= f;
+        }
+        return;
+    }
+    for i in 0..dim {
+        for k in 0..i {
+            let f = l[i * dim + k];
+            for c in 0..cols {
+                b[i * cols + c] -= f * b[k * cols + c];
+            }
+        }
+        let f = l[i * dim + i];
+        for c in 0..cols {
+            b[i * cols + c] *= f;
+        }
+    }
+    for i in (0..dim).rev() {
+        for k in i + 1..dim {
+            let f = l[k * dim + i];
+            for c in 0..cols {
+                b[i * cols + c] -= f * b[k * cols + c];
+            }
+        }
+        let f = l[i * dim + i];
+        for c in 0..cols {
+            b[i * cols + c] *= f;
+        }
     }
 }
 
