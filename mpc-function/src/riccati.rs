@@ -55,10 +55,34 @@
 //!
 //! from `P_N = P + H'WH`, and the step forward, `Δv_k = K_k Δe_k + κ_k`. The
 //! factorization (`K_k` and the Cholesky factor of `M_k`) is shared by predictor and
-//! corrector. Then `Δλ = W G Δz + t`, `Δs = -r_p - G Δz`, and the step is
-//! `max(0.99, 1 - μ)` of the longest that keeps `s` and `λ` positive (capped at 1).
+//! corrector; `P_k` is updated in Joseph form,
+//! `P_k = Q̂_k + (A + BK_k)'P_{k+1}(A + BK_k) + K_k'R̂_k K_k` (a sum of positive
+//! semidefinite terms, so rounding cannot make it indefinite). Then `Δλ = W G Δz + t`,
+//! `Δs = -r_p - G Δz`, and the step is `α = max(0.99, 1 - μ)` of the longest that keeps
+//! `s` and `λ` positive (capped at 1).
 //!
-//! The start is `v = 0` (states rolled out), `s = max(g - G z, 1)`, `λ = 1`.
+//! `μ_aff` needs no pass of its own: `(s + αΔs)'(λ + αΔλ) = s'λ + α (s'Δλ + λ'Δs) +
+//! α² Δs'Δλ`, whose sums are taken while `Δs` and `Δλ` are formed. The step in `z` keeps
+//! the dynamics (`Δe` is the rollout of `Δv`), so `z + αΔz` is again a rollout and
+//! `G z` is updated as `G z + α G Δz` instead of recomputed.
+//!
+//! # Cost per iteration
+//!
+//! Every inequality row is touched in four fused passes: (1) the update of `s`, `λ` and
+//! `G z`, the residual `r_p`, `W`, the predictor's `t` and the sums `s'λ`, `‖r_p‖∞`,
+//! followed by the scatters `G'λ` and `G't`; (2) the predictor's `G Δz`, `Δs`, `Δλ`, the
+//! step to the boundary and the sums for `μ_aff`; (3) the corrector's `t` and `G't`; (4)
+//! as (2) for the corrector. A box row is `±` one entry of `z` (an index and a sign, no
+//! multiply by `G`); the terminal rows are dense rows of `H` on `e_N`. The stage
+//! recursions are the costates with the dual residual (and the certificate below), the
+//! factorization, and two solves. Nothing is allocated.
+//!
+//! # Start
+//!
+//! The LQR policy `v_k = -K e_k` (the unconstrained optimum, since `P` solves the DARE),
+//! clamped to the input bounds, rolled out from `e_0`; `s = max(g - G z, 0.1)`, `λ = 1`.
+//! (From `v = 0`, `s >= 1` the ball-and-beam cases near the constraints took 15 % more
+//! iterations.)
 //!
 //! # Statuses
 //!
@@ -73,7 +97,9 @@
 //!   `μ_{k-1} = S_k'λ_k + A'μ_k`; every feasible plan then has
 //!   `λ'g >= Σ_k min_{v_k in the input box} (B'μ_k)'v_k + μ_0'A e_0`. When `λ'g` is below
 //!   that bound (by more than rounding), no plan is feasible. The input box enters exactly,
-//!   so the certificate is rigorous, not a tolerance.
+//!   so the certificate is rigorous, not a tolerance. The test runs in the backward pass
+//!   of the dual residual (the same recursion with `Q`, `P`, `R` and `e` left out) in
+//!   every iteration whose primal residual is not yet within tolerance.
 //! - **failed** when neither happens within `max_iter` iterations, or a Cholesky pivot is
 //!   not positive. The engine hands such horizons to Clarabel
 //!   ([`crate::solvers`]); standing alone, this solver never turns them into `optimal`.
