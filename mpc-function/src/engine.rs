@@ -11,7 +11,7 @@ use std::time::Instant;
 use mpc_protocol::{
     ErrorBody, Limits, ProblemRef, ProtocolError, SolveRequest, SolveResponse, code,
 };
-use plant_model::{Design, catalog};
+use plant_model::catalog;
 
 use crate::mpc::SolverSettings;
 use crate::registry::{EngineError, Problem, Registry};
@@ -121,9 +121,10 @@ pub(crate) struct Inner {
 
 /// The MPC function's handler: `Clone + Send + Sync`, cheap to clone (an `Arc` inside).
 ///
-/// Problems are designed once when loaded (LQR, terminal set); per (problem, N) the
-/// solvers are built on first use and reused for every reference afterwards, so a request
-/// only pays for its solves.
+/// Problems are designed once (LQR, terminal set): specs from files when loaded, the
+/// catalog on first use or by [`Engine::design_all`]; per (problem, N) the solvers are
+/// built on first use and reused for every reference afterwards, so a request only pays
+/// for its solves.
 #[derive(Clone)]
 pub struct Engine {
     pub(crate) inner: Arc<Inner>,
@@ -140,24 +141,22 @@ impl fmt::Debug for Engine {
 }
 
 impl Engine {
-    /// An engine with the built-in problems ([`plant_model::catalog::NAMES`]) loaded.
+    /// An engine with the built-in problems ([`plant_model::catalog::NAMES`]) loaded,
+    /// each designed on first use ([`crate::registry`]; [`Engine::design_all`] designs
+    /// them all now).
     ///
     /// # Errors
     ///
     /// [`EngineError::Config`] for invalid limits or solver settings.
     pub fn with_catalog(config: EngineConfig) -> Result<Self, EngineError> {
         let engine = Self::empty(config)?;
-        let mut problems = Vec::new();
+        let mut specs = Vec::new();
         for name in catalog::NAMES {
             let spec = catalog::get(name)
                 .ok_or_else(|| EngineError::Config(format!("catalog entry {name} is invalid")))?;
-            let design = Design::new(spec).map_err(|source| EngineError::Design {
-                name: name.to_owned(),
-                source,
-            })?;
-            problems.push(design);
+            specs.push(spec);
         }
-        engine.insert(problems)?;
+        engine.insert_lazy(specs)?;
         Ok(engine)
     }
 
@@ -248,16 +247,20 @@ impl Engine {
         cancelled: &(dyn Fn() -> bool + Sync),
     ) -> Result<SolveResponse, ApiError> {
         let problem = match request.problem_ref()? {
-            ProblemRef::Named(name) => self.problem(name).ok_or_else(|| {
-                ApiError::new(
-                    404,
-                    code::UNKNOWN_PROBLEM,
-                    format!(
-                        "unknown problem {name:?}; loaded: {}",
-                        self.names().join(", ")
-                    ),
-                )
-            })?,
+            ProblemRef::Named(name) => self
+                .problem(name)
+                .ok_or_else(|| {
+                    ApiError::new(
+                        404,
+                        code::UNKNOWN_PROBLEM,
+                        format!(
+                            "unknown problem {name:?}; loaded: {}",
+                            self.names().join(", ")
+                        ),
+                    )
+                })?
+                .get()
+                .map_err(|e| ApiError::new(500, code::INTERNAL, format!("cannot design {e}")))?,
             ProblemRef::Inline(spec) => self.inline_problem(spec)?,
         };
         let valid = request.validate(problem.dims, self.inner.config.limits)?;
@@ -285,7 +288,7 @@ mod tests {
     use super::*;
     use crate::schedule::schedule;
     use mpc_protocol::Status;
-    use plant_model::ProblemSpec;
+    use plant_model::{Design, ProblemSpec};
     use std::time::Duration;
 
     fn engine() -> Engine {
@@ -395,7 +398,7 @@ mod tests {
                 ..EngineConfig::default()
             })
             .unwrap();
-            let problem = e.problem("ball-and-beam").unwrap();
+            let problem = e.problem("ball-and-beam").unwrap().get().unwrap();
             for r in [0.52, -0.3, 0.1, 0.45, 0.0] {
                 let req = SolveRequest {
                     reference: Some(vec![r, 0.0, 0.0]),
@@ -414,6 +417,37 @@ mod tests {
             }
             assert_eq!(problem.pools[6].lock().unwrap().len(), 0);
         }
+    }
+
+    #[test]
+    fn the_catalog_is_designed_on_first_use() {
+        let e = Engine::with_catalog(EngineConfig {
+            threads: 1,
+            ..EngineConfig::default()
+        })
+        .unwrap();
+        // Listed (from the specs) before any design.
+        let listed: Vec<String> = e.problems().problems.into_iter().map(|p| p.name).collect();
+        assert_eq!(listed, catalog::NAMES);
+        let undesigned = |name: &str| e.problem(name).unwrap().problem.get().is_none();
+        assert!(catalog::NAMES.iter().all(|name| undesigned(name)));
+        // A request designs only the problem it names.
+        let response = e
+            .solve(&request("paper-example", vec![3.0, 0.15], vec![9]))
+            .unwrap();
+        assert_eq!(response.results[0].status, Status::Optimal);
+        assert!(!undesigned("paper-example"));
+        assert!(undesigned("ball-and-beam"));
+        // design_all designs the rest, and the designs are those of Design::new.
+        assert!(e.design_all().is_empty());
+        assert!(catalog::NAMES.iter().all(|name| !undesigned(name)));
+        let eager = Design::new(catalog::get("ball-and-beam").unwrap()).unwrap();
+        let lazy = e.design("ball-and-beam").unwrap();
+        assert_eq!(lazy.k, eager.k);
+        assert_eq!(
+            lazy.terminal.as_ref().map(|t| t.h.clone()),
+            eager.terminal.as_ref().map(|t| t.h.clone())
+        );
     }
 
     #[test]

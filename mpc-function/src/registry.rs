@@ -1,9 +1,17 @@
 //! The problem registry: the catalog, specs loaded from files (`--problems`), inline
 //! specs (designed once and cached), and per problem the QP data and solver pools.
+//!
+//! Catalog problems are designed lazily: the engine starts with their specs only, and a
+//! problem's design (LQR, terminal set: the bulk of a cold start) is computed by the first
+//! request that names it (or by [`Engine::design_all`]). Designing the rest in a
+//! background thread once the server listens was measured and left out: on two busy cores
+//! it slowed the first request down by about as much as it saved later ones. Specs loaded
+//! with [`Engine::load_problems`] are designed when loaded, so that a bad spec fails at
+//! startup.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex, PoisonError};
+use std::sync::{Arc, Mutex, OnceLock, PoisonError};
 
 use mpc_protocol::{ProblemDims, ProblemSummary, ProblemsResponse, Status, code};
 use plant_model::{Design, DesignError, ProblemSpec, SpecError};
@@ -89,16 +97,7 @@ impl Problem {
     }
 
     fn summary(&self) -> ProblemSummary {
-        let spec = &self.design.spec;
-        ProblemSummary {
-            name: self.name.clone(),
-            states: spec.states(),
-            inputs: spec.inputs(),
-            outputs: spec.outputs(),
-            dt: spec.dt_s,
-            terminal: spec.terminal.as_str().to_owned(),
-            description: spec.description.clone(),
-        }
+        summary_of(&self.design.spec)
     }
 
     /// Solves one horizon with a pooled solver set. `horizon` is in `1..=max_horizon`.
@@ -133,9 +132,71 @@ impl Problem {
     }
 }
 
+/// A registered problem: its summary from the spec, and the designed [`Problem`], now or
+/// on first use.
+pub(crate) struct Entry {
+    pub(crate) name: String,
+    summary: ProblemSummary,
+    /// The spec still to design (lazy entries only).
+    spec: Option<ProblemSpec>,
+    max_horizon: u32,
+    pub(crate) problem: OnceLock<Result<Arc<Problem>, String>>,
+}
+
+impl Entry {
+    fn designed(problem: Problem) -> Self {
+        let summary = problem.summary();
+        Self {
+            name: problem.name.clone(),
+            summary,
+            spec: None,
+            max_horizon: 0,
+            problem: OnceLock::from(Ok(Arc::new(problem))),
+        }
+    }
+
+    fn lazy(spec: ProblemSpec, max_horizon: u32) -> Self {
+        Self {
+            name: spec.name.clone(),
+            summary: summary_of(&spec),
+            spec: Some(spec),
+            max_horizon,
+            problem: OnceLock::new(),
+        }
+    }
+
+    /// The designed problem, designing it now if no one has yet (concurrent callers
+    /// wait for the one that designs it); the design error's message if it has none.
+    pub(crate) fn get(&self) -> Result<Arc<Problem>, String> {
+        self.problem
+            .get_or_init(|| {
+                let spec = self
+                    .spec
+                    .clone()
+                    .ok_or_else(|| format!("{}: no spec to design", self.name))?;
+                Design::new(spec)
+                    .map(|design| Arc::new(Problem::new(design, self.max_horizon)))
+                    .map_err(|e| format!("{}: {e}", self.name))
+            })
+            .clone()
+    }
+}
+
+fn summary_of(spec: &ProblemSpec) -> ProblemSummary {
+    ProblemSummary {
+        name: spec.name.clone(),
+        states: spec.states(),
+        inputs: spec.inputs(),
+        outputs: spec.outputs(),
+        dt: spec.dt_s,
+        terminal: spec.terminal.as_str().to_owned(),
+        description: spec.description.clone(),
+    }
+}
+
 #[derive(Default)]
 pub(crate) struct Registry {
-    pub(crate) order: Vec<Arc<Problem>>,
+    pub(crate) order: Vec<Arc<Entry>>,
     pub(crate) by_name: HashMap<String, usize>,
 }
 
@@ -191,26 +252,59 @@ impl Engine {
 
     pub(crate) fn insert(&self, designs: Vec<Design>) -> Result<Vec<String>, EngineError> {
         let max_horizon = self.inner.config.limits.max_horizon;
+        self.insert_entries(
+            designs
+                .into_iter()
+                .map(|design| Entry::designed(Problem::new(design, max_horizon)))
+                .collect(),
+        )
+    }
+
+    /// Registers specs to be designed on first use (see the module docs).
+    pub(crate) fn insert_lazy(&self, specs: Vec<ProblemSpec>) -> Result<Vec<String>, EngineError> {
+        let max_horizon = self.inner.config.limits.max_horizon;
+        self.insert_entries(
+            specs
+                .into_iter()
+                .map(|spec| Entry::lazy(spec, max_horizon))
+                .collect(),
+        )
+    }
+
+    fn insert_entries(&self, entries: Vec<Entry>) -> Result<Vec<String>, EngineError> {
         let mut registry = self
             .inner
             .registry
             .write()
             .unwrap_or_else(PoisonError::into_inner);
         let mut names: Vec<String> = Vec::new();
-        for design in &designs {
-            let name = &design.spec.name;
+        for entry in &entries {
+            let name = &entry.name;
             if registry.by_name.contains_key(name) || names.contains(name) {
                 return Err(EngineError::Duplicate { name: name.clone() });
             }
             names.push(name.clone());
         }
-        for design in designs {
-            let problem = Arc::new(Problem::new(design, max_horizon));
+        for entry in entries {
             let index = registry.order.len();
-            registry.by_name.insert(problem.name.clone(), index);
-            registry.order.push(problem);
+            registry.by_name.insert(entry.name.clone(), index);
+            registry.order.push(Arc::new(entry));
         }
         Ok(names)
+    }
+
+    /// Designs every problem that is not designed yet (in load order), so that no later
+    /// request waits for a design. Returns the design errors, if any (the catalog has
+    /// none: its tests design every entry).
+    pub fn design_all(&self) -> Vec<String> {
+        let entries: Vec<Arc<Entry>> = self
+            .inner
+            .registry
+            .read()
+            .unwrap_or_else(PoisonError::into_inner)
+            .order
+            .clone();
+        entries.iter().filter_map(|e| e.get().err()).collect()
     }
 
     pub(crate) fn names(&self) -> Vec<String> {
@@ -222,7 +316,7 @@ impl Engine {
         registry.order.iter().map(|p| p.name.clone()).collect()
     }
 
-    pub(crate) fn problem(&self, name: &str) -> Option<Arc<Problem>> {
+    pub(crate) fn problem(&self, name: &str) -> Option<Arc<Entry>> {
         let registry = self
             .inner
             .registry
@@ -243,14 +337,16 @@ impl Engine {
             .read()
             .unwrap_or_else(PoisonError::into_inner);
         ProblemsResponse {
-            problems: registry.order.iter().map(|p| p.summary()).collect(),
+            problems: registry.order.iter().map(|e| e.summary.clone()).collect(),
         }
     }
 
-    /// The design of a loaded problem.
+    /// The design of a loaded problem (designed now if it was not yet; `None` also if
+    /// its design fails).
     #[must_use]
     pub fn design(&self, name: &str) -> Option<Arc<Design>> {
-        self.problem(name).map(|p| Arc::clone(&p.design))
+        let problem = self.problem(name)?.get().ok()?;
+        Some(Arc::clone(&problem.design))
     }
 
     /// The problem of an inline spec, from the cache or designed now.
