@@ -791,20 +791,36 @@ pub(crate) fn plan_outcome(
     let mut states = Vec::with_capacity(horizon + 1);
     states.push(x0.to_vec());
     let mut cost = 0.0;
-    let mut ax = vec![0.0; n];
-    let mut bu = vec![0.0; n];
-    let deviation =
-        |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(a, b)| a - b).collect::<Vec<f64>>();
+    // One scratch buffer for the deviations (n, then m) and A x (n): no allocation per
+    // stage besides the returned states.
+    let mut scratch = vec![0.0; 2 * n + shape.m];
     for u in &inputs {
+        let (dev, ax) = scratch.split_at_mut(n + shape.m);
         let x = &states[states.len() - 1];
-        cost += quad_form(&shape.q, &deviation(x, &target.x_r))
-            + quad_form(&shape.r, &deviation(u, &target.u_r));
-        mat_vec(&shape.a, x, &mut ax);
-        mat_vec(&shape.b, u, &mut bu);
-        let next: Vec<f64> = ax.iter().zip(&bu).map(|(a, b)| a + b).collect();
+        for ((d, a), b) in dev.iter_mut().zip(x).zip(&target.x_r) {
+            *d = a - b;
+        }
+        cost += quad_form(&shape.q, &dev[..n]);
+        for ((d, a), b) in dev.iter_mut().zip(u).zip(&target.u_r) {
+            *d = a - b;
+        }
+        cost += quad_form(&shape.r, &dev[..shape.m]);
+        mat_vec(&shape.a, x, ax);
+        let mut next = ax.to_vec();
+        for (i, xi) in next.iter_mut().enumerate() {
+            *xi += shape.b[i * shape.m..(i + 1) * shape.m]
+                .iter()
+                .zip(u)
+                .map(|(b, u)| b * u)
+                .sum::<f64>();
+        }
         states.push(next);
     }
-    let e_n = deviation(&states[horizon], &target.x_r);
+    let e_n: Vec<f64> = states[horizon]
+        .iter()
+        .zip(&target.x_r)
+        .map(|(a, b)| a - b)
+        .collect();
     cost += quad_form(&shape.p, &e_n);
     if !cost.is_finite() || states.iter().flatten().any(|v| !v.is_finite()) {
         return Outcome::without_plan(

@@ -116,6 +116,11 @@ use crate::mpc::{Outcome, QpShape, Target, plan_outcome, precheck};
 /// terminal row and still be `optimal`.
 pub const PLAN_TOL: f64 = 1e-7;
 
+/// The infeasibility certificate is tested after a step shorter than this (and at the
+/// start): a long step makes progress towards feasibility, and on an infeasible QP the
+/// steps stay short.
+const CERTIFY_BELOW_STEP: f64 = 0.5;
+
 /// Smallest slack of the starting point.
 const START_SLACK: f64 = 0.1;
 
@@ -200,6 +205,7 @@ pub struct RiccatiSolver {
     gz: Vec<f64>,
     rp: Vec<f64>,
     w: Vec<f64>,
+    inv_s: Vec<f64>,
     t: Vec<f64>,
     gdz: Vec<f64>,
     ds: Vec<f64>,
@@ -240,7 +246,7 @@ struct RowSums {
 /// What a pass over the rows that completes a step (`Δλ`, `Δs`) sums up.
 #[derive(Debug, Clone, Copy)]
 struct StepSums {
-    /// Longest step (possibly above 1) that keeps `s` and `λ` non-negative.
+    /// Longest step up to the cap that keeps `s` and `λ` non-negative.
     max_step: f64,
     /// `Σ s Δλ + λ Δs` and `Σ Δs Δλ`, for `μ` after a step of any length (finite unless
     /// the step is not: `s, λ > 0`).
@@ -315,6 +321,7 @@ impl RiccatiSolver {
             gz: z(rows),
             rp: z(rows),
             w: z(rows),
+            inv_s: z(rows),
             t: z(rows),
             gdz: z(rows),
             ds: z(rows),
@@ -462,7 +469,7 @@ impl RiccatiSolver {
             // The last step's s, λ and G z, then r_p, W, the predictor's t and G'λ, G't.
             let sums = self.residual_rows(d, shape, alpha);
             let primal_done = sums.rp_inf <= settings.tol * (1.0 + g_inf);
-            let certify = self.rows > 0 && !primal_done;
+            let certify = self.rows > 0 && !primal_done && alpha < CERTIFY_BELOW_STEP;
             let dual = self.dual_residual(d, shape, target, certify);
             if !(sums.gap.is_finite() && dual.scale.is_finite()) {
                 return Outcome::without_plan(
@@ -500,10 +507,11 @@ impl RiccatiSolver {
             }
             // Predictor (affine scaling, r_c = s∘λ).
             self.solve_lq(d, shape);
-            let affine = self.step_rows(d, shape, true);
+            let affine = self.step_rows(d, shape, true, 1.0);
             let mut step = affine;
+            let fraction = STEP_FRACTION.max(1.0 - mu);
             if self.rows > 0 {
-                let alpha_aff = affine.max_step.min(1.0);
+                let alpha_aff = affine.max_step;
                 let mut sigma = 0.0;
                 if mu > 0.0 {
                     let mu_aff = (sums.gap
@@ -516,12 +524,12 @@ impl RiccatiSolver {
                 // Corrector: r_c = s∘λ + Δs_aff∘Δλ_aff - σμ.
                 self.corrector_rows(d, shape, sigma * mu);
                 self.solve_lq(d, shape);
-                step = self.step_rows(d, shape, false);
+                step = self.step_rows(d, shape, false, 1.0 / fraction);
             }
             alpha = if self.rows == 0 {
                 1.0
             } else {
-                (STEP_FRACTION.max(1.0 - mu) * step.max_step).min(1.0)
+                (fraction * step.max_step).min(1.0)
             };
             let mut magnitude = step.cross;
             for (z, dz) in self.z.iter_mut().zip(&self.dz) {
@@ -590,6 +598,7 @@ impl RiccatiSolver {
             gz,
             rp,
             w,
+            inv_s,
             t,
             gdz,
             ds,
@@ -600,13 +609,14 @@ impl RiccatiSolver {
             sign,
             ..
         } = &mut *self;
-        let (s, lam, g, gz, rp, w, t) = (
+        let (s, lam, g, gz, rp, w, inv_s, t) = (
             &mut s[..rows],
             &mut lam[..rows],
             &g[..rows],
             &mut gz[..rows],
             &mut rp[..rows],
             &mut w[..rows],
+            &mut inv_s[..rows],
             &mut t[..rows],
         );
         let (gdz, ds, dlam) = (&gdz[..rows], &ds[..rows], &dlam[..rows]);
@@ -618,7 +628,9 @@ impl RiccatiSolver {
             let li = (lam[i] + alpha * dlam[i]).max(POSITIVE_FLOOR);
             let gzi = gz[i] + alpha * gdz[i];
             let r = gzi + si - g[i];
-            let wi = li / si;
+            let inv = 1.0 / si;
+            let wi = li * inv;
+            inv_s[i] = inv;
             s[i] = si;
             lam[i] = li;
             gz[i] = gzi;
@@ -809,6 +821,7 @@ impl RiccatiSolver {
         let Self {
             s,
             lam,
+            inv_s,
             rp,
             t,
             ds_aff,
@@ -819,9 +832,10 @@ impl RiccatiSolver {
             sign,
             ..
         } = &mut *self;
-        let (s, lam, rp, t, ds_aff, dlam_aff) = (
+        let (s, lam, inv_s, rp, t, ds_aff, dlam_aff) = (
             &s[..rows],
             &lam[..rows],
+            &inv_s[..rows],
             &rp[..rows],
             &mut t[..rows],
             &ds_aff[..rows],
@@ -830,7 +844,7 @@ impl RiccatiSolver {
         for i in 0..rows {
             let (si, li) = (s[i], lam[i]);
             let rc = si * li + ds_aff[i] * dlam_aff[i] - target_mu;
-            t[i] = (li * rp[i] - rc) / si;
+            t[i] = (li * rp[i] - rc) * inv_s[i];
         }
         lin.fill(0.0);
         lin[..horizon * m].copy_from_slice(rv);
@@ -847,8 +861,11 @@ impl RiccatiSolver {
 
     /// `Δλ = W G Δz + t` and `Δs = -r_p - G Δz` for the step in `dz` (into
     /// `ds_aff`/`dlam_aff` for the predictor, else into `ds`/`dlam`), with `G Δz` in
-    /// `gdz` (kept for the update), the longest step and the sums for `μ`.
-    fn step_rows<D: Dims>(&mut self, d: D, shape: &QpShape, predictor: bool) -> StepSums {
+    /// `gdz` (kept for the update), the longest step up to `cap` and the sums for `μ`.
+    ///
+    /// The longest step is found without a division per row: a row only lowers the
+    /// current bound `α` when `s + α Δs < 0` (or `λ + α Δλ < 0`), which few rows do.
+    fn step_rows<D: Dims>(&mut self, d: D, shape: &QpShape, predictor: bool, cap: f64) -> StepSums {
         let (horizon, rows) = (self.horizon, self.rows);
         let Self {
             s,
@@ -882,9 +899,9 @@ impl RiccatiSolver {
             &mut ds[..rows],
             &mut dlam[..rows],
         );
-        // Independent lanes, so that the reductions do not serialize the rows.
-        let (mut max_step, mut cross, mut square) =
-            ([f64::INFINITY; LANES], [0.0; LANES], [0.0; LANES]);
+        // Independent lanes, so that the sums do not serialize the rows.
+        let (mut cross, mut square) = ([0.0; LANES], [0.0; LANES]);
+        let mut max_step = cap;
         let full = rows / LANES * LANES;
         for i in 0..rows {
             let lane = if i < full { i % LANES } else { 0 };
@@ -894,21 +911,17 @@ impl RiccatiSolver {
             ds[i] = dsi;
             dlam[i] = dl;
             let (si, li) = (s[i], lam[i]);
-            let rs = if dsi < 0.0 { -si / dsi } else { f64::INFINITY };
-            let rl = if dl < 0.0 { -li / dl } else { f64::INFINITY };
-            let r = if rs < rl { rs } else { rl };
-            max_step[lane] = if r < max_step[lane] {
-                r
-            } else {
-                max_step[lane]
-            };
+            if si + max_step * dsi < 0.0 {
+                max_step = max_step.min(-si / dsi);
+            }
+            if li + max_step * dl < 0.0 {
+                max_step = max_step.min(-li / dl);
+            }
             cross[lane] += si * dl + li * dsi;
             square[lane] += dsi * dl;
         }
         StepSums {
-            max_step: max_step
-                .iter()
-                .fold(f64::INFINITY, |a, &b| if b < a { b } else { a }),
+            max_step,
             cross: cross.iter().sum(),
             square: square.iter().sum(),
         }
