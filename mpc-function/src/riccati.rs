@@ -1259,7 +1259,16 @@ fn inf_norm(a: &[f64]) -> f64 {
 /// triangle of `L` written below the diagonal and `1 / L_jj` on it (so that solves
 /// multiply instead of divide), upper triangle left as is; `false` if a pivot is not
 /// positive.
+#[inline]
 fn cholesky(a: &mut [f64], dim: usize) -> bool {
+    if dim == 1 {
+        let d = a[0];
+        if !(d > 0.0 && d.is_finite()) {
+            return false;
+        }
+        a[0] = 1.0 / d.sqrt();
+        return true;
+    }
     for j in 0..dim {
         let mut d = a[j * dim + j];
         for k in 0..j {
@@ -1282,6 +1291,7 @@ fn cholesky(a: &mut [f64], dim: usize) -> bool {
 }
 
 /// Solves `L L' x = b` in place with the factor of [`cholesky`].
+#[inline]
 fn cholesky_solve(l: &[f64], dim: usize, b: &mut [f64]) {
     if dim == 1 {
         b[0] *= l[0] * l[0];
@@ -1304,6 +1314,7 @@ fn cholesky_solve(l: &[f64], dim: usize, b: &mut [f64]) {
 }
 
 /// Solves `L L' X = B` in place for a row-major `dim x cols` right-hand side `B`.
+#[inline]
 fn cholesky_solve_rows(l: &[f64], dim: usize, cols: usize, b: &mut [f64]) {
     if dim == 1 {
         let f = l[0] * l[0];
