@@ -73,7 +73,10 @@
 //! followed by the scatters `G'λ` and `G't`; (2) the predictor's `G Δz`, `Δs`, `Δλ`, the
 //! step to the boundary and the sums for `μ_aff`; (3) the corrector's `t` and `G't`; (4)
 //! as (2) for the corrector. A box row is `±` one entry of `z` (an index and a sign, no
-//! multiply by `G`); the terminal rows are dense rows of `H` on `e_N`. The stage
+//! multiply by `G`); the terminal rows are dense rows of `H` on `e_N`. `1/s` is computed
+//! once per iteration (for `W` and the corrector's `t`), and the step to the boundary
+//! takes no division per row: a row only lowers the current bound `α` when
+//! `s + αΔs < 0` (or `λ + αΔλ < 0`), which few rows do. The stage
 //! recursions are the costates with the dual residual (and the certificate below), the
 //! factorization, and two solves. Nothing is allocated.
 //!
@@ -98,8 +101,10 @@
 //!   `λ'g >= Σ_k min_{v_k in the input box} (B'μ_k)'v_k + μ_0'A e_0`. When `λ'g` is below
 //!   that bound (by more than rounding), no plan is feasible. The input box enters exactly,
 //!   so the certificate is rigorous, not a tolerance. The test runs in the backward pass
-//!   of the dual residual (the same recursion with `Q`, `P`, `R` and `e` left out) in
-//!   every iteration whose primal residual is not yet within tolerance.
+//!   of the dual residual (the same recursion with `Q`, `P`, `R` and `e` left out) at
+//!   the start and after every step shorter than 0.5 while the primal residual is not yet
+//!   within tolerance (a long step makes progress towards feasibility; on an infeasible
+//!   QP the steps stay short).
 //! - **failed** when neither happens within `max_iter` iterations, or a Cholesky pivot is
 //!   not positive. The engine hands such horizons to Clarabel
 //!   ([`crate::solvers`]); standing alone, this solver never turns them into `optimal`.
