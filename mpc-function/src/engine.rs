@@ -3,120 +3,24 @@
 //! scheduling of a request's horizons in [`crate::schedule`], the solver choice in
 //! [`crate::solvers`].
 
-use std::collections::VecDeque;
 use std::fmt;
-use std::sync::{Arc, Mutex, RwLock};
+use std::path::Path;
+use std::sync::Arc;
 use std::time::Instant;
 
-use mpc_protocol::{
-    ErrorBody, Limits, ProblemRef, ProtocolError, SolveRequest, SolveResponse, code,
-};
-use plant_model::catalog;
+use mpc_protocol::{ProblemRef, ProblemsResponse, SolveRequest, SolveResponse, code};
+use plant_model::{Design, catalog};
 
-use crate::mpc::SolverSettings;
-use crate::registry::{EngineError, Problem, Registry};
-use crate::riccati::RiccatiSettings;
-use crate::schedule::micros;
-use crate::solvers::SolverKind;
+use crate::config::EngineConfig;
+use crate::error::{ApiError, EngineError};
+use crate::registry::Registry;
+use crate::schedule::{micros, solve_horizons};
 
-/// An error answered to a client: HTTP status, stable code and a message naming the
-/// problem. Serialized as an [`ErrorBody`].
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("{status} {code}: {message}")]
-pub struct ApiError {
-    /// HTTP status code (4xx for bad input).
-    pub status: u16,
-    /// Stable machine code, e.g. `invalid_dimension`.
-    pub code: String,
-    /// Human-readable explanation.
-    pub message: String,
-}
-
-impl ApiError {
-    /// An error with the given status, code and message.
-    #[must_use]
-    pub fn new(status: u16, code: &str, message: impl Into<String>) -> Self {
-        Self {
-            status,
-            code: code.to_owned(),
-            message: message.into(),
-        }
-    }
-
-    /// The JSON body `{"error": {"code": ..., "message": ...}}`.
-    #[must_use]
-    pub fn body(&self) -> ErrorBody {
-        ErrorBody::new(self.code.clone(), self.message.clone())
-    }
-}
-
-impl From<ProtocolError> for ApiError {
-    fn from(err: ProtocolError) -> Self {
-        Self::new(err.http_status(), err.code(), err.to_string())
-    }
-}
-
-/// Configuration of an [`Engine`].
-#[derive(Debug, Clone, PartialEq)]
-pub struct EngineConfig {
-    /// What one request may ask for.
-    pub limits: Limits,
-    /// Which QP solver answers the horizons ([`SolverKind::Riccati`] by default, handing
-    /// undecided horizons to Clarabel; [`SolverKind::Clarabel`] for the reference).
-    pub solver: SolverKind,
-    /// Settings of the Riccati interior-point solver.
-    pub riccati: RiccatiSettings,
-    /// Clarabel's interior-point settings (the [`SolverKind::Clarabel`] path and the
-    /// hand-over).
-    pub clarabel: SolverSettings,
-    /// Worker threads for the horizons of a request; 0 means one per core.
-    pub threads: usize,
-    /// How many distinct inline specs keep their design and solvers (least recently used
-    /// evicted); 0 disables the cache.
-    pub inline_cache: usize,
-    /// Most states an inline spec may have (422 beyond). Designing a problem costs time
-    /// and memory that grow fast with its size (a Lyapunov solve on `n^2 x n^2`
-    /// matrices, the terminal set's LPs), so a small request must not be able to ask
-    /// for a large design; problems loaded with `--problems` are not limited.
-    pub max_inline_states: usize,
-    /// Answer the horizons longer than the shortest one whose terminal constraint is
-    /// inactive by continuing its plan with the LQR, which is their exact optimum
-    /// ([`crate::mpc::extend_with_lqr`]), instead of solving them. Such results report 0
-    /// iterations. Off by default, so that in-process users (the harness, whose paper
-    /// execution-time model counts iterations) see every horizon solved; the
-    /// `mpc-function` binary turns it on (`--solve-every-horizon` turns it off).
-    pub derive_from_shorter: bool,
-}
-
-impl EngineConfig {
-    /// Default of [`EngineConfig::inline_cache`].
-    pub const DEFAULT_INLINE_CACHE: usize = 16;
-    /// Default of [`EngineConfig::max_inline_states`].
-    pub const DEFAULT_MAX_INLINE_STATES: usize = 20;
-}
-
-impl Default for EngineConfig {
-    fn default() -> Self {
-        Self {
-            limits: Limits::default(),
-            solver: SolverKind::default(),
-            riccati: RiccatiSettings::default(),
-            clarabel: SolverSettings::default(),
-            threads: 0,
-            inline_cache: Self::DEFAULT_INLINE_CACHE,
-            max_inline_states: Self::DEFAULT_MAX_INLINE_STATES,
-            derive_from_shorter: false,
-        }
-    }
-}
-
-pub(crate) struct Inner {
-    pub(crate) config: EngineConfig,
-    pub(crate) threads: usize,
-    pub(crate) registry: RwLock<Registry>,
-    /// Inline specs by their canonical JSON text, most recently used last.
-    pub(crate) inline: Mutex<VecDeque<(String, Arc<Problem>)>>,
-    pub(crate) pool: rayon::ThreadPool,
+struct Inner {
+    config: EngineConfig,
+    threads: usize,
+    registry: Registry,
+    pool: rayon::ThreadPool,
 }
 
 /// The MPC function's handler: `Clone + Send + Sync`, cheap to clone (an `Arc` inside).
@@ -127,7 +31,7 @@ pub(crate) struct Inner {
 /// for its solves.
 #[derive(Clone)]
 pub struct Engine {
-    pub(crate) inner: Arc<Inner>,
+    inner: Arc<Inner>,
 }
 
 impl fmt::Debug for Engine {
@@ -135,7 +39,7 @@ impl fmt::Debug for Engine {
         f.debug_struct("Engine")
             .field("config", &self.inner.config)
             .field("threads", &self.inner.threads)
-            .field("problems", &self.names())
+            .field("problems", &self.inner.registry.names())
             .finish_non_exhaustive()
     }
 }
@@ -156,7 +60,7 @@ impl Engine {
                 .ok_or_else(|| EngineError::Config(format!("catalog entry {name} is invalid")))?;
             specs.push(spec);
         }
-        engine.insert_lazy(specs)?;
+        engine.inner.registry.insert_lazy(specs)?;
         Ok(engine)
     }
 
@@ -189,10 +93,9 @@ impl Engine {
             .map_err(|e| EngineError::Config(format!("cannot start worker threads: {e}")))?;
         Ok(Self {
             inner: Arc::new(Inner {
-                config,
                 threads,
-                registry: RwLock::new(Registry::default()),
-                inline: Mutex::new(VecDeque::new()),
+                registry: Registry::new(&config),
+                config,
                 pool,
             }),
         })
@@ -248,6 +151,8 @@ impl Engine {
     ) -> Result<SolveResponse, ApiError> {
         let problem = match request.problem_ref()? {
             ProblemRef::Named(name) => self
+                .inner
+                .registry
                 .problem(name)
                 .ok_or_else(|| {
                     ApiError::new(
@@ -255,13 +160,13 @@ impl Engine {
                         code::UNKNOWN_PROBLEM,
                         format!(
                             "unknown problem {name:?}; loaded: {}",
-                            self.names().join(", ")
+                            self.inner.registry.names().join(", ")
                         ),
                     )
                 })?
                 .get()
                 .map_err(|e| ApiError::new(500, code::INTERNAL, format!("cannot design {e}")))?,
-            ProblemRef::Inline(spec) => self.inline_problem(spec)?,
+            ProblemRef::Inline(spec) => self.inner.registry.inline_problem(spec)?,
         };
         let valid = request.validate(problem.dims, self.inner.config.limits)?;
         let eq = match valid.reference() {
@@ -271,7 +176,16 @@ impl Engine {
             })?,
         };
         let target = problem.shape.target(&eq);
-        let results = self.solve_horizons(&problem, &target, &valid, received, cancelled);
+        let results = solve_horizons(
+            &self.inner.pool,
+            self.inner.threads,
+            &self.inner.config,
+            &problem,
+            &target,
+            &valid,
+            received,
+            cancelled,
+        );
         Ok(SolveResponse {
             request_id: valid.request_id().map(str::to_owned),
             seq: valid.seq(),
@@ -281,12 +195,51 @@ impl Engine {
             total_time_us: micros(received.elapsed()),
         })
     }
+
+    /// Loads the specs in a file, or in every `.json` and `.toml` file of a directory
+    /// (sorted by file name, not recursive), and returns their names. Either all load or
+    /// none does; each is designed now, so that a bad spec fails here.
+    ///
+    /// # Errors
+    ///
+    /// The first file that cannot be read, parsed or designed, naming it; a directory
+    /// without specs; a name that is already loaded.
+    pub fn load_problems(&self, path: &Path) -> Result<Vec<String>, EngineError> {
+        self.inner.registry.load_problems(path)
+    }
+
+    /// Designs every problem that is not designed yet (in load order), so that no later
+    /// request waits for a design. Returns the design errors, if any (the catalog has
+    /// none: its tests design every entry).
+    pub fn design_all(&self) -> Vec<String> {
+        self.inner.registry.design_all()
+    }
+
+    /// Names and summaries of the loaded problems, in load order (catalog first).
+    #[must_use]
+    pub fn problems(&self) -> ProblemsResponse {
+        self.inner.registry.problems()
+    }
+
+    /// The design of a loaded problem (designed now if it was not yet; `None` also if
+    /// its design fails).
+    #[must_use]
+    pub fn design(&self, name: &str) -> Option<Arc<Design>> {
+        self.inner.registry.design(name)
+    }
+
+    /// Runs `job` on the engine's worker threads (for async callers that must not block).
+    pub(crate) fn spawn<F: FnOnce() + Send + 'static>(&self, job: F) {
+        self.inner.pool.spawn_fifo(job);
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::SolverKind;
     use crate::schedule::schedule;
+    use mpc_protocol::Limits;
     use mpc_protocol::Status;
     use plant_model::{Design, ProblemSpec};
     use std::time::Duration;
@@ -398,7 +351,7 @@ mod tests {
                 ..EngineConfig::default()
             })
             .unwrap();
-            let problem = e.problem("ball-and-beam").unwrap().get().unwrap();
+            let problem = e.inner.registry.problem("ball-and-beam").unwrap().get().unwrap();
             for r in [0.52, -0.3, 0.1, 0.45, 0.0] {
                 let req = SolveRequest {
                     reference: Some(vec![r, 0.0, 0.0]),
@@ -429,7 +382,7 @@ mod tests {
         // Listed (from the specs) before any design.
         let listed: Vec<String> = e.problems().problems.into_iter().map(|p| p.name).collect();
         assert_eq!(listed, catalog::NAMES);
-        let undesigned = |name: &str| e.problem(name).unwrap().problem.get().is_none();
+        let undesigned = |name: &str| e.inner.registry.problem(name).unwrap().problem.get().is_none();
         assert!(catalog::NAMES.iter().all(|name| undesigned(name)));
         // A request designs only the problem it names.
         let response = e
@@ -488,9 +441,9 @@ mod tests {
         for (x, y) in a.results.iter().zip(&b.results) {
             assert_eq!((x.status, &x.inputs), (y.status, &y.inputs));
         }
-        assert_eq!(e.inner.inline.lock().unwrap().len(), 1);
+        assert_eq!(e.inner.registry.inline_cached(), 1);
         e.solve(&inline).unwrap();
-        assert_eq!(e.inner.inline.lock().unwrap().len(), 1);
+        assert_eq!(e.inner.registry.inline_cached(), 1);
     }
 
     #[test]

@@ -38,7 +38,8 @@ use subtle::ConstantTimeEq;
 
 use mpc_protocol::code;
 
-use crate::engine::{ApiError, Engine};
+use crate::engine::Engine;
+use crate::error::ApiError;
 use crate::schedule::micros;
 
 /// A bearer token. Its `Debug` output is redacted, so it never reaches a log.

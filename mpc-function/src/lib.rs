@@ -71,7 +71,9 @@
 //! feeds it AWS Lambda events. The binary `mpc-function` picks one of the two; its flags
 //! and the deployment files are described in `mpc-function/README.md`.
 
+pub mod config;
 pub mod engine;
+pub mod error;
 pub mod http;
 pub mod lambda;
 pub mod mpc;
@@ -80,9 +82,10 @@ pub mod riccati;
 pub mod schedule;
 pub mod solvers;
 
-pub use engine::{ApiError, Engine, EngineConfig};
+pub use config::EngineConfig;
+pub use engine::Engine;
+pub use error::{ApiError, EngineError};
 pub use http::{ApiKey, AppOptions, AppState, app, serve};
 pub use mpc::SolverSettings;
-pub use registry::EngineError;
 pub use riccati::RiccatiSettings;
 pub use solvers::SolverKind;

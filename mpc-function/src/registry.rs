@@ -3,66 +3,23 @@
 //!
 //! Catalog problems are designed lazily: the engine starts with their specs only, and a
 //! problem's design (LQR, terminal set: the bulk of a cold start) is computed by the first
-//! request that names it (or by [`Engine::design_all`]). Designing the rest in a
+//! request that names it (or by [`crate::Engine::design_all`]). Designing the rest in a
 //! background thread once the server listens was measured and left out: on two busy cores
 //! it slowed the first request down by about as much as it saved later ones. Specs loaded
-//! with [`Engine::load_problems`] are designed when loaded, so that a bad spec fails at
+//! with [`crate::Engine::load_problems`] are designed when loaded, so that a bad spec fails at
 //! startup.
 
-use std::collections::HashMap;
-use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex, OnceLock, PoisonError};
+use std::collections::{HashMap, VecDeque};
+use std::path::Path;
+use std::sync::{Arc, Mutex, OnceLock, PoisonError, RwLock};
 
 use mpc_protocol::{ProblemDims, ProblemSummary, ProblemsResponse, Status, code};
-use plant_model::{Design, DesignError, ProblemSpec, SpecError};
+use plant_model::{Design, ProblemSpec};
 
-use crate::engine::{ApiError, Engine, EngineConfig};
+use crate::config::EngineConfig;
+use crate::error::{ApiError, EngineError};
 use crate::mpc::{Outcome, QpShape, Target, precheck};
 use crate::solvers::SolverSet;
-
-/// Why an engine could not be built or problems could not be loaded.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum EngineError {
-    /// A spec file is invalid.
-    #[error("{path}: {source}")]
-    Spec {
-        /// The file.
-        path: PathBuf,
-        /// What is wrong with it.
-        source: SpecError,
-    },
-    /// A spec has no control design (no invariant set, not stabilizable).
-    #[error("{name}: {source}")]
-    Design {
-        /// Problem name (and file, if loaded from one).
-        name: String,
-        /// What is wrong with it.
-        source: DesignError,
-    },
-    /// A directory or file could not be read.
-    #[error("cannot read {path}: {message}")]
-    Io {
-        /// The path.
-        path: PathBuf,
-        /// The OS error.
-        message: String,
-    },
-    /// Two problems with the same name.
-    #[error("problem {name:?} is already loaded")]
-    Duplicate {
-        /// The name.
-        name: String,
-    },
-    /// A directory without any `.json` or `.toml` spec.
-    #[error("{path}: no .json or .toml spec files found")]
-    NoProblems {
-        /// The directory.
-        path: PathBuf,
-    },
-    /// The configuration is invalid.
-    #[error("invalid engine configuration: {0}")]
-    Config(String),
-}
 
 /// A loaded problem: its design, its QP data (every row of the terminal set, so that a
 /// reference is only data) and `pools[N - 1]` of idle solvers for every horizon N.
@@ -194,22 +151,41 @@ fn summary_of(spec: &ProblemSpec) -> ProblemSummary {
     }
 }
 
+/// The registered problems, in load order and by name.
 #[derive(Default)]
-pub(crate) struct Registry {
-    pub(crate) order: Vec<Arc<Entry>>,
-    pub(crate) by_name: HashMap<String, usize>,
+struct Entries {
+    order: Vec<Arc<Entry>>,
+    by_name: HashMap<String, usize>,
 }
 
-impl Engine {
-    /// Loads the specs in a file, or in every `.json` and `.toml` file of a directory
-    /// (sorted by file name, not recursive), and returns their names. Either all load or
-    /// none does.
-    ///
-    /// # Errors
-    ///
-    /// The first file that cannot be read, parsed or designed, naming it; a directory
-    /// without specs; a name that is already loaded.
-    pub fn load_problems(&self, path: &Path) -> Result<Vec<String>, EngineError> {
+/// Every problem an engine serves: registered ones ([`Entries`]) and the inline specs
+/// designed so far.
+pub(crate) struct Registry {
+    entries: RwLock<Entries>,
+    /// Inline specs by their canonical JSON text, most recently used last.
+    inline: Mutex<VecDeque<(String, Arc<Problem>)>>,
+    /// [`mpc_protocol::Limits::max_horizon`]: how many solver pools a problem has.
+    max_horizon: u32,
+    /// [`EngineConfig::inline_cache`].
+    inline_cache: usize,
+    /// [`EngineConfig::max_inline_states`].
+    max_inline_states: usize,
+}
+
+impl Registry {
+    /// No problems yet, with the limits of `config`.
+    pub(crate) fn new(config: &EngineConfig) -> Self {
+        Self {
+            entries: RwLock::new(Entries::default()),
+            inline: Mutex::new(VecDeque::new()),
+            max_horizon: config.limits.max_horizon,
+            inline_cache: config.inline_cache,
+            max_inline_states: config.max_inline_states,
+        }
+    }
+
+    /// [`crate::Engine::load_problems`].
+    pub(crate) fn load_problems(&self, path: &Path) -> Result<Vec<String>, EngineError> {
         let io = |e: std::io::Error| EngineError::Io {
             path: path.to_owned(),
             message: e.to_string(),
@@ -251,7 +227,7 @@ impl Engine {
     }
 
     pub(crate) fn insert(&self, designs: Vec<Design>) -> Result<Vec<String>, EngineError> {
-        let max_horizon = self.inner.config.limits.max_horizon;
+        let max_horizon = self.max_horizon;
         self.insert_entries(
             designs
                 .into_iter()
@@ -262,7 +238,7 @@ impl Engine {
 
     /// Registers specs to be designed on first use (see the module docs).
     pub(crate) fn insert_lazy(&self, specs: Vec<ProblemSpec>) -> Result<Vec<String>, EngineError> {
-        let max_horizon = self.inner.config.limits.max_horizon;
+        let max_horizon = self.max_horizon;
         self.insert_entries(
             specs
                 .into_iter()
@@ -272,11 +248,7 @@ impl Engine {
     }
 
     fn insert_entries(&self, entries: Vec<Entry>) -> Result<Vec<String>, EngineError> {
-        let mut registry = self
-            .inner
-            .registry
-            .write()
-            .unwrap_or_else(PoisonError::into_inner);
+        let mut registry = self.entries.write().unwrap_or_else(PoisonError::into_inner);
         let mut names: Vec<String> = Vec::new();
         for entry in &entries {
             let name = &entry.name;
@@ -293,13 +265,16 @@ impl Engine {
         Ok(names)
     }
 
-    /// Designs every problem that is not designed yet (in load order), so that no later
-    /// request waits for a design. Returns the design errors, if any (the catalog has
-    /// none: its tests design every entry).
-    pub fn design_all(&self) -> Vec<String> {
+    /// How many inline specs are cached.
+    #[cfg(test)]
+    pub(crate) fn inline_cached(&self) -> usize {
+        self.inline.lock().unwrap_or_else(PoisonError::into_inner).len()
+    }
+
+    /// [`crate::Engine::design_all`].
+    pub(crate) fn design_all(&self) -> Vec<String> {
         let entries: Vec<Arc<Entry>> = self
-            .inner
-            .registry
+            .entries
             .read()
             .unwrap_or_else(PoisonError::into_inner)
             .order
@@ -308,43 +283,28 @@ impl Engine {
     }
 
     pub(crate) fn names(&self) -> Vec<String> {
-        let registry = self
-            .inner
-            .registry
-            .read()
-            .unwrap_or_else(PoisonError::into_inner);
+        let registry = self.entries.read().unwrap_or_else(PoisonError::into_inner);
         registry.order.iter().map(|p| p.name.clone()).collect()
     }
 
     pub(crate) fn problem(&self, name: &str) -> Option<Arc<Entry>> {
-        let registry = self
-            .inner
-            .registry
-            .read()
-            .unwrap_or_else(PoisonError::into_inner);
+        let registry = self.entries.read().unwrap_or_else(PoisonError::into_inner);
         registry
             .by_name
             .get(name)
             .map(|&i| Arc::clone(&registry.order[i]))
     }
 
-    /// Names and summaries of the loaded problems, in load order (catalog first).
-    #[must_use]
-    pub fn problems(&self) -> ProblemsResponse {
-        let registry = self
-            .inner
-            .registry
-            .read()
-            .unwrap_or_else(PoisonError::into_inner);
+    /// [`crate::Engine::problems`].
+    pub(crate) fn problems(&self) -> ProblemsResponse {
+        let registry = self.entries.read().unwrap_or_else(PoisonError::into_inner);
         ProblemsResponse {
             problems: registry.order.iter().map(|e| e.summary.clone()).collect(),
         }
     }
 
-    /// The design of a loaded problem (designed now if it was not yet; `None` also if
-    /// its design fails).
-    #[must_use]
-    pub fn design(&self, name: &str) -> Option<Arc<Design>> {
+    /// [`crate::Engine::design`].
+    pub(crate) fn design(&self, name: &str) -> Option<Arc<Design>> {
         let problem = self.problem(name)?.get().ok()?;
         Some(Arc::clone(&problem.design))
     }
@@ -354,18 +314,14 @@ impl Engine {
         &self,
         spec: &serde_json::Value,
     ) -> Result<Arc<Problem>, ApiError> {
-        let capacity = self.inner.config.inline_cache;
+        let capacity = self.inline_cache;
         let key = if capacity > 0 {
             serde_json::to_string(spec).ok()
         } else {
             None
         };
         if let Some(key) = &key {
-            let mut cache = self
-                .inner
-                .inline
-                .lock()
-                .unwrap_or_else(PoisonError::into_inner);
+            let mut cache = self.inline.lock().unwrap_or_else(PoisonError::into_inner);
             if let Some(pos) = cache.iter().position(|(k, _)| k == key) {
                 if let Some(entry) = cache.remove(pos) {
                     let problem = Arc::clone(&entry.1);
@@ -382,7 +338,7 @@ impl Engine {
             )
         };
         let spec = ProblemSpec::from_json_value(spec).map_err(|e| invalid(e.to_string()))?;
-        let max_states = self.inner.config.max_inline_states;
+        let max_states = self.max_inline_states;
         if spec.states() > max_states {
             return Err(invalid(format!(
                 "A: {} states, at most {max_states} are accepted in an inline spec (load larger problems with --problems)",
@@ -391,13 +347,9 @@ impl Engine {
         }
         // Designed outside the lock: a terminal set can take milliseconds.
         let design = Design::new(spec).map_err(|e| invalid(e.to_string()))?;
-        let problem = Arc::new(Problem::new(design, self.inner.config.limits.max_horizon));
+        let problem = Arc::new(Problem::new(design, self.max_horizon));
         if let Some(key) = key {
-            let mut cache = self
-                .inner
-                .inline
-                .lock()
-                .unwrap_or_else(PoisonError::into_inner);
+            let mut cache = self.inline.lock().unwrap_or_else(PoisonError::into_inner);
             if !cache.iter().any(|(k, _)| *k == key) {
                 if cache.len() >= capacity {
                     cache.pop_front();

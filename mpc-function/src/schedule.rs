@@ -8,143 +8,137 @@ use std::time::{Duration, Instant};
 
 use mpc_protocol::{HorizonResult, Rows, Status, ValidSolveRequest};
 
-use crate::engine::Engine;
+use crate::config::EngineConfig;
 use crate::mpc::{Outcome, Target, extend_with_lqr};
 use crate::registry::Problem;
 
-impl Engine {
-    /// Solves the horizons shortest first, spread over the worker threads; a horizon
-    /// whose turn comes after the deadline (or after cancellation) is skipped.
-    pub(crate) fn solve_horizons(
-        &self,
-        problem: &Problem,
-        target: &Target,
-        valid: &ValidSolveRequest,
-        received: Instant,
-        cancelled: &(dyn Fn() -> bool + Sync),
-    ) -> Vec<HorizonResult> {
-        let horizons = valid.horizons();
-        // A budget too large for a `Duration` (finite but astronomical) is no budget.
-        let deadline = valid
-            .deadline_ms()
-            .and_then(|ms| Duration::try_from_secs_f64(ms / 1000.0).ok());
-        let derive = self.inner.config.derive_from_shorter;
-        let order = schedule(horizons, deadline.is_some() || derive);
-        let config = &self.inner.config;
-        // The shortest horizon solved so far whose terminal constraint is inactive: longer
-        // ones need no solve of their own (see `extend_with_lqr`).
-        let inactive_at = AtomicU32::new(u32::MAX);
-        let one = |index: usize| -> Slot {
-            let horizon = horizons[index];
-            if derive && horizon > inactive_at.load(Ordering::Acquire) {
-                return Slot::default();
-            }
-            if deadline.is_some_and(|d| received.elapsed() >= d) || cancelled() {
-                return Slot::default();
-            }
-            let start = Instant::now();
-            let outcome = problem.solve(horizon, valid.state(), target, config);
-            if outcome.terminal_inactive {
-                inactive_at.fetch_min(horizon, Ordering::AcqRel);
-            }
-            Slot {
-                outcome: Some(outcome),
-                solve_time_us: micros(start.elapsed()),
+/// Solves the horizons shortest first, spread over `threads` workers of `pool`; a
+/// horizon whose turn comes after the deadline (or after cancellation) is skipped.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn solve_horizons(
+    pool: &rayon::ThreadPool,
+    threads: usize,
+    config: &EngineConfig,
+    problem: &Problem,
+    target: &Target,
+    valid: &ValidSolveRequest,
+    received: Instant,
+    cancelled: &(dyn Fn() -> bool + Sync),
+) -> Vec<HorizonResult> {
+    let horizons = valid.horizons();
+    // A budget too large for a `Duration` (finite but astronomical) is no budget.
+    let deadline = valid
+        .deadline_ms()
+        .and_then(|ms| Duration::try_from_secs_f64(ms / 1000.0).ok());
+    let derive = config.derive_from_shorter;
+    let order = schedule(horizons, deadline.is_some() || derive);
+    // The shortest horizon solved so far whose terminal constraint is inactive: longer
+    // ones need no solve of their own (see `extend_with_lqr`).
+    let inactive_at = AtomicU32::new(u32::MAX);
+    let one = |index: usize| -> Slot {
+        let horizon = horizons[index];
+        if derive && horizon > inactive_at.load(Ordering::Acquire) {
+            return Slot::default();
+        }
+        if deadline.is_some_and(|d| received.elapsed() >= d) || cancelled() {
+            return Slot::default();
+        }
+        let start = Instant::now();
+        let outcome = problem.solve(horizon, valid.state(), target, config);
+        if outcome.terminal_inactive {
+            inactive_at.fetch_min(horizon, Ordering::AcqRel);
+        }
+        Slot {
+            outcome: Some(outcome),
+            solve_time_us: micros(start.elapsed()),
+        }
+    };
+
+    let workers = threads.min(horizons.len());
+    let mut slots: Vec<Slot> = if workers <= 1 {
+        let mut slots: Vec<Slot> = vec![Slot::default(); horizons.len()];
+        for &index in &order {
+            slots[index] = one(index);
+        }
+        slots
+    } else {
+        // Workers take the next horizon in `order` from a shared counter, so that the
+        // horizons start in that order whatever their solve times.
+        let next = AtomicUsize::new(0);
+        let shared: Vec<Mutex<Slot>> = (0..horizons.len())
+            .map(|_| Mutex::new(Slot::default()))
+            .collect();
+        let work = || {
+            loop {
+                let k = next.fetch_add(1, Ordering::Relaxed);
+                let Some(&index) = order.get(k) else { break };
+                let slot = one(index);
+                *shared[index].lock().unwrap_or_else(PoisonError::into_inner) = slot;
             }
         };
-
-        let workers = self.inner.threads.min(horizons.len());
-        let mut slots: Vec<Slot> = if workers <= 1 {
-            let mut slots: Vec<Slot> = vec![Slot::default(); horizons.len()];
-            for &index in &order {
-                slots[index] = one(index);
+        pool.in_place_scope(|scope| {
+            for _ in 1..workers {
+                scope.spawn(|_| work());
             }
-            slots
-        } else {
-            // Workers take the next horizon in `order` from a shared counter, so that the
-            // horizons start in that order whatever their solve times.
-            let next = AtomicUsize::new(0);
-            let shared: Vec<Mutex<Slot>> = (0..horizons.len())
-                .map(|_| Mutex::new(Slot::default()))
-                .collect();
-            let work = || {
-                loop {
-                    let k = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(&index) = order.get(k) else { break };
-                    let slot = one(index);
-                    *shared[index].lock().unwrap_or_else(PoisonError::into_inner) = slot;
-                }
-            };
-            self.inner.pool.in_place_scope(|scope| {
-                for _ in 1..workers {
-                    scope.spawn(|_| work());
-                }
-                work();
-            });
-            shared
-                .into_iter()
-                .map(|slot| slot.into_inner().unwrap_or_else(PoisonError::into_inner))
-                .collect()
-        };
+            work();
+        });
+        shared
+            .into_iter()
+            .map(|slot| slot.into_inner().unwrap_or_else(PoisonError::into_inner))
+            .collect()
+    };
 
-        if derive {
-            // The shortest inactive horizon of all that were solved. Every horizon below it
-            // was solved (a skip for derivation needs a shorter inactive one), so it does
-            // not depend on timing, and neither do the derived plans: each longer horizon,
-            // solved or not, gets the continuation of this one.
-            let base = slots
-                .iter()
-                .zip(horizons)
-                .filter(|(slot, _)| slot.outcome.as_ref().is_some_and(|o| o.terminal_inactive))
-                .min_by_key(|&(_, &h)| h)
-                .and_then(|(slot, &h)| Some((h, slot.outcome.clone()?)));
-            if let Some((base_horizon, base)) = base {
-                for (slot, &horizon) in slots.iter_mut().zip(horizons) {
-                    if horizon > base_horizon {
-                        let start = Instant::now();
-                        let derived =
-                            extend_with_lqr(&problem.shape, target, &base, horizon as usize);
-                        *slot = Slot {
-                            outcome: derived,
-                            solve_time_us: micros(start.elapsed()),
-                        };
-                    }
+    if derive {
+        // The shortest inactive horizon of all that were solved. Every horizon below it
+        // was solved (a skip for derivation needs a shorter inactive one), so it does
+        // not depend on timing, and neither do the derived plans: each longer horizon,
+        // solved or not, gets the continuation of this one.
+        let base = slots
+            .iter()
+            .zip(horizons)
+            .filter(|(slot, _)| slot.outcome.as_ref().is_some_and(|o| o.terminal_inactive))
+            .min_by_key(|&(_, &h)| h)
+            .and_then(|(slot, &h)| Some((h, slot.outcome.clone()?)));
+        if let Some((base_horizon, base)) = base {
+            for (slot, &horizon) in slots.iter_mut().zip(horizons) {
+                if horizon > base_horizon {
+                    let start = Instant::now();
+                    let derived = extend_with_lqr(&problem.shape, target, &base, horizon as usize);
+                    *slot = Slot {
+                        outcome: derived,
+                        solve_time_us: micros(start.elapsed()),
+                    };
                 }
             }
         }
-
-        slots
-            .into_iter()
-            .zip(horizons)
-            .map(|(slot, &horizon)| match slot.outcome {
-                Some(outcome) => HorizonResult {
-                    horizon,
-                    status: outcome.status,
-                    cost: outcome.cost,
-                    inputs: outcome.inputs.as_deref().map(Rows::from),
-                    states: outcome.states.as_deref().map(Rows::from),
-                    iterations: outcome.iterations,
-                    solve_time_us: slot.solve_time_us,
-                    message: outcome.message,
-                },
-                None => HorizonResult {
-                    horizon,
-                    status: Status::Skipped,
-                    cost: None,
-                    inputs: None,
-                    states: None,
-                    iterations: 0,
-                    solve_time_us: 0,
-                    message: None,
-                },
-            })
-            .collect()
     }
 
-    /// Runs `job` on the engine's worker threads (for async callers that must not block).
-    pub(crate) fn spawn<F: FnOnce() + Send + 'static>(&self, job: F) {
-        self.inner.pool.spawn_fifo(job);
-    }
+    slots
+        .into_iter()
+        .zip(horizons)
+        .map(|(slot, &horizon)| match slot.outcome {
+            Some(outcome) => HorizonResult {
+                horizon,
+                status: outcome.status,
+                cost: outcome.cost,
+                inputs: outcome.inputs.as_deref().map(Rows::from),
+                states: outcome.states.as_deref().map(Rows::from),
+                iterations: outcome.iterations,
+                solve_time_us: slot.solve_time_us,
+                message: outcome.message,
+            },
+            None => HorizonResult {
+                horizon,
+                status: Status::Skipped,
+                cost: None,
+                inputs: None,
+                states: None,
+                iterations: 0,
+                solve_time_us: 0,
+                message: None,
+            },
+        })
+        .collect()
 }
 
 /// One horizon's outcome before it becomes a result; `None` until solved or derived
