@@ -351,7 +351,13 @@ mod tests {
                 ..EngineConfig::default()
             })
             .unwrap();
-            let problem = e.inner.registry.problem("ball-and-beam").unwrap().get().unwrap();
+            let problem = e
+                .inner
+                .registry
+                .problem("ball-and-beam")
+                .unwrap()
+                .get()
+                .unwrap();
             for r in [0.52, -0.3, 0.1, 0.45, 0.0] {
                 let req = SolveRequest {
                     reference: Some(vec![r, 0.0, 0.0]),
@@ -382,7 +388,15 @@ mod tests {
         // Listed (from the specs) before any design.
         let listed: Vec<String> = e.problems().problems.into_iter().map(|p| p.name).collect();
         assert_eq!(listed, catalog::NAMES);
-        let undesigned = |name: &str| e.inner.registry.problem(name).unwrap().problem.get().is_none();
+        let undesigned = |name: &str| {
+            e.inner
+                .registry
+                .problem(name)
+                .unwrap()
+                .problem
+                .get()
+                .is_none()
+        };
         assert!(catalog::NAMES.iter().all(|name| undesigned(name)));
         // A request designs only the problem it names.
         let response = e

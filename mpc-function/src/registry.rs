@@ -268,7 +268,10 @@ impl Registry {
     /// How many inline specs are cached.
     #[cfg(test)]
     pub(crate) fn inline_cached(&self) -> usize {
-        self.inline.lock().unwrap_or_else(PoisonError::into_inner).len()
+        self.inline
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .len()
     }
 
     /// [`crate::Engine::design_all`].

@@ -195,6 +195,12 @@ impl Client {
 
         let authorization = config.api_key.as_deref().map(bearer_header).transpose()?;
 
+        // reqwest's TLS needs a process-wide crypto provider: ring, unless the host
+        // process (a co-simulation tool loading the FMU, say) installed one already.
+        if rustls::crypto::CryptoProvider::get_default().is_none() {
+            // Err only when another thread installed one in between: that one serves.
+            let _ = rustls::crypto::ring::default_provider().install_default();
+        }
         let http = reqwest::Client::builder()
             .user_agent(concat!("mpc-client/", env!("CARGO_PKG_VERSION")))
             .http1_only()

@@ -373,3 +373,26 @@ async fn problems_lists_the_loaded_problems() {
     assert_eq!(server.requests()[0].method, "GET");
     assert_eq!(server.requests()[0].path, "/v1/problems");
 }
+
+/// An `https` base URL opens a TLS session (the crypto provider is in place: no panic,
+/// a ClientHello on the wire); a server that does not speak TLS is a transport error.
+#[tokio::test]
+async fn https_speaks_tls_and_a_plain_server_is_a_transport_error() {
+    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let first_byte = tokio::spawn(async move {
+        let (mut stream, _) = listener.accept().await.unwrap();
+        let mut byte = [0u8; 1];
+        stream.read_exact(&mut byte).await.unwrap();
+        // Not TLS: answer in plain HTTP, which the client cannot accept.
+        let _ = stream
+            .write_all(b"HTTP/1.1 200 OK\r\ncontent-length: 0\r\n\r\n")
+            .await;
+        byte[0]
+    });
+    let client = Client::new(ClientConfig::new(format!("https://{addr}"))).unwrap();
+    let err = client.health().await.unwrap_err();
+    assert!(matches!(err, ClientError::Transport(_)), "{err}");
+    // 0x16: a TLS handshake record, the ClientHello.
+    assert_eq!(first_byte.await.unwrap(), 0x16);
+}
