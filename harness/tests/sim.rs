@@ -62,16 +62,17 @@ fn a_response_at_exactly_the_period_counts_and_one_later_does_not() {
 
 #[test]
 fn the_paper_execution_time_decides_which_horizons_arrive() {
-    // 45 ms of network: N = 6 (about 6 x 10 / 20 ms of solving) arrives, N = 22 does not.
+    // 46 ms of network leave 4 ms: N = 6 arrives unless its solve took more than 13
+    // iterations (6 x 13 / 20 ms), N = 22 not after more than 3 (22 x 4 / 20 ms).
     let r = run(&scenario(
         "horizons = \"6,22\"",
-        "[cloud]\nlatency = { kind = \"fixed\", ms = 45.0 }\nexec = { kind = \"paper\" }",
+        "[cloud]\nlatency = { kind = \"fixed\", ms = 46.0 }\nexec = { kind = \"paper\" }",
     ));
     for inv in &r.invocations {
         let h = &inv.horizons[0];
         let exec = inv.exec_ms.unwrap();
         assert!((exec - f64::from(h.iterations) * f64::from(h.horizon) / 20.0).abs() < 1e-12);
-        let want = if 45.0 + exec <= 50.0 {
+        let want = if 46.0 + exec <= 50.0 {
             Fate::Delivered
         } else {
             Fate::Late
