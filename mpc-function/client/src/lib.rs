@@ -197,6 +197,10 @@ impl Client {
 
         // reqwest's TLS needs a process-wide crypto provider: ring, unless the host
         // process (a co-simulation tool loading the FMU, say) installed one already.
+        // rustls 0.23.48 deprecates ring's provider for lacking post-quantum key
+        // exchange; it still negotiates TLS 1.2/1.3 with X25519 and the usual suites,
+        // which every FaaS endpoint serves, and spares the aws-lc C build.
+        #[allow(deprecated)]
         if rustls::crypto::CryptoProvider::get_default().is_none() {
             // Err only when another thread installed one in between: that one serves.
             let _ = rustls::crypto::ring::default_provider().install_default();
