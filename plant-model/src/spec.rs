@@ -3,6 +3,11 @@
 //! [`RawSpec`] is the document as written (JSON or TOML);
 //! [`ProblemSpec`] is the validated form, in nalgebra types, that every other part of
 //! the workspace consumes. Validation names the offending field in every error.
+//!
+//! The format, every field with its default and rules, is documented below (this is
+//! the crate's `README.md`, whose examples are parsed by `tests/readme_examples.rs`).
+//!
+#![doc = include_str!("../README.md")]
 
 use std::path::Path;
 
