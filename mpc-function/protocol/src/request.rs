@@ -15,7 +15,8 @@ pub struct SolveRequest {
     /// `spec` is given.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub problem: Option<String>,
-    /// An inline problem spec (contract section 1); opaque to this crate.
+    /// An inline problem spec, in the JSON form of the spec format (`plant-model/README.md`);
+    /// opaque to this crate.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub spec: Option<serde_json::Value>,
     /// Current (estimated) state `x0`, length `n`.
@@ -257,7 +258,7 @@ mod tests {
     }
 
     #[test]
-    fn contract_example_parses_and_validates() {
+    fn documented_example_parses_and_validates() {
         let body = r#"{
           "problem": "ball-and-beam",
           "state": [0.1, 0.0, 0.0],

@@ -237,7 +237,7 @@ mod tests {
     }
 
     #[test]
-    fn contract_example_response_parses() {
+    fn documented_example_response_parses() {
         let body = r#"{
           "request_id": "r-1", "seq": 42, "problem": "paper-example",
           "results": [
