@@ -4,7 +4,11 @@
 //! ```text
 //! cargo run --release -p controller-fmu --bin fmu-package
 //! cargo run --release -p controller-fmu --bin fmu-package -- --problem my-plant.toml --out MyPlant.fmu --model-identifier MyPlant
+//! cargo run --release -p controller-fmu --bin fmu-package -- --problem my-plant.toml --variables-md
 //! ```
+//!
+//! `--variables-md` prints the FMU's variables and parameters as a Markdown table
+//! instead of packaging (for the default FMU it is `controller-fmu/docs/variables.md`).
 //!
 //! The FMU binary is the crate's cdylib, `libcontroller_fmu.so`, next to this program
 //! (`target/release`). `cargo run` builds only the rlib for a bin, so when started by
@@ -44,6 +48,10 @@ struct Args {
     /// Do not run cargo to build the library first.
     #[arg(long)]
     no_build: bool,
+    /// Print the FMU's variables and parameters as Markdown (the table its
+    /// modelDescription.xml is written from) and exit, without packaging.
+    #[arg(long)]
+    variables_md: bool,
 }
 
 /// Builds the cdylib with the profile and target directory of this program.
@@ -94,6 +102,13 @@ fn main() -> Result<()> {
     plant_model::Design::new(spec.clone())
         .map_err(|e| anyhow::anyhow!("--problem {}: {e}", args.problem))?;
     let fmu = FmuSpec::new(&spec);
+    if args.variables_md {
+        print!(
+            "{}",
+            package::variables_markdown(&fmu, &args.model_identifier)
+        );
+        return Ok(());
+    }
     let exe = std::env::current_exe().context("cannot locate this program")?;
     let exe_dir = exe
         .parent()

@@ -133,6 +133,105 @@ pub fn documentation_html(fmu: &FmuSpec, model_identifier: &str) -> String {
         .replace("<!-- DT -->", &format!("{}", spec.dt_s))
 }
 
+/// The command that regenerates [`VARIABLES_MD_FILE`] (a test fails when the
+/// committed file is stale and names it).
+pub const VARIABLES_MD_COMMAND: &str = "cargo run --release -p controller-fmu --bin fmu-package -- --variables-md > controller-fmu/docs/variables.md";
+
+/// The committed Markdown reference of the default FMU's variables, relative to the
+/// workspace root: [`variables_markdown`] of `ball-and-beam` with the default model
+/// identifier.
+pub const VARIABLES_MD_FILE: &str = "controller-fmu/docs/variables.md";
+
+/// Escapes text for a cell of a Markdown table: pipes, brackets (which rustdoc would
+/// read as links) and backslashes; line breaks become spaces.
+fn markdown_cell(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        match c {
+            '\\' | '|' | '[' | ']' => {
+                out.push('\\');
+                out.push(c);
+            }
+            '\n' | '\r' => out.push(' '),
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+/// The variables of the FMU for `fmu` as a Markdown document: what the variables are
+/// and one table row per variable of its [`VariableTable`](super::VariableTable), the
+/// table that `modelDescription.xml` is written from (name, value reference, type,
+/// causality, variability, start value, description).
+///
+/// `fmu-package --variables-md` prints it; for the default FMU it is committed as
+/// [`VARIABLES_MD_FILE`].
+#[must_use]
+pub fn variables_markdown(fmu: &FmuSpec, model_identifier: &str) -> String {
+    let table = fmu.table();
+    let spec = fmu.spec();
+    let dims = table.dims();
+    let mut md = String::new();
+    let _ = writeln!(md, "# Variables of the {model_identifier} FMU\n");
+    let _ = writeln!(
+        md,
+        "<!-- Generated from the FMU's variable table: do not edit. Regenerate with\n     \
+         {VARIABLES_MD_COMMAND}\n     (controller-fmu/tests/fmi_variables_doc.rs fails when this file is stale.) -->\n"
+    );
+    let _ = writeln!(
+        md,
+        "The variables of the FMI 2.0 co-simulation FMU made for the problem `{}` \
+         ({dims}, sample period {} s), exactly as its `modelDescription.xml` declares them. \
+         An FMU made for another spec (`fmu-package --problem SPEC`) has the same \
+         parameters, `r`, `mode`, `horizon` and `beta`, and one `y[i]` per measured output \
+         (row of `C`), one `u[j]` per input and one `x_hat[i]` per state of its spec; \
+         `fmu-package --problem SPEC --variables-md` prints its table, and the FMU's \
+         `documentation/index.html` holds it too. Descriptions end with the spec's \
+         `state_names`, `input_names` and `output_names` where it gives them.\n",
+        spec.name, spec.dt_s
+    );
+    md.push_str(
+        "* **Parameters** (causality `parameter`, variability `fixed`) are set after \
+         `fmi2Instantiate` and before `fmi2ExitInitializationMode`; later writes are \
+         refused with `fmi2Error`. Each value is checked when set (a refused one changes \
+         nothing), and all of them together at `fmi2ExitInitializationMode`, which fails \
+         with a logged message when they do not make a controller (a `problem` of other \
+         dimensions, for instance).\n\
+         * **Inputs** are set before every `fmi2DoStep`: the measured outputs `y[i]` of the \
+         plant at the step's start time and the set-point `r` of the first state. They must \
+         be finite.\n\
+         * **Outputs** change only at communication points: after `fmi2DoStep(t, h)` they \
+         hold the controller's decision for `t + h` (`u` is applied over `[t + h, t + 2h)`). \
+         Before the first step they are their start values.\n\
+         * The **value reference** of a variable is its position in the table (0-based). \
+         The parameters keep theirs for every spec; the others follow the spec's \
+         dimensions, so look them up by name.\n\
+         * A start value is `initial=\"exact\"` for parameters and outputs; inputs have a \
+         start value and no `initial` attribute, as FMI 2.0 requires.\n\n",
+    );
+    md.push_str(
+        "| name | value reference | type | causality | variability | start | description |\n\
+         |---|---|---|---|---|---|---|\n",
+    );
+    for v in table.variables() {
+        let start = match v.start {
+            super::variables::Start::String(s) => format!("`{s:?}`"),
+            other => format!("`{}`", other.to_xml_value()),
+        };
+        let _ = writeln!(
+            md,
+            "| `{}` | {} | {} | {} | {} | {start} | {} |",
+            v.name,
+            v.value_reference,
+            v.ty.as_str(),
+            v.causality.as_str(),
+            v.variability.as_str(),
+            markdown_cell(&v.description)
+        );
+    }
+    md
+}
+
 /// Checks that `binary` names every one of the 44 `fmi2*` functions in its symbol
 /// table (a cheap guard against packaging the wrong file).
 ///

@@ -4,6 +4,14 @@
 //! this table; nothing else lists the variables. The value reference of a
 //! variable is its index in the table, so a lookup is an index, and value references
 //! are unique across all types.
+//!
+//! The documentation of the default FMU's variables below is generated from this table
+//! ([`variables_markdown`](super::package::variables_markdown), committed as
+//! `controller-fmu/docs/variables.md`; `fmu-package --problem SPEC --variables-md`
+//! prints it for any spec), and a test checks it against the packaged
+//! `modelDescription.xml`.
+//!
+#![doc = include_str!("../../docs/variables.md")]
 
 use std::fmt;
 
