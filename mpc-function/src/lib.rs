@@ -69,7 +69,9 @@
 //! [`app`] is the axum router of the function's HTTP API (see [`http`] for routes,
 //! rejections and options); [`serve`] runs it with graceful shutdown, and [`lambda::run`]
 //! feeds it AWS Lambda events. The binary `mpc-function` picks one of the two; its flags
-//! and the deployment files are described in `mpc-function/README.md`.
+//! and the deployment files are described in `mpc-function/README.md`, and so is the API
+//! itself ("Endpoints": every route, field, status, error code and limit, with examples
+//! that `tests/readme_api.rs` executes). The wire types are the crate `mpc_protocol`.
 
 pub mod config;
 pub mod engine;

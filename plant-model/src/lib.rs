@@ -14,6 +14,9 @@
 //! assert!(terminal.contains(&alpha, &design.origin().theta, 0.0));
 //! ```
 //!
+//! The spec format (every field, its default, units and validation rules, JSON and
+//! TOML examples) is documented in [`spec`], which is the crate's `README.md`.
+//!
 //! # The math, once
 //!
 //! A spec gives a discrete model `x+ = A x + B u` at period `dt` seconds (or a
