@@ -156,7 +156,15 @@ fn the_request_example_is_solved_as_the_response_example_says() {
         assert_eq!(got.horizon, doc.horizon, "{update}");
         assert_eq!(got.status, doc.status, "N = {h}: {update}");
         assert_eq!(got.message, doc.message, "N = {h}: {update}");
-        assert_eq!(got.iterations, doc.iterations, "N = {h}: {update}");
+        // Iteration counts and times are the solver's, not the API's: they may change
+        // with the solver (the README says so); only whether a solve ran must agree.
+        assert_eq!(
+            got.iterations > 0,
+            doc.iterations > 0,
+            "N = {h}: iterations {} (README {}): {update}",
+            got.iterations,
+            doc.iterations
+        );
         match (got.cost, doc.cost) {
             (Some(a), Some(b)) => assert!((a - b).abs() <= 1e-6, "N = {h}: cost {a} vs {b}"),
             (a, b) => assert_eq!(a, b, "N = {h}: cost, {update}"),
