@@ -466,3 +466,48 @@ fn the_documented_metrics_are_the_ones_in_summary_json() {
         );
     }
 }
+
+#[test]
+fn the_documented_summary_json_keys_are_the_ones_written() {
+    let everything = scenario_examples()
+        .into_iter()
+        .find(|s| s.name() == "everything")
+        .unwrap()
+        .with_override("duration_s", toml::Value::Float(1.0))
+        .unwrap();
+    let engine = mpc_function::Engine::with_catalog(Default::default()).unwrap();
+    let function: Arc<dyn Backend> = Arc::new(InProcess::new(engine.clone()));
+    let prepared = Arc::new(sim::Prepared::new(&everything, &Problems::new(engine)).unwrap());
+    let options = RunOptions {
+        seed: 1,
+        realtime: false,
+        cloud: Arc::clone(&function),
+        edge: function,
+    };
+    let outcome = harness::results::Outcome::run(prepared, &options).unwrap();
+
+    let row = |heading: &str, file: &str| -> String {
+        section(heading)
+            .lines()
+            .find(|l| l.starts_with(&format!("| `{file}`")))
+            .unwrap_or_else(|| panic!("{heading}: no row for {file}"))
+            .to_owned()
+    };
+    let paper_row = row("### `harness paper --out DIR`", "summary.json");
+    let entry = harness::files::outcome_json(&outcome);
+    let mut wanted = keys(&entry);
+    wanted.extend(keys(&entry["controller_stats"]));
+    for key in &wanted {
+        assert!(
+            paper_row.contains(&format!("`{key}`")),
+            "the paper's summary.json row does not name {key}"
+        );
+    }
+    let run_row = row("### `harness run SCENARIO --out DIR`", "summary.json");
+    for key in keys(&harness::files::run_summary(&outcome)) {
+        assert!(
+            run_row.contains(&format!("`{key}`")),
+            "the run's summary.json row does not name {key}"
+        );
+    }
+}
