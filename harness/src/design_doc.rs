@@ -62,7 +62,8 @@ fn vector(v: &DVector<f64>) -> Value {
     Value::Array(v.iter().map(|x| json!(x)).collect())
 }
 
-/// The contract's JSON document for a design.
+/// The JSON document of a design (`harness design --json`; its keys are listed in
+/// `harness/README.md`).
 pub fn design_json(design: &Design) -> Result<Value, DesignDocError> {
     let terminal = regulator_terminal_set(design)?.map(|set| {
         json!({

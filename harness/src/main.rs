@@ -104,7 +104,7 @@ enum Command {
     Design {
         /// A catalog name or a JSON/TOML spec file.
         problem: String,
-        /// Print the JSON document of the contract instead of text.
+        /// Print the design as a JSON document instead of text.
         #[arg(long)]
         json: bool,
     },

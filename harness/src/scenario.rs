@@ -560,7 +560,7 @@ mod tests {
     }
 
     #[test]
-    fn paper_scenarios_follow_the_contract() {
+    fn paper_scenarios_follow_the_paper_setup() {
         for name in PAPER_SCENARIOS {
             let s = Scenario::builtin(name).unwrap();
             assert_eq!(s.file.problem, "ball-and-beam");

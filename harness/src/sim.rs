@@ -17,8 +17,8 @@
 //!
 //! A response counts if it arrives no later than `t_k + accept` where `accept` is the
 //! scenario's `timing.accept_ms`, by default (and at most) the sample period: the
-//! contract's "a response whose delay plus execution time exceeds the 50 ms period is
-//! lost". The `deadline_ms` of the requests (45 ms by default) is the function's own
+//! paper's rule that a response whose delay plus execution time exceeds the 50 ms
+//! period is lost. The `deadline_ms` of the requests (45 ms by default) is the function's own
 //! budget for starting solves; it is sent to real endpoints as is and dropped in process
 //! (see [`crate::backend`]).
 //!

@@ -25,7 +25,7 @@ fn assert_one_line_error(out: &Output, needles: &[&str]) {
 }
 
 #[test]
-fn paper_example_json_has_the_contract_shape() {
+fn paper_example_json_has_the_documented_shape() {
     let out = harness(&["design", "paper-example", "--json"]);
     assert!(out.status.success(), "{}", stderr(&out));
     let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();

@@ -135,7 +135,7 @@ fn the_papers_orderings_hold() {
 }
 
 #[test]
-fn table1_and_trajectories_have_the_contract_shape() {
+fn table1_and_trajectories_have_the_documented_shape() {
     let dir = paper_dir();
     let table = std::fs::read_to_string(dir.join("table1.csv")).unwrap();
     let mut lines = table.lines();

@@ -161,7 +161,8 @@ impl IntoResponse for ApiError {
     }
 }
 
-/// The function's router: every route of the contract, with rejections as JSON.
+/// The function's router: every route of the HTTP API (`mpc-function/README.md`), with
+/// rejections as JSON.
 pub fn app(state: AppState) -> Router {
     let options = Arc::clone(&state.options);
     let mut protected = Router::new()
@@ -443,7 +444,7 @@ const NON_FINITE_TOKENS: [&str; 9] = [
     "+inf",
 ];
 
-/// Parses a solve request, mapping `serde_json`'s errors onto the contract's codes by
+/// Parses a solve request, mapping `serde_json`'s errors onto the API's error codes by
 /// their category ([`serde_json::error::Category`]), their position and the path of the
 /// field, never by their message text: a syntax error at a `NaN`/`Infinity` token or at a
 /// number beyond the `f64` range is 422 `non_finite`, any other syntax or end-of-input

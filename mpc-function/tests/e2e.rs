@@ -1,4 +1,4 @@
-//! The real binary on a free loopback port, driven by `mpc-client`: the contract's
+//! The real binary on a free loopback port, driven by `mpc-client`: the API's
 //! routes, the bearer token, the per-request log line (without the key), `PORT`, and
 //! graceful shutdown on SIGTERM.
 
@@ -98,7 +98,7 @@ fn paper_example() -> SolveRequest {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn binary_serves_the_contract_with_a_key() {
+async fn binary_serves_the_api_with_a_key() {
     let server = Server::start(&["--listen", "127.0.0.1:0", "--api-key", KEY], &[]).await;
     let client = server.client(Some(KEY));
     assert!(client.health().await.unwrap().is_ok());
@@ -133,7 +133,7 @@ async fn binary_serves_the_contract_with_a_key() {
             other => panic!("expected 401, got {other:?}"),
         }
     }
-    // A rejection from the server comes back as the contract's error body.
+    // A rejection from the server comes back as the API's JSON error body.
     let bad = SolveRequest {
         state: vec![0.0],
         ..paper_example()

@@ -1,5 +1,5 @@
 //! The router without a socket (`oneshot`): every rejection class of the issue with its
-//! status code and JSON error, authentication, and the routes of the contract.
+//! status code and JSON error, authentication, and the routes of the API.
 
 use std::sync::OnceLock;
 use std::time::Duration;

@@ -410,7 +410,7 @@ impl Config {
 }
 
 impl Default for Config {
-    /// [`Config::new`] for the contract's default problem, `ball-and-beam`.
+    /// [`Config::new`] for the FMU's default problem, `ball-and-beam`.
     fn default() -> Self {
         Self::new("ball-and-beam")
     }

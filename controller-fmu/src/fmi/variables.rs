@@ -522,7 +522,7 @@ mod tests {
     }
 
     #[test]
-    fn contract_names_in_order_with_unique_value_references() {
+    fn names_in_order_with_unique_value_references() {
         let table = ball_and_beam();
         let names: Vec<&str> = table.variables().iter().map(|v| v.name.as_str()).collect();
         assert_eq!(
@@ -565,7 +565,7 @@ mod tests {
     }
 
     #[test]
-    fn contract_types_and_defaults() {
+    fn types_and_defaults() {
         let table = ball_and_beam();
         let check = |name: &str, ty: VarType, causality: Causality, start: Start| {
             let v = table.by_name(name).unwrap();

@@ -1,4 +1,5 @@
-//! Async HTTP client of the MPC function (contract section 2).
+//! Async HTTP client of the MPC function (its HTTP API is documented in
+//! `mpc-function/README.md`, section "Endpoints").
 //!
 //! One [`Client`] is built once and shared: it keeps connections alive between requests,
 //! so that a controller's per-step solve does not pay a TCP (or TLS) handshake.
