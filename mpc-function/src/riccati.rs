@@ -83,9 +83,10 @@
 //! # Start
 //!
 //! The LQR policy `v_k = -K e_k` (the unconstrained optimum, since `P` solves the DARE),
-//! clamped to the input bounds, rolled out from `e_0`; `s = max(g - G z, 0.1)`, `λ = 1`.
+//! clamped to the input bounds, rolled out from `e_0`; `s = max(g - G z, 0.03)`, `λ = 1`.
 //! (From `v = 0`, `s >= 1` the ball-and-beam cases near the constraints took 15 % more
-//! iterations.)
+//! iterations; with the floor 0.1 instead of 0.03, horizons 6..22 of the `mpc-bench`
+//! states near the constraints took 5-10 % more, and 0.02-0.04 are equally good.)
 //!
 //! # Statuses
 //!
@@ -127,7 +128,7 @@ pub const PLAN_TOL: f64 = 1e-7;
 const CERTIFY_BELOW_STEP: f64 = 0.5;
 
 /// Smallest slack of the starting point.
-const START_SLACK: f64 = 0.1;
+const START_SLACK: f64 = 0.03;
 
 /// Independent accumulators of the reductions over the rows.
 const LANES: usize = 4;
