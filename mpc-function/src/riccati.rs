@@ -72,8 +72,12 @@
 //! `G z`, the residual `r_p`, `W`, the predictor's `t` and the sums `s'λ`, `‖r_p‖∞`,
 //! followed by the scatters `G'λ` and `G't`; (2) the predictor's `G Δz`, `Δs`, `Δλ`, the
 //! step to the boundary and the sums for `μ_aff`; (3) the corrector's `t` and `G't`; (4)
-//! as (2) for the corrector. A box row is `±` one entry of `z` (an index and a sign, no
-//! multiply by `G`); the terminal rows are dense rows of `H` on `e_N`. `1/s` is computed
+//! as (2) for the corrector. The per-row loop of a pass has no sum in it (so that it
+//! vectorizes); the sums of (1), (2) and (4) are taken right after it, over the same rows
+//! still in cache, in independent accumulators. A box row is `±` one entry of `z` (an
+//! index and a sign, no multiply by `G`); the terminal rows are dense rows of `H` on
+//! `e_N`, and `H'WH` is summed from the products `h_i h_j` (`i <= j`) of each row,
+//! computed once per solver (they do not depend on the reference). `1/s` is computed
 //! once per iteration (for `W` and the corrector's `t`), and the step to the boundary
 //! takes no division per row: a row only lowers the current bound `α` when
 //! `s + αΔs < 0` (or `λ + αΔλ < 0`), which few rows do. The stage
@@ -202,6 +206,10 @@ pub struct RiccatiSolver {
     dz: Vec<f64>,
     /// Box row `i` is `sign[i] z[index[i]] <= g[i]`.
     index: Vec<usize>,
+    /// The terminal `H` (rows x n) this solver was built for, and per row the products
+    /// `h_i h_j` (`i <= j`, row by row) that `H'WH` sums with the weights.
+    terminal_h_e: Vec<f64>,
+    terminal_hh: Vec<f64>,
     sign: Vec<f64>,
     // Per row: slacks, multipliers, right-hand sides, G z, residual, weights, linear
     // term of the step, G Δz, the step in s and λ and the predictor's step.
@@ -305,6 +313,14 @@ impl RiccatiSolver {
                 sign.push(if row.upper { 1.0 } else { -1.0 });
             }
         }
+        let mut terminal_hh = Vec::with_capacity(nt * n * (n + 1) / 2);
+        for h in shape.terminal_h_e.chunks_exact(n) {
+            for i in 0..n {
+                for j in i..n {
+                    terminal_hh.push(h[i] * h[j]);
+                }
+            }
+        }
         let z = |len: usize| vec![0.0; len];
         let vars = horizon * m + (horizon + 1) * n;
         Ok(Self {
@@ -321,6 +337,8 @@ impl RiccatiSolver {
             dz: z(vars),
             index,
             sign,
+            terminal_h_e: shape.terminal_h_e.clone(),
+            terminal_hh,
             s: z(rows),
             lam: z(rows),
             g: z(rows),
@@ -382,6 +400,7 @@ impl RiccatiSolver {
             && shape.input_rows.len() == self.niu
             && shape.state_rows.len() == self.nix
             && shape.terminal_h.len() == self.nt
+            && shape.terminal_h_e == self.terminal_h_e
             && target.x_r.len() == n
             && target.u_r.len() == m
             && target.input_rhs.len() == self.niu
@@ -626,10 +645,9 @@ impl RiccatiSolver {
             &mut t[..rows],
         );
         let (gdz, ds, dlam) = (&gdz[..rows], &ds[..rows], &dlam[..rows]);
-        let (mut gap, mut rp_inf) = ([0.0; LANES], [0.0f64; LANES]);
-        let full = rows / LANES * LANES;
+        // The rows are independent (no sum in this loop, so it can be vectorized); the
+        // sums follow in a pass of their own.
         for i in 0..rows {
-            let lane = if i < full { i % LANES } else { 0 };
             let si = (s[i] + alpha * ds[i]).max(POSITIVE_FLOOR);
             let li = (lam[i] + alpha * dlam[i]).max(POSITIVE_FLOOR);
             let gzi = gz[i] + alpha * gdz[i];
@@ -643,14 +661,8 @@ impl RiccatiSolver {
             rp[i] = r;
             w[i] = wi;
             t[i] = wi * r - li;
-            gap[lane] += si * li;
-            let ra = r.abs();
-            rp_inf[lane] = if ra > rp_inf[lane] { ra } else { rp_inf[lane] };
         }
-        let gap: f64 = gap.iter().sum();
-        let rp_inf = rp_inf
-            .iter()
-            .fold(0.0f64, |a, &b| if b > a { b } else { a });
+        let (gap, rp_inf) = dot_and_inf_norm(s, lam, rp);
         glam.fill(0.0);
         lin.fill(0.0);
         for i in 0..nbox.min(index.len()).min(sign.len()) {
@@ -905,32 +917,13 @@ impl RiccatiSolver {
             &mut ds[..rows],
             &mut dlam[..rows],
         );
-        // Independent lanes, so that the sums do not serialize the rows.
-        let (mut cross, mut square) = ([0.0; LANES], [0.0; LANES]);
-        let mut max_step = cap;
-        let full = rows / LANES * LANES;
+        // The rows are independent (vectorizable), then the step and the sums.
         for i in 0..rows {
-            let lane = if i < full { i % LANES } else { 0 };
             let gd = gdz[i];
-            let dl = w[i] * gd + t[i];
-            let dsi = -rp[i] - gd;
-            ds[i] = dsi;
-            dlam[i] = dl;
-            let (si, li) = (s[i], lam[i]);
-            if si + max_step * dsi < 0.0 {
-                max_step = max_step.min(-si / dsi);
-            }
-            if li + max_step * dl < 0.0 {
-                max_step = max_step.min(-li / dl);
-            }
-            cross[lane] += si * dl + li * dsi;
-            square[lane] += dsi * dl;
+            dlam[i] = w[i] * gd + t[i];
+            ds[i] = -rp[i] - gd;
         }
-        StepSums {
-            max_step,
-            cross: cross.iter().sum(),
-            square: square.iter().sum(),
-        }
+        step_sums(s, lam, ds, dlam, cap)
     }
 
     /// Backward Riccati factorization with the barrier weights `w`; `false` if a pivot
@@ -950,6 +943,7 @@ impl RiccatiSolver {
             chol,
             gain,
             w,
+            terminal_hh,
             ..
         } = self;
         let (a, b, q, r) = (
@@ -964,21 +958,26 @@ impl RiccatiSolver {
             &mut bpa[..m * n],
             &mut acl[..n * n],
         );
-        // P_N = P + H'WH (upper triangle accumulated, then mirrored).
+        // P_N = P + H'WH: the upper triangle summed from the products h_i h_j of each
+        // row (in p_cur, which the first stage overwrites), then added and mirrored.
         {
-            let pn = &mut p_next[..n * n];
-            pn.copy_from_slice(&shape.p[..n * n]);
-            for (h, &wr) in shape.terminal_h_e.chunks_exact(n).zip(&w[nbox..]) {
-                for i in 0..n {
-                    let whi = wr * h[i];
-                    for j in i..n {
-                        pn[i * n + j] += whi * h[j];
-                    }
+            let nup = n * (n + 1) / 2;
+            let acc = &mut p_cur[..nup];
+            acc.fill(0.0);
+            for (hh, &wr) in terminal_hh.chunks_exact(nup).zip(&w[nbox..]) {
+                for (a, &h) in acc.iter_mut().zip(hh) {
+                    *a += wr * h;
                 }
             }
+            let pn = &mut p_next[..n * n];
+            let p = &shape.p[..n * n];
+            let mut u = 0;
             for i in 0..n {
-                for j in 0..i {
-                    pn[i * n + j] = pn[j * n + i];
+                for j in i..n {
+                    let v = p[i * n + j] + acc[u];
+                    pn[i * n + j] = v;
+                    pn[j * n + i] = v;
+                    u += 1;
                 }
             }
         }
@@ -1253,6 +1252,71 @@ fn gather<D: Dims>(
     }
 }
 
+/// `a'b` and `‖c‖∞` (of equally long slices), in [`LANES`] independent accumulators.
+fn dot_and_inf_norm(a: &[f64], b: &[f64], c: &[f64]) -> (f64, f64) {
+    let (mut dot, mut inf) = ([0.0; LANES], [0.0f64; LANES]);
+    let (ac, bc, cc) = (
+        a.chunks_exact(LANES),
+        b.chunks_exact(LANES),
+        c.chunks_exact(LANES),
+    );
+    let (ar, br, cr) = (ac.remainder(), bc.remainder(), cc.remainder());
+    for ((ac, bc), cc) in ac.zip(bc).zip(cc) {
+        for l in 0..LANES {
+            dot[l] += ac[l] * bc[l];
+            let x = cc[l].abs();
+            inf[l] = if x > inf[l] { x } else { inf[l] };
+        }
+    }
+    for ((&a, &b), &c) in ar.iter().zip(br).zip(cr) {
+        dot[0] += a * b;
+        let x = c.abs();
+        inf[0] = if x > inf[0] { x } else { inf[0] };
+    }
+    let inf = inf.iter().fold(0.0f64, |a, &b| if b > a { b } else { a });
+    (dot.iter().sum(), inf)
+}
+
+/// The longest step up to `cap` that keeps `s + α Δs` and `λ + α Δλ` non-negative, and
+/// `Σ s Δλ + λ Δs`, `Σ Δs Δλ` in [`LANES`] independent accumulators (equally long slices).
+fn step_sums(s: &[f64], lam: &[f64], ds: &[f64], dlam: &[f64], cap: f64) -> StepSums {
+    let (mut cross, mut square) = ([0.0; LANES], [0.0; LANES]);
+    let mut max_step = cap;
+    let mut row = |si: f64, li: f64, dsi: f64, dl: f64, cross: &mut f64, square: &mut f64| {
+        if si + max_step * dsi < 0.0 {
+            max_step = max_step.min(-si / dsi);
+        }
+        if li + max_step * dl < 0.0 {
+            max_step = max_step.min(-li / dl);
+        }
+        *cross += si * dl + li * dsi;
+        *square += dsi * dl;
+    };
+    let chunks = s
+        .chunks_exact(LANES)
+        .zip(lam.chunks_exact(LANES))
+        .zip(ds.chunks_exact(LANES).zip(dlam.chunks_exact(LANES)));
+    for ((sc, lc), (dsc, dlc)) in chunks {
+        for l in 0..LANES {
+            row(sc[l], lc[l], dsc[l], dlc[l], &mut cross[l], &mut square[l]);
+        }
+    }
+    let full = s.len() / LANES * LANES;
+    for (((&si, &li), &dsi), &dl) in s[full..]
+        .iter()
+        .zip(&lam[full..])
+        .zip(&ds[full..])
+        .zip(&dlam[full..])
+    {
+        row(si, li, dsi, dl, &mut cross[0], &mut square[0]);
+    }
+    StepSums {
+        max_step,
+        cross: cross.iter().sum(),
+        square: square.iter().sum(),
+    }
+}
+
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
@@ -1263,8 +1327,8 @@ fn inf_norm(a: &[f64]) -> f64 {
 
 /// In-place Cholesky `M = L L'` of a row-major `dim x dim` matrix: the strictly lower
 /// triangle of `L` written below the diagonal and `1 / L_jj` on it (so that solves
-/// multiply instead of divide), upper triangle left as is; `false` if a pivot is not
-/// positive.
+/// multiply instead of divide), upper triangle left as is; for `dim = 1`, `1 / M` itself
+/// (no square root). `false` if a pivot is not positive.
 #[inline]
 fn cholesky(a: &mut [f64], dim: usize) -> bool {
     if dim == 1 {
@@ -1272,7 +1336,7 @@ fn cholesky(a: &mut [f64], dim: usize) -> bool {
         if !(d > 0.0 && d.is_finite()) {
             return false;
         }
-        a[0] = 1.0 / d.sqrt();
+        a[0] = 1.0 / d;
         return true;
     }
     for j in 0..dim {
@@ -1300,7 +1364,7 @@ fn cholesky(a: &mut [f64], dim: usize) -> bool {
 #[inline]
 fn cholesky_solve(l: &[f64], dim: usize, b: &mut [f64]) {
     if dim == 1 {
-        b[0] *= l[0] * l[0];
+        b[0] *= l[0];
         return;
     }
     for i in 0..dim {
@@ -1323,7 +1387,7 @@ fn cholesky_solve(l: &[f64], dim: usize, b: &mut [f64]) {
 #[inline]
 fn cholesky_solve_rows(l: &[f64], dim: usize, cols: usize, b: &mut [f64]) {
     if dim == 1 {
-        let f = l[0] * l[0];
+        let f = l[0];
         for x in &mut b[..cols] {
             *x *= f;
         }
