@@ -80,9 +80,14 @@
 //! computed once per solver (they do not depend on the reference). `1/s` is computed
 //! once per iteration (for `W` and the corrector's `t`), and the step to the boundary
 //! takes no division per row: a row only lowers the current bound `α` when
-//! `s + αΔs < 0` (or `λ + αΔλ < 0`), which few rows do. The stage
-//! recursions are the costates with the dual residual (and the certificate below), the
-//! factorization, and two solves. Nothing is allocated.
+//! `s + αΔs < 0` (or `λ + αΔλ < 0`), which few rows do. The stage recursions are the
+//! costates with the dual residual (and the certificate below), the factorization, and
+//! two solves (each a backward and a forward recursion). They run as backward sweeps that
+//! do several of them stage by stage, so that their independent dependency chains
+//! overlap: while `r_p` is not within tolerance (the iteration cannot stop converged) the
+//! dual residual, the factorization and the predictor's backward solve are one sweep;
+//! otherwise the dual residual runs first (for the stopping test) and the factorization
+//! with the predictor's backward solve after it. Nothing is allocated.
 //!
 //! # Start
 //!
@@ -245,7 +250,28 @@ pub struct RiccatiSolver {
     vec_n: Vec<f64>,
     vec_n2: Vec<f64>,
     vec_n3: Vec<f64>,
+    sol_p: Vec<f64>,
+    sol_p2: Vec<f64>,
     vec_m: Vec<f64>,
+}
+
+/// What a backward sweep over the stages does ([`RiccatiSolver::sweep`]).
+#[derive(Debug, Clone, Copy)]
+struct Sweep {
+    dual: bool,
+    certify: bool,
+    factor: bool,
+    solve: bool,
+}
+
+impl Sweep {
+    /// The backward half of a step with the current factorization.
+    const SOLVE: Self = Self {
+        dual: false,
+        certify: false,
+        factor: false,
+        solve: true,
+    };
 }
 
 /// What one pass over the rows (update, residual, weights, linear terms) sums up.
@@ -366,6 +392,8 @@ impl RiccatiSolver {
             vec_n: z(n),
             vec_n2: z(n),
             vec_n3: z(n),
+            sol_p: z(n),
+            sol_p2: z(n),
             vec_m: z(m),
         })
     }
@@ -495,7 +523,18 @@ impl RiccatiSolver {
             let sums = self.residual_rows(d, shape, alpha);
             let primal_done = sums.rp_inf <= settings.tol * (1.0 + g_inf);
             let certify = self.rows > 0 && !primal_done && alpha < CERTIFY_BELOW_STEP;
-            let dual = self.dual_residual(d, shape, target, certify);
+            // An iteration whose primal residual is not within tolerance cannot stop
+            // converged, so its dual residual, factorization and the predictor's backward
+            // solve run as one sweep (their recursions overlap); otherwise the dual
+            // residual comes first and the rest only if the solve goes on.
+            let fused = !primal_done && iteration < settings.max_iter;
+            let sweep = Sweep {
+                dual: true,
+                certify,
+                factor: fused,
+                solve: fused,
+            };
+            let (dual, mut factored) = self.sweep(d, shape, target, sweep);
             if !(sums.gap.is_finite() && dual.scale.is_finite()) {
                 return Outcome::without_plan(
                     Status::Failed,
@@ -523,7 +562,14 @@ impl RiccatiSolver {
                 break;
             }
             let mu = if self.rows > 0 { sums.gap / rows } else { 0.0 };
-            if !self.factor(d, shape) {
+            if !fused {
+                let sweep = Sweep {
+                    factor: true,
+                    ..Sweep::SOLVE
+                };
+                factored = self.sweep(d, shape, target, sweep).1;
+            }
+            if !factored {
                 return Outcome::without_plan(
                     Status::Failed,
                     iteration + 1,
@@ -531,7 +577,7 @@ impl RiccatiSolver {
                 );
             }
             // Predictor (affine scaling, r_c = s∘λ).
-            self.solve_lq(d, shape);
+            self.forward(d, shape);
             let affine = self.step_rows(d, shape, true, 1.0);
             let mut step = affine;
             let fraction = STEP_FRACTION.max(1.0 - mu);
@@ -548,7 +594,8 @@ impl RiccatiSolver {
                 }
                 // Corrector: r_c = s∘λ + Δs_aff∘Δλ_aff - σμ.
                 self.corrector_rows(d, shape, sigma * mu);
-                self.solve_lq(d, shape);
+                self.sweep(d, shape, target, Sweep::SOLVE);
+                self.forward(d, shape);
                 step = self.step_rows(d, shape, false, 1.0 / fraction);
             }
             alpha = if self.rows == 0 {
@@ -684,151 +731,6 @@ impl RiccatiSolver {
         RowSums { rp_inf, gap }
     }
 
-    /// The costates and the dual residual `r_k` (into `rv`, and added to the `v` part of
-    /// `lin`), and when `certify`, the Farkas test of the module docs on `λ` (the same
-    /// backward pass with `Q`, `P`, `R` and `e` left out).
-    fn dual_residual<D: Dims>(
-        &mut self,
-        d: D,
-        shape: &QpShape,
-        target: &Target,
-        certify: bool,
-    ) -> DualSums {
-        let (n, m, horizon) = (d.n(), d.m(), self.horizon);
-        let first_state_row = horizon * self.niu;
-        let Self {
-            vec_n,
-            vec_n2,
-            vec_n3,
-            z,
-            glam,
-            lin,
-            rv,
-            lam,
-            g,
-            ..
-        } = &mut *self;
-        let (a, b, q, r, p) = (
-            &shape.a[..n * n],
-            &shape.b[..n * m],
-            &shape.q[..n * n],
-            &shape.r[..m * m],
-            &shape.p[..n * n],
-        );
-        let (v, e) = z.split_at(horizon * m);
-        let (glam_v, glam_e) = glam.split_at(horizon * m);
-        let lin_v = &mut lin[..horizon * m];
-        let (nu, nu2, mu) = (&mut vec_n[..n], &mut vec_n2[..n], &mut vec_n3[..n]);
-        let mut scale = 0.0f64;
-        let mut rv_inf = 0.0f64;
-        // ν_{N-1} = P e_N + H'λ_N, μ_{N-1} = H'λ_N.
-        let e_n = &e[horizon * n..(horizon + 1) * n];
-        let gl_n = &glam_e[horizon * n..(horizon + 1) * n];
-        for i in 0..n {
-            let mut acc = gl_n[i];
-            for j in 0..n {
-                acc += p[i * n + j] * e_n[j];
-            }
-            nu[i] = acc;
-            mu[i] = gl_n[i];
-        }
-        // λ'g over the state and terminal rows, the magnitude of its terms and the
-        // largest of those λ.
-        let (mut lam_g, mut magnitude, mut lam_max) = (0.0, 0.0, 0.0f64);
-        if certify {
-            for (&l, &gi) in lam[first_state_row..].iter().zip(&g[first_state_row..]) {
-                lam_g += l * gi;
-                magnitude += (l * gi).abs();
-                lam_max = lam_max.max(l);
-            }
-        }
-        let lam_floor = lam_max.max(f64::MIN_POSITIVE);
-        let mut bound = 0.0;
-        let mut bounded = true;
-        for k in (0..horizon).rev() {
-            // r_k = R v_k + C_k'λ + B'ν_k.
-            let vk = &v[k * m..(k + 1) * m];
-            for c in 0..m {
-                let mut rvc = 0.0;
-                for j in 0..m {
-                    rvc += r[c * m + j] * vk[j];
-                }
-                let mut btn = 0.0;
-                for i in 0..n {
-                    btn += b[i * m + c] * nu[i];
-                }
-                scale = scale.max(rvc.abs()).max(btn.abs());
-                let res = rvc + btn + glam_v[k * m + c];
-                rv_inf = rv_inf.max(res.abs());
-                rv[k * m + c] = res;
-                lin_v[k * m + c] += res;
-            }
-            if certify {
-                for c in 0..m {
-                    let mut rho = 0.0;
-                    for i in 0..n {
-                        rho += b[i * m + c] * mu[i];
-                    }
-                    if rho.abs() <= 1e-14 * lam_floor {
-                        continue;
-                    }
-                    let at = if rho > 0.0 {
-                        shape.u_min[c] - target.u_r[c]
-                    } else {
-                        shape.u_max[c] - target.u_r[c]
-                    };
-                    if !at.is_finite() {
-                        bounded = false;
-                    }
-                    bound += rho * at;
-                    magnitude += (rho * at).abs();
-                }
-            }
-            if k >= 1 {
-                // ν_{k-1} = Q e_k + S_k'λ + A'ν_k, μ_{k-1} = S_k'λ + A'μ_k.
-                let ek = &e[k * n..(k + 1) * n];
-                let glk = &glam_e[k * n..(k + 1) * n];
-                for i in 0..n {
-                    let mut acc = glk[i];
-                    for j in 0..n {
-                        acc += q[i * n + j] * ek[j] + a[j * n + i] * nu[j];
-                    }
-                    nu2[i] = acc;
-                }
-                nu.copy_from_slice(nu2);
-                if certify {
-                    for i in 0..n {
-                        let mut acc = glk[i];
-                        for j in 0..n {
-                            acc += a[j * n + i] * mu[j];
-                        }
-                        nu2[i] = acc;
-                    }
-                    mu.copy_from_slice(nu2);
-                }
-            }
-        }
-        let mut certified = false;
-        if certify && bounded {
-            // + μ_0'A e_0.
-            let e0 = &e[..n];
-            for i in 0..n {
-                let mut ae = 0.0;
-                for j in 0..n {
-                    ae += a[i * n + j] * e0[j];
-                }
-                bound += mu[i] * ae;
-                magnitude += (mu[i] * ae).abs();
-            }
-            certified = lam_g < bound - 1e-9 * magnitude - f64::MIN_POSITIVE;
-        }
-        DualSums {
-            rv_inf,
-            scale,
-            certified,
-        }
-    }
-
     /// The corrector's linear terms: `t = (λ∘r_p - r_c)/s` with
     /// `r_c = s∘λ + Δs_aff∘Δλ_aff - σμ` (`target_mu = σμ`), scattered as `G't` into `lin`
     /// with the dual residual added to its `v` part.
@@ -926,14 +828,53 @@ impl RiccatiSolver {
         step_sums(s, lam, ds, dlam, cap)
     }
 
-    /// Backward Riccati factorization with the barrier weights `w`; `false` if a pivot
-    /// is not positive.
-    fn factor<D: Dims>(&mut self, d: D, shape: &QpShape) -> bool {
+    /// One backward sweep over the stages doing any of (in this order at each stage, so
+    /// that the independent recursions overlap when they run together):
+    ///
+    /// - `dual`: the costates and the dual residual `r_k` (into `rv`, and added to the
+    ///   `v` part of `lin`), and when `certify`, the Farkas test of the module docs on `λ`
+    ///   (the same recursion with `Q`, `P`, `R` and `e` left out);
+    /// - `factor`: the Riccati factorization with the barrier weights `w` (`K_k` and the
+    ///   Cholesky factor of `M_k`);
+    /// - `solve`: the backward half of the step for the linear terms in `lin`,
+    ///   `κ_k = -M_k⁻¹ (r̂_k + B'p_{k+1})`, `p_k = q̂_k + A'p_{k+1} + K_k'(r̂_k + B'p_{k+1})`
+    ///   from `p_N = q̂_N` (`κ_k` into the `v` part of `dz`, completed by
+    ///   [`Self::forward`]).
+    ///
+    /// Returns the dual sums (zero unless `dual`) and `false` if a pivot is not positive
+    /// (the factorization and the solve stop there; the dual recursion runs to the end).
+    fn sweep<D: Dims>(
+        &mut self,
+        d: D,
+        shape: &QpShape,
+        target: &Target,
+        sweep: Sweep,
+    ) -> (DualSums, bool) {
         let (n, m, horizon) = (d.n(), d.m(), self.horizon);
         let (nbox, niu, nix) = (self.nbox, self.niu, self.nix);
         let first_state_row = horizon * niu;
+        let Sweep {
+            dual,
+            certify,
+            mut factor,
+            solve,
+        } = sweep;
+        let certify = dual && certify;
         // Local slices, so that the compiler sees they do not alias.
         let Self {
+            vec_n,
+            vec_n2,
+            vec_n3,
+            sol_p,
+            sol_p2,
+            vec_m,
+            z,
+            dz,
+            glam,
+            lin,
+            rv,
+            lam,
+            g,
             p_next,
             p_cur,
             pa,
@@ -945,7 +886,7 @@ impl RiccatiSolver {
             w,
             terminal_hh,
             ..
-        } = self;
+        } = &mut *self;
         let (a, b, q, r) = (
             &shape.a[..n * n],
             &shape.b[..n * m],
@@ -958,9 +899,46 @@ impl RiccatiSolver {
             &mut bpa[..m * n],
             &mut acl[..n * n],
         );
-        // P_N = P + H'WH: the upper triangle summed from the products h_i h_j of each
-        // row (in p_cur, which the first stage overwrites), then added and mirrored.
-        {
+        let (v, e) = z.split_at(horizon * m);
+        let (glam_v, glam_e) = glam.split_at(horizon * m);
+        let (lin_u, lin_x) = lin.split_at_mut(horizon * m);
+        let du = &mut dz[..horizon * m];
+        let (nu, nu2, mu) = (&mut vec_n[..n], &mut vec_n2[..n], &mut vec_n3[..n]);
+        let (sp, sp2, wm) = (&mut sol_p[..n], &mut sol_p2[..n], &mut vec_m[..m]);
+        let mut ok = true;
+        let mut scale = 0.0f64;
+        let mut rv_inf = 0.0f64;
+        let (mut lam_g, mut magnitude, mut lam_max) = (0.0, 0.0, 0.0f64);
+        if dual {
+            // ν_{N-1} = P e_N + H'λ_N, μ_{N-1} = H'λ_N.
+            let p = &shape.p[..n * n];
+            let e_n = &e[horizon * n..(horizon + 1) * n];
+            let gl_n = &glam_e[horizon * n..(horizon + 1) * n];
+            for i in 0..n {
+                let mut acc = gl_n[i];
+                for j in 0..n {
+                    acc += p[i * n + j] * e_n[j];
+                }
+                nu[i] = acc;
+                mu[i] = gl_n[i];
+            }
+            // λ'g over the state and terminal rows, the magnitude of its terms and the
+            // largest of those λ.
+            if certify {
+                for (&l, &gi) in lam[first_state_row..].iter().zip(&g[first_state_row..]) {
+                    lam_g += l * gi;
+                    magnitude += (l * gi).abs();
+                    lam_max = lam_max.max(l);
+                }
+            }
+        }
+        let lam_floor = lam_max.max(f64::MIN_POSITIVE);
+        let mut bound = 0.0;
+        let mut bounded = true;
+        if factor {
+            // P_N = P + H'WH: the upper triangle summed from the products h_i h_j of
+            // each row (in p_cur, which the first stage overwrites), then added and
+            // mirrored.
             let nup = n * (n + 1) / 2;
             let acc = &mut p_cur[..nup];
             acc.fill(0.0);
@@ -981,163 +959,238 @@ impl RiccatiSolver {
                 }
             }
         }
-        for k in (0..horizon).rev() {
-            let pn = &p_next[..n * n];
-            // PB = P B (n x m), PA = P A (n x n).
-            for i in 0..n {
-                for j in 0..m {
-                    let mut acc = 0.0;
-                    for l in 0..n {
-                        acc += pn[i * n + l] * b[l * m + j];
-                    }
-                    pb[i * m + j] = acc;
-                }
-                for j in 0..n {
-                    let mut acc = 0.0;
-                    for l in 0..n {
-                        acc += pn[i * n + l] * a[l * n + j];
-                    }
-                    pa[i * n + j] = acc;
-                }
-            }
-            // M = R + C'WC + B'PB into the Cholesky slot, B'PA = (PB)'A.
-            let ck = &mut chol[k * m * m..(k + 1) * m * m];
-            for i in 0..m {
-                for j in 0..m {
-                    let mut acc = r[i * m + j];
-                    for l in 0..n {
-                        acc += b[l * m + i] * pb[l * m + j];
-                    }
-                    ck[i * m + j] = acc;
-                }
-                for j in 0..n {
-                    let mut acc = 0.0;
-                    for l in 0..n {
-                        acc += pb[l * m + i] * a[l * n + j];
-                    }
-                    bpa[i * n + j] = acc;
-                }
-            }
-            let wu = &w[k * niu..(k + 1) * niu];
-            for (row, &wi) in shape.input_rows.iter().zip(wu) {
-                ck[row.index * m + row.index] += wi;
-            }
-            if !cholesky(ck, m) {
-                return false;
-            }
-            // K = -M⁻¹ B'PA, all columns at once.
-            let gk = &mut gain[k * m * n..(k + 1) * m * n];
-            for (g, x) in gk.iter_mut().zip(bpa.iter()) {
-                *g = -x;
-            }
-            cholesky_solve_rows(ck, m, n, gk);
-            if k == 0 {
-                break;
-            }
-            // P_k = Q + S'WS + (A + BK)'P(A + BK) + K'R̂K (Joseph form: a sum of
-            // positive semidefinite terms, so rounding cannot make it indefinite), with
-            // P(A + BK) = PA + PB K.
-            for i in 0..n {
-                for j in 0..n {
-                    let (mut acc, mut pacc) = (a[i * n + j], pa[i * n + j]);
-                    for l in 0..m {
-                        acc += b[i * m + l] * gk[l * n + j];
-                        pacc += pb[i * m + l] * gk[l * n + j];
-                    }
-                    acl[i * n + j] = acc;
-                    pa[i * n + j] = pacc;
-                }
-            }
-            // bpa := R̂ K.
-            for i in 0..m {
-                for j in 0..n {
-                    let mut acc = 0.0;
-                    for l in 0..m {
-                        acc += r[i * m + l] * gk[l * n + j];
-                    }
-                    bpa[i * n + j] = acc;
-                }
-            }
-            for (row, &wi) in shape.input_rows.iter().zip(wu) {
-                for j in 0..n {
-                    bpa[row.index * n + j] += wi * gk[row.index * n + j];
-                }
-            }
-            let pc = &mut p_cur[..n * n];
-            for i in 0..n {
-                for j in i..n {
-                    let mut acc = q[i * n + j];
-                    for l in 0..n {
-                        acc += acl[l * n + i] * pa[l * n + j];
-                    }
-                    for l in 0..m {
-                        acc += gk[l * n + i] * bpa[l * n + j];
-                    }
-                    pc[i * n + j] = acc;
-                    pc[j * n + i] = acc;
-                }
-            }
-            let ws = &w[first_state_row + (k - 1) * nix..first_state_row + k * nix];
-            for (row, &wi) in shape.state_rows.iter().zip(ws) {
-                pc[row.index * n + row.index] += wi;
-            }
-            std::mem::swap(p_next, p_cur);
+        if solve {
+            sp.copy_from_slice(&lin_x[horizon * n..(horizon + 1) * n]);
         }
-        true
+        for k in (0..horizon).rev() {
+            if dual {
+                // r_k = R v_k + C_k'λ + B'ν_k.
+                let vk = &v[k * m..(k + 1) * m];
+                for c in 0..m {
+                    let mut rvc = 0.0;
+                    for j in 0..m {
+                        rvc += r[c * m + j] * vk[j];
+                    }
+                    let mut btn = 0.0;
+                    for i in 0..n {
+                        btn += b[i * m + c] * nu[i];
+                    }
+                    scale = scale.max(rvc.abs()).max(btn.abs());
+                    let res = rvc + btn + glam_v[k * m + c];
+                    rv_inf = rv_inf.max(res.abs());
+                    rv[k * m + c] = res;
+                    lin_u[k * m + c] += res;
+                }
+                if certify {
+                    for c in 0..m {
+                        let mut rho = 0.0;
+                        for i in 0..n {
+                            rho += b[i * m + c] * mu[i];
+                        }
+                        if rho.abs() <= 1e-14 * lam_floor {
+                            continue;
+                        }
+                        let at = if rho > 0.0 {
+                            shape.u_min[c] - target.u_r[c]
+                        } else {
+                            shape.u_max[c] - target.u_r[c]
+                        };
+                        if !at.is_finite() {
+                            bounded = false;
+                        }
+                        bound += rho * at;
+                        magnitude += (rho * at).abs();
+                    }
+                }
+                if k >= 1 {
+                    // ν_{k-1} = Q e_k + S_k'λ + A'ν_k, μ_{k-1} = S_k'λ + A'μ_k.
+                    let ek = &e[k * n..(k + 1) * n];
+                    let glk = &glam_e[k * n..(k + 1) * n];
+                    for i in 0..n {
+                        let mut acc = glk[i];
+                        for j in 0..n {
+                            acc += q[i * n + j] * ek[j] + a[j * n + i] * nu[j];
+                        }
+                        nu2[i] = acc;
+                    }
+                    nu.copy_from_slice(nu2);
+                    if certify {
+                        for i in 0..n {
+                            let mut acc = glk[i];
+                            for j in 0..n {
+                                acc += a[j * n + i] * mu[j];
+                            }
+                            nu2[i] = acc;
+                        }
+                        mu.copy_from_slice(nu2);
+                    }
+                }
+            }
+            if factor {
+                let pn = &p_next[..n * n];
+                // PB = P B (n x m), PA = P A (n x n).
+                for i in 0..n {
+                    for j in 0..m {
+                        let mut acc = 0.0;
+                        for l in 0..n {
+                            acc += pn[i * n + l] * b[l * m + j];
+                        }
+                        pb[i * m + j] = acc;
+                    }
+                    for j in 0..n {
+                        let mut acc = 0.0;
+                        for l in 0..n {
+                            acc += pn[i * n + l] * a[l * n + j];
+                        }
+                        pa[i * n + j] = acc;
+                    }
+                }
+                // M = R + C'WC + B'PB into the Cholesky slot, B'PA = (PB)'A.
+                let ck = &mut chol[k * m * m..(k + 1) * m * m];
+                for i in 0..m {
+                    for j in 0..m {
+                        let mut acc = r[i * m + j];
+                        for l in 0..n {
+                            acc += b[l * m + i] * pb[l * m + j];
+                        }
+                        ck[i * m + j] = acc;
+                    }
+                    for j in 0..n {
+                        let mut acc = 0.0;
+                        for l in 0..n {
+                            acc += pb[l * m + i] * a[l * n + j];
+                        }
+                        bpa[i * n + j] = acc;
+                    }
+                }
+                let wu = &w[k * niu..(k + 1) * niu];
+                for (row, &wi) in shape.input_rows.iter().zip(wu) {
+                    ck[row.index * m + row.index] += wi;
+                }
+                if cholesky(ck, m) {
+                    // K = -M⁻¹ B'PA, all columns at once.
+                    let gk = &mut gain[k * m * n..(k + 1) * m * n];
+                    for (g, x) in gk.iter_mut().zip(bpa.iter()) {
+                        *g = -x;
+                    }
+                    cholesky_solve_rows(ck, m, n, gk);
+                } else {
+                    ok = false;
+                    factor = false;
+                }
+            }
+            if factor && k >= 1 {
+                let gk = &gain[k * m * n..(k + 1) * m * n];
+                let wu = &w[k * niu..(k + 1) * niu];
+                // P_k = Q + S'WS + (A + BK)'P(A + BK) + K'R̂K (Joseph form: a sum of
+                // positive semidefinite terms, so rounding cannot make it indefinite),
+                // with P(A + BK) = PA + PB K.
+                for i in 0..n {
+                    for j in 0..n {
+                        let (mut acc, mut pacc) = (a[i * n + j], pa[i * n + j]);
+                        for l in 0..m {
+                            acc += b[i * m + l] * gk[l * n + j];
+                            pacc += pb[i * m + l] * gk[l * n + j];
+                        }
+                        acl[i * n + j] = acc;
+                        pa[i * n + j] = pacc;
+                    }
+                }
+                // bpa := R̂ K.
+                for i in 0..m {
+                    for j in 0..n {
+                        let mut acc = 0.0;
+                        for l in 0..m {
+                            acc += r[i * m + l] * gk[l * n + j];
+                        }
+                        bpa[i * n + j] = acc;
+                    }
+                }
+                for (row, &wi) in shape.input_rows.iter().zip(wu) {
+                    for j in 0..n {
+                        bpa[row.index * n + j] += wi * gk[row.index * n + j];
+                    }
+                }
+                let pc = &mut p_cur[..n * n];
+                for i in 0..n {
+                    for j in i..n {
+                        let mut acc = q[i * n + j];
+                        for l in 0..n {
+                            acc += acl[l * n + i] * pa[l * n + j];
+                        }
+                        for l in 0..m {
+                            acc += gk[l * n + i] * bpa[l * n + j];
+                        }
+                        pc[i * n + j] = acc;
+                        pc[j * n + i] = acc;
+                    }
+                }
+                let ws = &w[first_state_row + (k - 1) * nix..first_state_row + k * nix];
+                for (row, &wi) in shape.state_rows.iter().zip(ws) {
+                    pc[row.index * n + row.index] += wi;
+                }
+                std::mem::swap(p_next, p_cur);
+            }
+            if solve && ok {
+                let lu = &lin_u[k * m..(k + 1) * m];
+                for i in 0..m {
+                    let mut acc = lu[i];
+                    for l in 0..n {
+                        acc += b[l * m + i] * sp[l];
+                    }
+                    wm[i] = acc;
+                }
+                if k >= 1 {
+                    let gk = &gain[k * m * n..(k + 1) * m * n];
+                    let lx = &lin_x[k * n..(k + 1) * n];
+                    for i in 0..n {
+                        let mut acc = lx[i];
+                        for l in 0..n {
+                            acc += a[l * n + i] * sp[l];
+                        }
+                        for l in 0..m {
+                            acc += gk[l * n + i] * wm[l];
+                        }
+                        sp2[i] = acc;
+                    }
+                    sp.copy_from_slice(sp2);
+                }
+                cholesky_solve(&chol[k * m * m..(k + 1) * m * m], m, wm);
+                let duk = &mut du[k * m..(k + 1) * m];
+                for i in 0..m {
+                    duk[i] = -wm[i];
+                }
+            }
+        }
+        let mut certified = false;
+        if certify && bounded {
+            // + μ_0'A e_0.
+            let e0 = &e[..n];
+            for i in 0..n {
+                let mut ae = 0.0;
+                for j in 0..n {
+                    ae += a[i * n + j] * e0[j];
+                }
+                bound += mu[i] * ae;
+                magnitude += (mu[i] * ae).abs();
+            }
+            certified = lam_g < bound - 1e-9 * magnitude - f64::MIN_POSITIVE;
+        }
+        let sums = DualSums {
+            rv_inf,
+            scale,
+            certified,
+        };
+        (sums, ok)
     }
 
-    /// The step `Δz` for the linear terms in `lin` with the current factorization:
-    /// backward `κ_k = -M_k⁻¹ (r̂_k + B'p_{k+1})`, `p_k = q̂_k + A'p_{k+1} + K_k'(r̂_k +
-    /// B'p_{k+1})` from `p_N = q̂_N`, then forward `Δv_k = K_k Δe_k + κ_k`,
-    /// `Δe_{k+1} = A Δe_k + B Δv_k` from `Δe_0 = 0`.
-    fn solve_lq<D: Dims>(&mut self, d: D, shape: &QpShape) {
+    /// The forward half of the step (after a [`Self::sweep`] with `solve`):
+    /// `Δv_k = K_k Δe_k + κ_k`, `Δe_{k+1} = A Δe_k + B Δv_k` from `Δe_0 = 0`.
+    fn forward<D: Dims>(&mut self, d: D, shape: &QpShape) {
         let (n, m, horizon) = (d.n(), d.m(), self.horizon);
-        let Self {
-            lin,
-            dz,
-            gain,
-            chol,
-            vec_n,
-            vec_n2,
-            vec_m,
-            ..
-        } = &mut *self;
+        let Self { dz, gain, .. } = &mut *self;
         let (a, b) = (&shape.a[..n * n], &shape.b[..n * m]);
-        let (lin_u, lin_x) = lin.split_at(horizon * m);
         let (du, dx) = dz.split_at_mut(horizon * m);
-        // κ_k is kept in du (completed by the forward pass).
-        let (p, p2, wm) = (&mut vec_n[..n], &mut vec_n2[..n], &mut vec_m[..m]);
-        p.copy_from_slice(&lin_x[horizon * n..(horizon + 1) * n]);
-        for k in (0..horizon).rev() {
-            let lu = &lin_u[k * m..(k + 1) * m];
-            for i in 0..m {
-                let mut acc = lu[i];
-                for l in 0..n {
-                    acc += b[l * m + i] * p[l];
-                }
-                wm[i] = acc;
-            }
-            if k >= 1 {
-                let gk = &gain[k * m * n..(k + 1) * m * n];
-                let lx = &lin_x[k * n..(k + 1) * n];
-                for i in 0..n {
-                    let mut acc = lx[i];
-                    for l in 0..n {
-                        acc += a[l * n + i] * p[l];
-                    }
-                    for l in 0..m {
-                        acc += gk[l * n + i] * wm[l];
-                    }
-                    p2[i] = acc;
-                }
-                p.copy_from_slice(p2);
-            }
-            cholesky_solve(&chol[k * m * m..(k + 1) * m * m], m, wm);
-            let duk = &mut du[k * m..(k + 1) * m];
-            for i in 0..m {
-                duk[i] = -wm[i];
-            }
-        }
         dx[..n].fill(0.0);
         for k in 0..horizon {
             let gk = &gain[k * m * n..(k + 1) * m * n];
