@@ -72,20 +72,30 @@
 //! `G z`, the residual `r_p`, `W`, the predictor's `t` and the sums `s'λ`, `‖r_p‖∞`,
 //! followed by the scatters `G'λ` and `G't`; (2) the predictor's `G Δz`, `Δs`, `Δλ`, the
 //! step to the boundary and the sums for `μ_aff`; (3) the corrector's `t` and `G't`; (4)
-//! as (2) for the corrector. A box row is `±` one entry of `z` (an index and a sign, no
-//! multiply by `G`); the terminal rows are dense rows of `H` on `e_N`. `1/s` is computed
+//! as (2) for the corrector. The per-row loop of a pass has no sum in it (so that it
+//! vectorizes); the sums of (1), (2) and (4) are taken right after it, over the same rows
+//! still in cache, in independent accumulators. A box row is `±` one entry of `z` (an
+//! index and a sign, no multiply by `G`); the terminal rows are dense rows of `H` on
+//! `e_N`, and `H'WH` is summed from the products `h_i h_j` (`i <= j`) of each row,
+//! computed once per solver (they do not depend on the reference). `1/s` is computed
 //! once per iteration (for `W` and the corrector's `t`), and the step to the boundary
 //! takes no division per row: a row only lowers the current bound `α` when
-//! `s + αΔs < 0` (or `λ + αΔλ < 0`), which few rows do. The stage
-//! recursions are the costates with the dual residual (and the certificate below), the
-//! factorization, and two solves. Nothing is allocated.
+//! `s + αΔs < 0` (or `λ + αΔλ < 0`), which few rows do. The stage recursions are the
+//! costates with the dual residual (and the certificate below), the factorization, and
+//! two solves (each a backward and a forward recursion). They run as backward sweeps that
+//! do several of them stage by stage, so that their independent dependency chains
+//! overlap: while `r_p` is not within tolerance (the iteration cannot stop converged) the
+//! dual residual, the factorization and the predictor's backward solve are one sweep;
+//! otherwise the dual residual runs first (for the stopping test) and the factorization
+//! with the predictor's backward solve after it. Nothing is allocated.
 //!
 //! # Start
 //!
 //! The LQR policy `v_k = -K e_k` (the unconstrained optimum, since `P` solves the DARE),
-//! clamped to the input bounds, rolled out from `e_0`; `s = max(g - G z, 0.1)`, `λ = 1`.
+//! clamped to the input bounds, rolled out from `e_0`; `s = max(g - G z, 0.03)`, `λ = 1`.
 //! (From `v = 0`, `s >= 1` the ball-and-beam cases near the constraints took 15 % more
-//! iterations.)
+//! iterations; with the floor 0.1 instead of 0.03, horizons 6..22 of the `mpc-bench`
+//! states near the constraints took 5-10 % more, and 0.02-0.04 are equally good.)
 //!
 //! # Statuses
 //!
@@ -127,7 +137,7 @@ pub const PLAN_TOL: f64 = 1e-7;
 const CERTIFY_BELOW_STEP: f64 = 0.5;
 
 /// Smallest slack of the starting point.
-const START_SLACK: f64 = 0.1;
+const START_SLACK: f64 = 0.03;
 
 /// Independent accumulators of the reductions over the rows.
 const LANES: usize = 4;
@@ -201,6 +211,10 @@ pub struct RiccatiSolver {
     dz: Vec<f64>,
     /// Box row `i` is `sign[i] z[index[i]] <= g[i]`.
     index: Vec<usize>,
+    /// The terminal `H` (rows x n) this solver was built for, and per row the products
+    /// `h_i h_j` (`i <= j`, row by row) that `H'WH` sums with the weights.
+    terminal_h_e: Vec<f64>,
+    terminal_hh: Vec<f64>,
     sign: Vec<f64>,
     // Per row: slacks, multipliers, right-hand sides, G z, residual, weights, linear
     // term of the step, G Δz, the step in s and λ and the predictor's step.
@@ -236,7 +250,28 @@ pub struct RiccatiSolver {
     vec_n: Vec<f64>,
     vec_n2: Vec<f64>,
     vec_n3: Vec<f64>,
+    sol_p: Vec<f64>,
+    sol_p2: Vec<f64>,
     vec_m: Vec<f64>,
+}
+
+/// What a backward sweep over the stages does ([`RiccatiSolver::sweep`]).
+#[derive(Debug, Clone, Copy)]
+struct Sweep {
+    dual: bool,
+    certify: bool,
+    factor: bool,
+    solve: bool,
+}
+
+impl Sweep {
+    /// The backward half of a step with the current factorization.
+    const SOLVE: Self = Self {
+        dual: false,
+        certify: false,
+        factor: false,
+        solve: true,
+    };
 }
 
 /// What one pass over the rows (update, residual, weights, linear terms) sums up.
@@ -304,6 +339,14 @@ impl RiccatiSolver {
                 sign.push(if row.upper { 1.0 } else { -1.0 });
             }
         }
+        let mut terminal_hh = Vec::with_capacity(nt * n * (n + 1) / 2);
+        for h in shape.terminal_h_e.chunks_exact(n) {
+            for i in 0..n {
+                for j in i..n {
+                    terminal_hh.push(h[i] * h[j]);
+                }
+            }
+        }
         let z = |len: usize| vec![0.0; len];
         let vars = horizon * m + (horizon + 1) * n;
         Ok(Self {
@@ -320,6 +363,8 @@ impl RiccatiSolver {
             dz: z(vars),
             index,
             sign,
+            terminal_h_e: shape.terminal_h_e.clone(),
+            terminal_hh,
             s: z(rows),
             lam: z(rows),
             g: z(rows),
@@ -347,6 +392,8 @@ impl RiccatiSolver {
             vec_n: z(n),
             vec_n2: z(n),
             vec_n3: z(n),
+            sol_p: z(n),
+            sol_p2: z(n),
             vec_m: z(m),
         })
     }
@@ -381,6 +428,7 @@ impl RiccatiSolver {
             && shape.input_rows.len() == self.niu
             && shape.state_rows.len() == self.nix
             && shape.terminal_h.len() == self.nt
+            && shape.terminal_h_e == self.terminal_h_e
             && target.x_r.len() == n
             && target.u_r.len() == m
             && target.input_rhs.len() == self.niu
@@ -475,7 +523,18 @@ impl RiccatiSolver {
             let sums = self.residual_rows(d, shape, alpha);
             let primal_done = sums.rp_inf <= settings.tol * (1.0 + g_inf);
             let certify = self.rows > 0 && !primal_done && alpha < CERTIFY_BELOW_STEP;
-            let dual = self.dual_residual(d, shape, target, certify);
+            // An iteration whose primal residual is not within tolerance cannot stop
+            // converged, so its dual residual, factorization and the predictor's backward
+            // solve run as one sweep (their recursions overlap); otherwise the dual
+            // residual comes first and the rest only if the solve goes on.
+            let fused = !primal_done && iteration < settings.max_iter;
+            let sweep = Sweep {
+                dual: true,
+                certify,
+                factor: fused,
+                solve: fused,
+            };
+            let (dual, mut factored) = self.sweep(d, shape, target, sweep);
             if !(sums.gap.is_finite() && dual.scale.is_finite()) {
                 return Outcome::without_plan(
                     Status::Failed,
@@ -503,7 +562,14 @@ impl RiccatiSolver {
                 break;
             }
             let mu = if self.rows > 0 { sums.gap / rows } else { 0.0 };
-            if !self.factor(d, shape) {
+            if !fused {
+                let sweep = Sweep {
+                    factor: true,
+                    ..Sweep::SOLVE
+                };
+                factored = self.sweep(d, shape, target, sweep).1;
+            }
+            if !factored {
                 return Outcome::without_plan(
                     Status::Failed,
                     iteration + 1,
@@ -511,7 +577,7 @@ impl RiccatiSolver {
                 );
             }
             // Predictor (affine scaling, r_c = s∘λ).
-            self.solve_lq(d, shape);
+            self.forward(d, shape);
             let affine = self.step_rows(d, shape, true, 1.0);
             let mut step = affine;
             let fraction = STEP_FRACTION.max(1.0 - mu);
@@ -528,7 +594,8 @@ impl RiccatiSolver {
                 }
                 // Corrector: r_c = s∘λ + Δs_aff∘Δλ_aff - σμ.
                 self.corrector_rows(d, shape, sigma * mu);
-                self.solve_lq(d, shape);
+                self.sweep(d, shape, target, Sweep::SOLVE);
+                self.forward(d, shape);
                 step = self.step_rows(d, shape, false, 1.0 / fraction);
             }
             alpha = if self.rows == 0 {
@@ -625,10 +692,9 @@ impl RiccatiSolver {
             &mut t[..rows],
         );
         let (gdz, ds, dlam) = (&gdz[..rows], &ds[..rows], &dlam[..rows]);
-        let (mut gap, mut rp_inf) = ([0.0; LANES], [0.0f64; LANES]);
-        let full = rows / LANES * LANES;
+        // The rows are independent (no sum in this loop, so it can be vectorized); the
+        // sums follow in a pass of their own.
         for i in 0..rows {
-            let lane = if i < full { i % LANES } else { 0 };
             let si = (s[i] + alpha * ds[i]).max(POSITIVE_FLOOR);
             let li = (lam[i] + alpha * dlam[i]).max(POSITIVE_FLOOR);
             let gzi = gz[i] + alpha * gdz[i];
@@ -642,14 +708,8 @@ impl RiccatiSolver {
             rp[i] = r;
             w[i] = wi;
             t[i] = wi * r - li;
-            gap[lane] += si * li;
-            let ra = r.abs();
-            rp_inf[lane] = if ra > rp_inf[lane] { ra } else { rp_inf[lane] };
         }
-        let gap: f64 = gap.iter().sum();
-        let rp_inf = rp_inf
-            .iter()
-            .fold(0.0f64, |a, &b| if b > a { b } else { a });
+        let (gap, rp_inf) = dot_and_inf_norm(s, lam, rp);
         glam.fill(0.0);
         lin.fill(0.0);
         for i in 0..nbox.min(index.len()).min(sign.len()) {
@@ -669,151 +729,6 @@ impl RiccatiSolver {
             }
         }
         RowSums { rp_inf, gap }
-    }
-
-    /// The costates and the dual residual `r_k` (into `rv`, and added to the `v` part of
-    /// `lin`), and when `certify`, the Farkas test of the module docs on `λ` (the same
-    /// backward pass with `Q`, `P`, `R` and `e` left out).
-    fn dual_residual<D: Dims>(
-        &mut self,
-        d: D,
-        shape: &QpShape,
-        target: &Target,
-        certify: bool,
-    ) -> DualSums {
-        let (n, m, horizon) = (d.n(), d.m(), self.horizon);
-        let first_state_row = horizon * self.niu;
-        let Self {
-            vec_n,
-            vec_n2,
-            vec_n3,
-            z,
-            glam,
-            lin,
-            rv,
-            lam,
-            g,
-            ..
-        } = &mut *self;
-        let (a, b, q, r, p) = (
-            &shape.a[..n * n],
-            &shape.b[..n * m],
-            &shape.q[..n * n],
-            &shape.r[..m * m],
-            &shape.p[..n * n],
-        );
-        let (v, e) = z.split_at(horizon * m);
-        let (glam_v, glam_e) = glam.split_at(horizon * m);
-        let lin_v = &mut lin[..horizon * m];
-        let (nu, nu2, mu) = (&mut vec_n[..n], &mut vec_n2[..n], &mut vec_n3[..n]);
-        let mut scale = 0.0f64;
-        let mut rv_inf = 0.0f64;
-        // ν_{N-1} = P e_N + H'λ_N, μ_{N-1} = H'λ_N.
-        let e_n = &e[horizon * n..(horizon + 1) * n];
-        let gl_n = &glam_e[horizon * n..(horizon + 1) * n];
-        for i in 0..n {
-            let mut acc = gl_n[i];
-            for j in 0..n {
-                acc += p[i * n + j] * e_n[j];
-            }
-            nu[i] = acc;
-            mu[i] = gl_n[i];
-        }
-        // λ'g over the state and terminal rows, the magnitude of its terms and the
-        // largest of those λ.
-        let (mut lam_g, mut magnitude, mut lam_max) = (0.0, 0.0, 0.0f64);
-        if certify {
-            for (&l, &gi) in lam[first_state_row..].iter().zip(&g[first_state_row..]) {
-                lam_g += l * gi;
-                magnitude += (l * gi).abs();
-                lam_max = lam_max.max(l);
-            }
-        }
-        let lam_floor = lam_max.max(f64::MIN_POSITIVE);
-        let mut bound = 0.0;
-        let mut bounded = true;
-        for k in (0..horizon).rev() {
-            // r_k = R v_k + C_k'λ + B'ν_k.
-            let vk = &v[k * m..(k + 1) * m];
-            for c in 0..m {
-                let mut rvc = 0.0;
-                for j in 0..m {
-                    rvc += r[c * m + j] * vk[j];
-                }
-                let mut btn = 0.0;
-                for i in 0..n {
-                    btn += b[i * m + c] * nu[i];
-                }
-                scale = scale.max(rvc.abs()).max(btn.abs());
-                let res = rvc + btn + glam_v[k * m + c];
-                rv_inf = rv_inf.max(res.abs());
-                rv[k * m + c] = res;
-                lin_v[k * m + c] += res;
-            }
-            if certify {
-                for c in 0..m {
-                    let mut rho = 0.0;
-                    for i in 0..n {
-                        rho += b[i * m + c] * mu[i];
-                    }
-                    if rho.abs() <= 1e-14 * lam_floor {
-                        continue;
-                    }
-                    let at = if rho > 0.0 {
-                        shape.u_min[c] - target.u_r[c]
-                    } else {
-                        shape.u_max[c] - target.u_r[c]
-                    };
-                    if !at.is_finite() {
-                        bounded = false;
-                    }
-                    bound += rho * at;
-                    magnitude += (rho * at).abs();
-                }
-            }
-            if k >= 1 {
-                // ν_{k-1} = Q e_k + S_k'λ + A'ν_k, μ_{k-1} = S_k'λ + A'μ_k.
-                let ek = &e[k * n..(k + 1) * n];
-                let glk = &glam_e[k * n..(k + 1) * n];
-                for i in 0..n {
-                    let mut acc = glk[i];
-                    for j in 0..n {
-                        acc += q[i * n + j] * ek[j] + a[j * n + i] * nu[j];
-                    }
-                    nu2[i] = acc;
-                }
-                nu.copy_from_slice(nu2);
-                if certify {
-                    for i in 0..n {
-                        let mut acc = glk[i];
-                        for j in 0..n {
-                            acc += a[j * n + i] * mu[j];
-                        }
-                        nu2[i] = acc;
-                    }
-                    mu.copy_from_slice(nu2);
-                }
-            }
-        }
-        let mut certified = false;
-        if certify && bounded {
-            // + μ_0'A e_0.
-            let e0 = &e[..n];
-            for i in 0..n {
-                let mut ae = 0.0;
-                for j in 0..n {
-                    ae += a[i * n + j] * e0[j];
-                }
-                bound += mu[i] * ae;
-                magnitude += (mu[i] * ae).abs();
-            }
-            certified = lam_g < bound - 1e-9 * magnitude - f64::MIN_POSITIVE;
-        }
-        DualSums {
-            rv_inf,
-            scale,
-            certified,
-        }
     }
 
     /// The corrector's linear terms: `t = (λ∘r_p - r_c)/s` with
@@ -904,42 +819,62 @@ impl RiccatiSolver {
             &mut ds[..rows],
             &mut dlam[..rows],
         );
-        // Independent lanes, so that the sums do not serialize the rows.
-        let (mut cross, mut square) = ([0.0; LANES], [0.0; LANES]);
-        let mut max_step = cap;
-        let full = rows / LANES * LANES;
+        // The rows are independent (vectorizable), then the step and the sums.
         for i in 0..rows {
-            let lane = if i < full { i % LANES } else { 0 };
             let gd = gdz[i];
-            let dl = w[i] * gd + t[i];
-            let dsi = -rp[i] - gd;
-            ds[i] = dsi;
-            dlam[i] = dl;
-            let (si, li) = (s[i], lam[i]);
-            if si + max_step * dsi < 0.0 {
-                max_step = max_step.min(-si / dsi);
-            }
-            if li + max_step * dl < 0.0 {
-                max_step = max_step.min(-li / dl);
-            }
-            cross[lane] += si * dl + li * dsi;
-            square[lane] += dsi * dl;
+            dlam[i] = w[i] * gd + t[i];
+            ds[i] = -rp[i] - gd;
         }
-        StepSums {
-            max_step,
-            cross: cross.iter().sum(),
-            square: square.iter().sum(),
-        }
+        step_sums(s, lam, ds, dlam, cap)
     }
 
-    /// Backward Riccati factorization with the barrier weights `w`; `false` if a pivot
-    /// is not positive.
-    fn factor<D: Dims>(&mut self, d: D, shape: &QpShape) -> bool {
+    /// One backward sweep over the stages doing any of (in this order at each stage, so
+    /// that the independent recursions overlap when they run together):
+    ///
+    /// - `dual`: the costates and the dual residual `r_k` (into `rv`, and added to the
+    ///   `v` part of `lin`), and when `certify`, the Farkas test of the module docs on `λ`
+    ///   (the same recursion with `Q`, `P`, `R` and `e` left out);
+    /// - `factor`: the Riccati factorization with the barrier weights `w` (`K_k` and the
+    ///   Cholesky factor of `M_k`);
+    /// - `solve`: the backward half of the step for the linear terms in `lin`,
+    ///   `κ_k = -M_k⁻¹ (r̂_k + B'p_{k+1})`, `p_k = q̂_k + A'p_{k+1} + K_k'(r̂_k + B'p_{k+1})`
+    ///   from `p_N = q̂_N` (`κ_k` into the `v` part of `dz`, completed by
+    ///   [`Self::forward`]).
+    ///
+    /// Returns the dual sums (zero unless `dual`) and `false` if a pivot is not positive
+    /// (the factorization and the solve stop there; the dual recursion runs to the end).
+    fn sweep<D: Dims>(
+        &mut self,
+        d: D,
+        shape: &QpShape,
+        target: &Target,
+        sweep: Sweep,
+    ) -> (DualSums, bool) {
         let (n, m, horizon) = (d.n(), d.m(), self.horizon);
         let (nbox, niu, nix) = (self.nbox, self.niu, self.nix);
         let first_state_row = horizon * niu;
+        let Sweep {
+            dual,
+            certify,
+            mut factor,
+            solve,
+        } = sweep;
+        let certify = dual && certify;
         // Local slices, so that the compiler sees they do not alias.
         let Self {
+            vec_n,
+            vec_n2,
+            vec_n3,
+            sol_p,
+            sol_p2,
+            vec_m,
+            z,
+            dz,
+            glam,
+            lin,
+            rv,
+            lam,
+            g,
             p_next,
             p_cur,
             pa,
@@ -949,8 +884,9 @@ impl RiccatiSolver {
             chol,
             gain,
             w,
+            terminal_hh,
             ..
-        } = self;
+        } = &mut *self;
         let (a, b, q, r) = (
             &shape.a[..n * n],
             &shape.b[..n * m],
@@ -963,181 +899,298 @@ impl RiccatiSolver {
             &mut bpa[..m * n],
             &mut acl[..n * n],
         );
-        // P_N = P + H'WH (upper triangle accumulated, then mirrored).
-        {
-            let pn = &mut p_next[..n * n];
-            pn.copy_from_slice(&shape.p[..n * n]);
-            for (h, &wr) in shape.terminal_h_e.chunks_exact(n).zip(&w[nbox..]) {
-                for i in 0..n {
-                    let whi = wr * h[i];
-                    for j in i..n {
-                        pn[i * n + j] += whi * h[j];
-                    }
-                }
-            }
+        let (v, e) = z.split_at(horizon * m);
+        let (glam_v, glam_e) = glam.split_at(horizon * m);
+        let (lin_u, lin_x) = lin.split_at_mut(horizon * m);
+        let du = &mut dz[..horizon * m];
+        let (nu, nu2, mu) = (&mut vec_n[..n], &mut vec_n2[..n], &mut vec_n3[..n]);
+        let (sp, sp2, wm) = (&mut sol_p[..n], &mut sol_p2[..n], &mut vec_m[..m]);
+        let mut ok = true;
+        let mut scale = 0.0f64;
+        let mut rv_inf = 0.0f64;
+        let (mut lam_g, mut magnitude, mut lam_max) = (0.0, 0.0, 0.0f64);
+        if dual {
+            // ν_{N-1} = P e_N + H'λ_N, μ_{N-1} = H'λ_N.
+            let p = &shape.p[..n * n];
+            let e_n = &e[horizon * n..(horizon + 1) * n];
+            let gl_n = &glam_e[horizon * n..(horizon + 1) * n];
             for i in 0..n {
-                for j in 0..i {
-                    pn[i * n + j] = pn[j * n + i];
+                let mut acc = gl_n[i];
+                for j in 0..n {
+                    acc += p[i * n + j] * e_n[j];
+                }
+                nu[i] = acc;
+                mu[i] = gl_n[i];
+            }
+            // λ'g over the state and terminal rows, the magnitude of its terms and the
+            // largest of those λ.
+            if certify {
+                for (&l, &gi) in lam[first_state_row..].iter().zip(&g[first_state_row..]) {
+                    lam_g += l * gi;
+                    magnitude += (l * gi).abs();
+                    lam_max = lam_max.max(l);
                 }
             }
         }
-        for k in (0..horizon).rev() {
-            let pn = &p_next[..n * n];
-            // PB = P B (n x m), PA = P A (n x n).
-            for i in 0..n {
-                for j in 0..m {
-                    let mut acc = 0.0;
-                    for l in 0..n {
-                        acc += pn[i * n + l] * b[l * m + j];
-                    }
-                    pb[i * m + j] = acc;
-                }
-                for j in 0..n {
-                    let mut acc = 0.0;
-                    for l in 0..n {
-                        acc += pn[i * n + l] * a[l * n + j];
-                    }
-                    pa[i * n + j] = acc;
+        let lam_floor = lam_max.max(f64::MIN_POSITIVE);
+        let mut bound = 0.0;
+        let mut bounded = true;
+        if factor {
+            // P_N = P + H'WH: the upper triangle summed from the products h_i h_j of
+            // each row (in p_cur, which the first stage overwrites), then added and
+            // mirrored.
+            let nup = n * (n + 1) / 2;
+            let acc = &mut p_cur[..nup];
+            acc.fill(0.0);
+            for (hh, &wr) in terminal_hh.chunks_exact(nup).zip(&w[nbox..]) {
+                for (a, &h) in acc.iter_mut().zip(hh) {
+                    *a += wr * h;
                 }
             }
-            // M = R + C'WC + B'PB into the Cholesky slot, B'PA = (PB)'A.
-            let ck = &mut chol[k * m * m..(k + 1) * m * m];
-            for i in 0..m {
-                for j in 0..m {
-                    let mut acc = r[i * m + j];
-                    for l in 0..n {
-                        acc += b[l * m + i] * pb[l * m + j];
-                    }
-                    ck[i * m + j] = acc;
-                }
-                for j in 0..n {
-                    let mut acc = 0.0;
-                    for l in 0..n {
-                        acc += pb[l * m + i] * a[l * n + j];
-                    }
-                    bpa[i * n + j] = acc;
-                }
-            }
-            let wu = &w[k * niu..(k + 1) * niu];
-            for (row, &wi) in shape.input_rows.iter().zip(wu) {
-                ck[row.index * m + row.index] += wi;
-            }
-            if !cholesky(ck, m) {
-                return false;
-            }
-            // K = -M⁻¹ B'PA, all columns at once.
-            let gk = &mut gain[k * m * n..(k + 1) * m * n];
-            for (g, x) in gk.iter_mut().zip(bpa.iter()) {
-                *g = -x;
-            }
-            cholesky_solve_rows(ck, m, n, gk);
-            if k == 0 {
-                break;
-            }
-            // P_k = Q + S'WS + (A + BK)'P(A + BK) + K'R̂K (Joseph form: a sum of
-            // positive semidefinite terms, so rounding cannot make it indefinite), with
-            // P(A + BK) = PA + PB K.
-            for i in 0..n {
-                for j in 0..n {
-                    let (mut acc, mut pacc) = (a[i * n + j], pa[i * n + j]);
-                    for l in 0..m {
-                        acc += b[i * m + l] * gk[l * n + j];
-                        pacc += pb[i * m + l] * gk[l * n + j];
-                    }
-                    acl[i * n + j] = acc;
-                    pa[i * n + j] = pacc;
-                }
-            }
-            // bpa := R̂ K.
-            for i in 0..m {
-                for j in 0..n {
-                    let mut acc = 0.0;
-                    for l in 0..m {
-                        acc += r[i * m + l] * gk[l * n + j];
-                    }
-                    bpa[i * n + j] = acc;
-                }
-            }
-            for (row, &wi) in shape.input_rows.iter().zip(wu) {
-                for j in 0..n {
-                    bpa[row.index * n + j] += wi * gk[row.index * n + j];
-                }
-            }
-            let pc = &mut p_cur[..n * n];
+            let pn = &mut p_next[..n * n];
+            let p = &shape.p[..n * n];
+            let mut u = 0;
             for i in 0..n {
                 for j in i..n {
-                    let mut acc = q[i * n + j];
-                    for l in 0..n {
-                        acc += acl[l * n + i] * pa[l * n + j];
-                    }
-                    for l in 0..m {
-                        acc += gk[l * n + i] * bpa[l * n + j];
-                    }
-                    pc[i * n + j] = acc;
-                    pc[j * n + i] = acc;
+                    let v = p[i * n + j] + acc[u];
+                    pn[i * n + j] = v;
+                    pn[j * n + i] = v;
+                    u += 1;
                 }
             }
-            let ws = &w[first_state_row + (k - 1) * nix..first_state_row + k * nix];
-            for (row, &wi) in shape.state_rows.iter().zip(ws) {
-                pc[row.index * n + row.index] += wi;
-            }
-            std::mem::swap(p_next, p_cur);
         }
-        true
+        if solve {
+            sp.copy_from_slice(&lin_x[horizon * n..(horizon + 1) * n]);
+        }
+        for k in (0..horizon).rev() {
+            if dual {
+                // r_k = R v_k + C_k'λ + B'ν_k.
+                let vk = &v[k * m..(k + 1) * m];
+                for c in 0..m {
+                    let mut rvc = 0.0;
+                    for j in 0..m {
+                        rvc += r[c * m + j] * vk[j];
+                    }
+                    let mut btn = 0.0;
+                    for i in 0..n {
+                        btn += b[i * m + c] * nu[i];
+                    }
+                    scale = scale.max(rvc.abs()).max(btn.abs());
+                    let res = rvc + btn + glam_v[k * m + c];
+                    rv_inf = rv_inf.max(res.abs());
+                    rv[k * m + c] = res;
+                    lin_u[k * m + c] += res;
+                }
+                if certify {
+                    for c in 0..m {
+                        let mut rho = 0.0;
+                        for i in 0..n {
+                            rho += b[i * m + c] * mu[i];
+                        }
+                        if rho.abs() <= 1e-14 * lam_floor {
+                            continue;
+                        }
+                        let at = if rho > 0.0 {
+                            shape.u_min[c] - target.u_r[c]
+                        } else {
+                            shape.u_max[c] - target.u_r[c]
+                        };
+                        if !at.is_finite() {
+                            bounded = false;
+                        }
+                        bound += rho * at;
+                        magnitude += (rho * at).abs();
+                    }
+                }
+                if k >= 1 {
+                    // ν_{k-1} = Q e_k + S_k'λ + A'ν_k, μ_{k-1} = S_k'λ + A'μ_k.
+                    let ek = &e[k * n..(k + 1) * n];
+                    let glk = &glam_e[k * n..(k + 1) * n];
+                    for i in 0..n {
+                        let mut acc = glk[i];
+                        for j in 0..n {
+                            acc += q[i * n + j] * ek[j] + a[j * n + i] * nu[j];
+                        }
+                        nu2[i] = acc;
+                    }
+                    nu.copy_from_slice(nu2);
+                    if certify {
+                        for i in 0..n {
+                            let mut acc = glk[i];
+                            for j in 0..n {
+                                acc += a[j * n + i] * mu[j];
+                            }
+                            nu2[i] = acc;
+                        }
+                        mu.copy_from_slice(nu2);
+                    }
+                }
+            }
+            if factor {
+                let pn = &p_next[..n * n];
+                // PB = P B (n x m), PA = P A (n x n).
+                for i in 0..n {
+                    for j in 0..m {
+                        let mut acc = 0.0;
+                        for l in 0..n {
+                            acc += pn[i * n + l] * b[l * m + j];
+                        }
+                        pb[i * m + j] = acc;
+                    }
+                    for j in 0..n {
+                        let mut acc = 0.0;
+                        for l in 0..n {
+                            acc += pn[i * n + l] * a[l * n + j];
+                        }
+                        pa[i * n + j] = acc;
+                    }
+                }
+                // M = R + C'WC + B'PB into the Cholesky slot, B'PA = (PB)'A.
+                let ck = &mut chol[k * m * m..(k + 1) * m * m];
+                for i in 0..m {
+                    for j in 0..m {
+                        let mut acc = r[i * m + j];
+                        for l in 0..n {
+                            acc += b[l * m + i] * pb[l * m + j];
+                        }
+                        ck[i * m + j] = acc;
+                    }
+                    for j in 0..n {
+                        let mut acc = 0.0;
+                        for l in 0..n {
+                            acc += pb[l * m + i] * a[l * n + j];
+                        }
+                        bpa[i * n + j] = acc;
+                    }
+                }
+                let wu = &w[k * niu..(k + 1) * niu];
+                for (row, &wi) in shape.input_rows.iter().zip(wu) {
+                    ck[row.index * m + row.index] += wi;
+                }
+                if cholesky(ck, m) {
+                    // K = -M⁻¹ B'PA, all columns at once.
+                    let gk = &mut gain[k * m * n..(k + 1) * m * n];
+                    for (g, x) in gk.iter_mut().zip(bpa.iter()) {
+                        *g = -x;
+                    }
+                    cholesky_solve_rows(ck, m, n, gk);
+                } else {
+                    ok = false;
+                    factor = false;
+                }
+            }
+            if factor && k >= 1 {
+                let gk = &gain[k * m * n..(k + 1) * m * n];
+                let wu = &w[k * niu..(k + 1) * niu];
+                // P_k = Q + S'WS + (A + BK)'P(A + BK) + K'R̂K (Joseph form: a sum of
+                // positive semidefinite terms, so rounding cannot make it indefinite),
+                // with P(A + BK) = PA + PB K.
+                for i in 0..n {
+                    for j in 0..n {
+                        let (mut acc, mut pacc) = (a[i * n + j], pa[i * n + j]);
+                        for l in 0..m {
+                            acc += b[i * m + l] * gk[l * n + j];
+                            pacc += pb[i * m + l] * gk[l * n + j];
+                        }
+                        acl[i * n + j] = acc;
+                        pa[i * n + j] = pacc;
+                    }
+                }
+                // bpa := R̂ K.
+                for i in 0..m {
+                    for j in 0..n {
+                        let mut acc = 0.0;
+                        for l in 0..m {
+                            acc += r[i * m + l] * gk[l * n + j];
+                        }
+                        bpa[i * n + j] = acc;
+                    }
+                }
+                for (row, &wi) in shape.input_rows.iter().zip(wu) {
+                    for j in 0..n {
+                        bpa[row.index * n + j] += wi * gk[row.index * n + j];
+                    }
+                }
+                let pc = &mut p_cur[..n * n];
+                for i in 0..n {
+                    for j in i..n {
+                        let mut acc = q[i * n + j];
+                        for l in 0..n {
+                            acc += acl[l * n + i] * pa[l * n + j];
+                        }
+                        for l in 0..m {
+                            acc += gk[l * n + i] * bpa[l * n + j];
+                        }
+                        pc[i * n + j] = acc;
+                        pc[j * n + i] = acc;
+                    }
+                }
+                let ws = &w[first_state_row + (k - 1) * nix..first_state_row + k * nix];
+                for (row, &wi) in shape.state_rows.iter().zip(ws) {
+                    pc[row.index * n + row.index] += wi;
+                }
+                std::mem::swap(p_next, p_cur);
+            }
+            if solve && ok {
+                let lu = &lin_u[k * m..(k + 1) * m];
+                for i in 0..m {
+                    let mut acc = lu[i];
+                    for l in 0..n {
+                        acc += b[l * m + i] * sp[l];
+                    }
+                    wm[i] = acc;
+                }
+                if k >= 1 {
+                    let gk = &gain[k * m * n..(k + 1) * m * n];
+                    let lx = &lin_x[k * n..(k + 1) * n];
+                    for i in 0..n {
+                        let mut acc = lx[i];
+                        for l in 0..n {
+                            acc += a[l * n + i] * sp[l];
+                        }
+                        for l in 0..m {
+                            acc += gk[l * n + i] * wm[l];
+                        }
+                        sp2[i] = acc;
+                    }
+                    sp.copy_from_slice(sp2);
+                }
+                cholesky_solve(&chol[k * m * m..(k + 1) * m * m], m, wm);
+                let duk = &mut du[k * m..(k + 1) * m];
+                for i in 0..m {
+                    duk[i] = -wm[i];
+                }
+            }
+        }
+        let mut certified = false;
+        if certify && bounded {
+            // + μ_0'A e_0.
+            let e0 = &e[..n];
+            for i in 0..n {
+                let mut ae = 0.0;
+                for j in 0..n {
+                    ae += a[i * n + j] * e0[j];
+                }
+                bound += mu[i] * ae;
+                magnitude += (mu[i] * ae).abs();
+            }
+            certified = lam_g < bound - 1e-9 * magnitude - f64::MIN_POSITIVE;
+        }
+        let sums = DualSums {
+            rv_inf,
+            scale,
+            certified,
+        };
+        (sums, ok)
     }
 
-    /// The step `Δz` for the linear terms in `lin` with the current factorization:
-    /// backward `κ_k = -M_k⁻¹ (r̂_k + B'p_{k+1})`, `p_k = q̂_k + A'p_{k+1} + K_k'(r̂_k +
-    /// B'p_{k+1})` from `p_N = q̂_N`, then forward `Δv_k = K_k Δe_k + κ_k`,
-    /// `Δe_{k+1} = A Δe_k + B Δv_k` from `Δe_0 = 0`.
-    fn solve_lq<D: Dims>(&mut self, d: D, shape: &QpShape) {
+    /// The forward half of the step (after a [`Self::sweep`] with `solve`):
+    /// `Δv_k = K_k Δe_k + κ_k`, `Δe_{k+1} = A Δe_k + B Δv_k` from `Δe_0 = 0`.
+    fn forward<D: Dims>(&mut self, d: D, shape: &QpShape) {
         let (n, m, horizon) = (d.n(), d.m(), self.horizon);
-        let Self {
-            lin,
-            dz,
-            gain,
-            chol,
-            vec_n,
-            vec_n2,
-            vec_m,
-            ..
-        } = &mut *self;
+        let Self { dz, gain, .. } = &mut *self;
         let (a, b) = (&shape.a[..n * n], &shape.b[..n * m]);
-        let (lin_u, lin_x) = lin.split_at(horizon * m);
         let (du, dx) = dz.split_at_mut(horizon * m);
-        // κ_k is kept in du (completed by the forward pass).
-        let (p, p2, wm) = (&mut vec_n[..n], &mut vec_n2[..n], &mut vec_m[..m]);
-        p.copy_from_slice(&lin_x[horizon * n..(horizon + 1) * n]);
-        for k in (0..horizon).rev() {
-            let lu = &lin_u[k * m..(k + 1) * m];
-            for i in 0..m {
-                let mut acc = lu[i];
-                for l in 0..n {
-                    acc += b[l * m + i] * p[l];
-                }
-                wm[i] = acc;
-            }
-            if k >= 1 {
-                let gk = &gain[k * m * n..(k + 1) * m * n];
-                let lx = &lin_x[k * n..(k + 1) * n];
-                for i in 0..n {
-                    let mut acc = lx[i];
-                    for l in 0..n {
-                        acc += a[l * n + i] * p[l];
-                    }
-                    for l in 0..m {
-                        acc += gk[l * n + i] * wm[l];
-                    }
-                    p2[i] = acc;
-                }
-                p.copy_from_slice(p2);
-            }
-            cholesky_solve(&chol[k * m * m..(k + 1) * m * m], m, wm);
-            let duk = &mut du[k * m..(k + 1) * m];
-            for i in 0..m {
-                duk[i] = -wm[i];
-            }
-        }
         dx[..n].fill(0.0);
         for k in 0..horizon {
             let gk = &gain[k * m * n..(k + 1) * m * n];
@@ -1252,6 +1305,71 @@ fn gather<D: Dims>(
     }
 }
 
+/// `a'b` and `‖c‖∞` (of equally long slices), in [`LANES`] independent accumulators.
+fn dot_and_inf_norm(a: &[f64], b: &[f64], c: &[f64]) -> (f64, f64) {
+    let (mut dot, mut inf) = ([0.0; LANES], [0.0f64; LANES]);
+    let (ac, bc, cc) = (
+        a.chunks_exact(LANES),
+        b.chunks_exact(LANES),
+        c.chunks_exact(LANES),
+    );
+    let (ar, br, cr) = (ac.remainder(), bc.remainder(), cc.remainder());
+    for ((ac, bc), cc) in ac.zip(bc).zip(cc) {
+        for l in 0..LANES {
+            dot[l] += ac[l] * bc[l];
+            let x = cc[l].abs();
+            inf[l] = if x > inf[l] { x } else { inf[l] };
+        }
+    }
+    for ((&a, &b), &c) in ar.iter().zip(br).zip(cr) {
+        dot[0] += a * b;
+        let x = c.abs();
+        inf[0] = if x > inf[0] { x } else { inf[0] };
+    }
+    let inf = inf.iter().fold(0.0f64, |a, &b| if b > a { b } else { a });
+    (dot.iter().sum(), inf)
+}
+
+/// The longest step up to `cap` that keeps `s + α Δs` and `λ + α Δλ` non-negative, and
+/// `Σ s Δλ + λ Δs`, `Σ Δs Δλ` in [`LANES`] independent accumulators (equally long slices).
+fn step_sums(s: &[f64], lam: &[f64], ds: &[f64], dlam: &[f64], cap: f64) -> StepSums {
+    let (mut cross, mut square) = ([0.0; LANES], [0.0; LANES]);
+    let mut max_step = cap;
+    let mut row = |si: f64, li: f64, dsi: f64, dl: f64, cross: &mut f64, square: &mut f64| {
+        if si + max_step * dsi < 0.0 {
+            max_step = max_step.min(-si / dsi);
+        }
+        if li + max_step * dl < 0.0 {
+            max_step = max_step.min(-li / dl);
+        }
+        *cross += si * dl + li * dsi;
+        *square += dsi * dl;
+    };
+    let chunks = s
+        .chunks_exact(LANES)
+        .zip(lam.chunks_exact(LANES))
+        .zip(ds.chunks_exact(LANES).zip(dlam.chunks_exact(LANES)));
+    for ((sc, lc), (dsc, dlc)) in chunks {
+        for l in 0..LANES {
+            row(sc[l], lc[l], dsc[l], dlc[l], &mut cross[l], &mut square[l]);
+        }
+    }
+    let full = s.len() / LANES * LANES;
+    for (((&si, &li), &dsi), &dl) in s[full..]
+        .iter()
+        .zip(&lam[full..])
+        .zip(&ds[full..])
+        .zip(&dlam[full..])
+    {
+        row(si, li, dsi, dl, &mut cross[0], &mut square[0]);
+    }
+    StepSums {
+        max_step,
+        cross: cross.iter().sum(),
+        square: square.iter().sum(),
+    }
+}
+
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
@@ -1262,8 +1380,8 @@ fn inf_norm(a: &[f64]) -> f64 {
 
 /// In-place Cholesky `M = L L'` of a row-major `dim x dim` matrix: the strictly lower
 /// triangle of `L` written below the diagonal and `1 / L_jj` on it (so that solves
-/// multiply instead of divide), upper triangle left as is; `false` if a pivot is not
-/// positive.
+/// multiply instead of divide), upper triangle left as is; for `dim = 1`, `1 / M` itself
+/// (no square root). `false` if a pivot is not positive.
 #[inline]
 fn cholesky(a: &mut [f64], dim: usize) -> bool {
     if dim == 1 {
@@ -1271,7 +1389,7 @@ fn cholesky(a: &mut [f64], dim: usize) -> bool {
         if !(d > 0.0 && d.is_finite()) {
             return false;
         }
-        a[0] = 1.0 / d.sqrt();
+        a[0] = 1.0 / d;
         return true;
     }
     for j in 0..dim {
@@ -1299,7 +1417,7 @@ fn cholesky(a: &mut [f64], dim: usize) -> bool {
 #[inline]
 fn cholesky_solve(l: &[f64], dim: usize, b: &mut [f64]) {
     if dim == 1 {
-        b[0] *= l[0] * l[0];
+        b[0] *= l[0];
         return;
     }
     for i in 0..dim {
@@ -1322,7 +1440,7 @@ fn cholesky_solve(l: &[f64], dim: usize, b: &mut [f64]) {
 #[inline]
 fn cholesky_solve_rows(l: &[f64], dim: usize, cols: usize, b: &mut [f64]) {
     if dim == 1 {
-        let f = l[0] * l[0];
+        let f = l[0];
         for x in &mut b[..cols] {
             *x *= f;
         }
