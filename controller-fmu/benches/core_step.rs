@@ -7,8 +7,6 @@ use std::sync::Arc;
 
 use controller_fmu::core::{Arrived, Config, Controller};
 use criterion::{Criterion, criterion_group, criterion_main};
-use mpc_protocol::Rows;
-use nalgebra::DVector;
 use plant_model::{Design, catalog};
 
 fn design(name: &str) -> Arc<Design> {
@@ -84,15 +82,9 @@ fn assisted(c: &mut Criterion) {
         let state = result.states.as_ref().expect("plan")[0].to_vec();
         let mut inputs = result.inputs.clone().expect("plan");
         inputs[h - 1][0] = d.spec.u_max[0];
-        let mut x = DVector::from_column_slice(&state);
-        let mut states = Rows::with_capacity(h + 1, state.len());
-        states.push(&state);
-        for u in &inputs {
-            x = &d.spec.a * &x + &d.spec.b * DVector::from_column_slice(u);
-            states.push(x.as_slice());
-        }
-        result.inputs = Some(inputs);
-        result.states = Some(states);
+        let honest = test_support::rollout(&d, &state, inputs.row_major());
+        result.inputs = honest.inputs;
+        result.states = honest.states;
     }
     let mut probe = controller.clone();
     probe.begin_step(&y, 0.3).expect("finite");

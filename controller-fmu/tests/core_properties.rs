@@ -41,30 +41,13 @@ fn engine() -> &'static mpc_function::Engine {
 fn plan(design: &Design, state: &[f64], horizon: u32, draw: &[f64]) -> HorizonResult {
     let spec = &design.spec;
     let m = spec.inputs();
-    let mut x = DVector::from_column_slice(state);
-    let mut inputs = Vec::new();
-    let mut states = vec![state.to_vec()];
-    for k in 0..horizon as usize {
-        let u: Vec<f64> = (0..m)
-            .map(|i| {
-                let t = draw[(k * m + i) % draw.len()];
-                spec.u_min[i] + t * (spec.u_max[i] - spec.u_min[i])
-            })
-            .collect();
-        x = &spec.a * &x + &spec.b * DVector::from_column_slice(&u);
-        inputs.push(u);
-        states.push(x.iter().copied().collect());
-    }
-    HorizonResult {
-        horizon,
-        status: Status::Optimal,
-        cost: Some(1.0),
-        inputs: Some(inputs.into()),
-        states: Some(states.into()),
-        iterations: 5,
-        solve_time_us: 10,
-        message: None,
-    }
+    let inputs: Vec<f64> = (0..horizon as usize * m)
+        .map(|j| {
+            let (t, i) = (draw[j % draw.len()], j % m);
+            spec.u_min[i] + t * (spec.u_max[i] - spec.u_min[i])
+        })
+        .collect();
+    test_support::rollout(design, state, &inputs)
 }
 
 /// What the "network" does with one request.

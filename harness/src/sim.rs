@@ -155,6 +155,29 @@ pub struct RunOptions {
     pub edge: Arc<dyn Backend>,
 }
 
+impl RunOptions {
+    /// Both nodes answered by `engine` in process (the harness's default function), on
+    /// the simulated clock.
+    pub fn in_process(engine: &Engine, seed: u64) -> RunOptions {
+        let function: Arc<dyn Backend> = Arc::new(crate::backend::InProcess::new(engine.clone()));
+        RunOptions {
+            seed,
+            realtime: false,
+            cloud: Arc::clone(&function),
+            edge: function,
+        }
+    }
+
+    /// The same nodes and pacing with another seed.
+    #[must_use]
+    pub fn with_seed(&self, seed: u64) -> RunOptions {
+        RunOptions {
+            seed,
+            ..self.clone()
+        }
+    }
+}
+
 /// One sample of the trajectory.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Row {

@@ -207,12 +207,7 @@ pub fn run(
     let rows: Vec<anyhow::Result<SweepRow>> = jobs
         .par_iter()
         .map(|&(i, seed)| {
-            let options = RunOptions {
-                seed,
-                realtime: base.realtime,
-                cloud: Arc::clone(&base.cloud),
-                edge: Arc::clone(&base.edge),
-            };
+            let options = base.with_seed(seed);
             let outcome = Outcome::run(Arc::clone(&prepared[i]), &options)?;
             progress.step(&match param {
                 Some(p) => format!("{}={} seed {seed}", p.path, variants[i].0),

@@ -1,22 +1,19 @@
 //! Same seed, same bytes; another seed, other random draws.
 
-use std::sync::Arc;
-
-use harness::backend::{Backend, InProcess};
 use harness::output::{invocations_csv, trajectory_csv};
 use harness::scenario::Scenario;
 use harness::sim::{self, Problems, RunOptions};
 
 struct Env {
     problems: Problems,
-    backend: Arc<dyn Backend>,
+    options: RunOptions,
 }
 
 fn env() -> Env {
     let engine = mpc_function::Engine::with_catalog(Default::default()).unwrap();
     Env {
-        problems: Problems::new(engine.clone()),
-        backend: Arc::new(InProcess::new(engine)),
+        options: RunOptions::in_process(&engine, 1),
+        problems: Problems::new(engine),
     }
 }
 
@@ -29,12 +26,7 @@ fn scenario(name: &str, duration_s: f64) -> Scenario {
 }
 
 fn csvs(env: &Env, s: &Scenario, seed: u64) -> (String, String) {
-    let options = RunOptions {
-        seed,
-        realtime: false,
-        cloud: Arc::clone(&env.backend),
-        edge: Arc::clone(&env.backend),
-    };
+    let options = env.options.with_seed(seed);
     let run = sim::run(s, &env.problems, &options).unwrap();
     assert!(run.reproducible);
     (trajectory_csv(&run), invocations_csv(&run))
@@ -95,12 +87,7 @@ fn adding_a_fault_does_not_shift_the_latency_stream() {
     let lossy = s
         .with_override("cloud.request_loss", toml::Value::Float(0.3))
         .unwrap();
-    let options = RunOptions {
-        seed: 3,
-        realtime: false,
-        cloud: Arc::clone(&env.backend),
-        edge: Arc::clone(&env.backend),
-    };
+    let options = env.options.with_seed(3);
     let a = sim::run(&s, &env.problems, &options).unwrap();
     let b = sim::run(&lossy, &env.problems, &options).unwrap();
     // The first sample's requests are identical in both runs, so are their latencies.

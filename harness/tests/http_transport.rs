@@ -191,16 +191,10 @@ fn probe_records_a_trace_that_the_trace_model_replays() {
     );
     let scenario = Scenario::from_toml(&text, "replay", std::path::Path::new(".")).unwrap();
     let engine = Engine::with_catalog(Default::default()).unwrap();
-    let local: Arc<dyn Backend> = Arc::new(InProcess::new(engine.clone()));
     let run = sim::run(
         &scenario,
-        &Problems::new(engine),
-        &RunOptions {
-            seed: 1,
-            realtime: false,
-            cloud: Arc::clone(&local),
-            edge: local,
-        },
+        &Problems::new(engine.clone()),
+        &RunOptions::in_process(&engine, 1),
     )
     .unwrap();
     let drawn: Vec<f64> = run.invocations.iter().map(|i| i.latency_ms).collect();

@@ -7,7 +7,6 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, OnceLock};
 
-use harness::backend::{Backend, InProcess};
 use harness::latency::{LatencyModel, Lognormal, TraceOrder};
 use harness::node::{ColdStart, ExecModel, NodeConfig, Window};
 use harness::scenario::{
@@ -86,16 +85,10 @@ fn run_briefly(scenario: &Scenario) -> RunResult {
     let engine = ENGINE
         .get_or_init(|| mpc_function::Engine::with_catalog(Default::default()).unwrap())
         .clone();
-    let function: Arc<dyn Backend> = Arc::new(InProcess::new(engine.clone()));
     let short = scenario
         .with_override("duration_s", toml::Value::Float(1.0))
         .unwrap();
-    let options = RunOptions {
-        seed: 1,
-        realtime: false,
-        cloud: Arc::clone(&function),
-        edge: function,
-    };
+    let options = RunOptions::in_process(&engine, 1);
     sim::run(&short, &Problems::new(engine), &options)
         .unwrap_or_else(|e| panic!("README scenario {:?} does not run: {e}", scenario.name()))
 }
@@ -476,14 +469,8 @@ fn the_documented_summary_json_keys_are_the_ones_written() {
         .with_override("duration_s", toml::Value::Float(1.0))
         .unwrap();
     let engine = mpc_function::Engine::with_catalog(Default::default()).unwrap();
-    let function: Arc<dyn Backend> = Arc::new(InProcess::new(engine.clone()));
+    let options = RunOptions::in_process(&engine, 1);
     let prepared = Arc::new(sim::Prepared::new(&everything, &Problems::new(engine)).unwrap());
-    let options = RunOptions {
-        seed: 1,
-        realtime: false,
-        cloud: Arc::clone(&function),
-        edge: function,
-    };
     let outcome = harness::results::Outcome::run(prepared, &options).unwrap();
 
     let row = |heading: &str, file: &str| -> String {

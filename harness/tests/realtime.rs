@@ -1,10 +1,8 @@
 //! `--realtime` only paces the loop: the run takes its simulated time on the wall
 //! clock and gives the same trajectory as the simulated clock.
 
-use std::sync::Arc;
 use std::time::Instant;
 
-use harness::backend::{Backend, InProcess};
 use harness::output::trajectory_csv;
 use harness::scenario::Scenario;
 use harness::sim::{self, Problems, RunOptions};
@@ -19,12 +17,9 @@ fn realtime_paces_without_changing_the_result() {
         .unwrap();
     let engine = mpc_function::Engine::with_catalog(Default::default()).unwrap();
     let problems = Problems::new(engine.clone());
-    let function: Arc<dyn Backend> = Arc::new(InProcess::new(engine));
     let options = |realtime| RunOptions {
-        seed: 5,
         realtime,
-        cloud: Arc::clone(&function),
-        edge: Arc::clone(&function),
+        ..RunOptions::in_process(&engine, 5)
     };
     let simulated = sim::run(&scenario, &problems, &options(false)).unwrap();
     let start = Instant::now();

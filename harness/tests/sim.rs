@@ -12,18 +12,8 @@ use harness::sim::{self, Fate, Problems, RunOptions, RunResult};
 fn run(text: &str) -> RunResult {
     let scenario = Scenario::from_toml(text, "test", Path::new(".")).unwrap();
     let engine = mpc_function::Engine::with_catalog(Default::default()).unwrap();
-    let function: Arc<dyn Backend> = Arc::new(InProcess::new(engine.clone()));
-    sim::run(
-        &scenario,
-        &Problems::new(engine),
-        &RunOptions {
-            seed: 1,
-            realtime: false,
-            cloud: Arc::clone(&function),
-            edge: function,
-        },
-    )
-    .unwrap()
+    let options = RunOptions::in_process(&engine, 1);
+    sim::run(&scenario, &Problems::new(engine), &options).unwrap()
 }
 
 fn scenario(controller: &str, nodes: &str) -> String {

@@ -3,9 +3,12 @@
 
 use std::sync::{Arc, OnceLock};
 
-use mpc_protocol::{HorizonResult, Rows, SolveResponse, Status};
+use mpc_protocol::{Rows, SolveResponse, Status};
 use nalgebra::DVector;
 use plant_model::{Design, catalog};
+// `rollout`: the saturated LQR in closed loop, a plan that passes every check;
+// `honest`: given inputs with the states the model predicts.
+use test_support::{lqr_rollout as rollout, rollout as honest};
 
 use super::*;
 
@@ -29,39 +32,6 @@ fn paper(config: impl FnOnce(&mut Config)) -> Controller {
     };
     config(&mut c);
     Controller::new(design("paper-example"), c).unwrap()
-}
-
-/// A saturated LQR rollout of `horizon` steps from `state` towards `reference`, as an
-/// optimal result: a plan that passes every check.
-fn rollout(
-    design: &Design,
-    state: &[f64],
-    reference: Option<&[f64]>,
-    horizon: u32,
-) -> HorizonResult {
-    let eq = match reference {
-        Some(r) => design.equilibrium_for_state(r).unwrap(),
-        None => design.origin(),
-    };
-    let mut x = DVector::from_column_slice(state);
-    let mut inputs = Vec::new();
-    let mut states = vec![state.to_vec()];
-    for _ in 0..horizon {
-        let u = design.saturate(&design.lqr_input(&x, &eq));
-        x = &design.spec.a * &x + &design.spec.b * &u;
-        inputs.push(u.iter().copied().collect());
-        states.push(x.iter().copied().collect());
-    }
-    HorizonResult {
-        horizon,
-        status: Status::Optimal,
-        cost: Some(1.0),
-        inputs: Some(inputs.into()),
-        states: Some(states.into()),
-        iterations: 10,
-        solve_time_us: 100,
-        message: None,
-    }
 }
 
 /// Answers a request with a valid rollout for each horizon asked.
@@ -745,28 +715,6 @@ fn rounding_size_bound_violations_are_snapped_in_requests_only() {
     let y = d.spec.a.clone().try_inverse().unwrap() * (vec(&[1.0, 0.21]) - &d.spec.b * u);
     let out = c.begin_step(y.as_slice(), 0.0).unwrap();
     assert!((out[0].request.state[1] - 0.21).abs() < 1e-12);
-}
-
-/// An optimal result with the given inputs from `state`, its states rolled out honestly
-/// by the model.
-fn honest(design: &Design, state: &[f64], inputs: &[f64]) -> HorizonResult {
-    let m = design.spec.inputs();
-    let mut x = vec(state);
-    let mut states = vec![state.to_vec()];
-    for u in inputs.chunks(m) {
-        x = &design.spec.a * &x + &design.spec.b * vec(u);
-        states.push(x.iter().copied().collect());
-    }
-    HorizonResult {
-        horizon: (inputs.len() / m) as u32,
-        status: Status::Optimal,
-        cost: Some(1.0),
-        inputs: Some(Rows::from_row_major(inputs.to_vec(), m)),
-        states: Some(states.into()),
-        iterations: 10,
-        solve_time_us: 100,
-        message: None,
-    }
 }
 
 /// One honest plan of horizon 10 answered from the paper example's state `y`: which

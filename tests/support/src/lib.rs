@@ -1,0 +1,72 @@
+//! Fixtures shared by the workspace's tests and benchmarks: answers of the MPC function
+//! made without it, so that a test controls every number the controller receives.
+//!
+//! ```
+//! use plant_model::{Design, catalog};
+//!
+//! let design = Design::new(catalog::get("paper-example").unwrap()).unwrap();
+//! let plan = test_support::lqr_rollout(&design, &[1.0, 0.0], None, 5);
+//! assert_eq!(plan.inputs.as_ref().unwrap().len(), 5);
+//! assert_eq!(plan.states.as_ref().unwrap().len(), 6);
+//! assert_eq!(plan.validate_plan(mpc_protocol::ProblemDims { states: 2, inputs: 1 }), Ok(()));
+//! ```
+
+use mpc_protocol::{HorizonResult, Rows, Status};
+use nalgebra::DVector;
+use plant_model::Design;
+
+/// An `optimal` result with the given inputs (`horizon` rows of `m`, row-major) from
+/// `state`, its states rolled out by the design's model (`x_{k+1} = A x_k + B u_k`):
+/// honest for that model, though the inputs need not keep any bound.
+#[must_use]
+pub fn rollout(design: &Design, state: &[f64], inputs: &[f64]) -> HorizonResult {
+    let (a, b) = (&design.spec.a, &design.spec.b);
+    let m = design.spec.inputs();
+    let mut x = DVector::from_column_slice(state);
+    let mut states = Rows::with_capacity(inputs.len() / m + 1, state.len());
+    states.push(state);
+    for u in inputs.chunks_exact(m) {
+        x = a * &x + b * DVector::from_column_slice(u);
+        states.push(x.as_slice());
+    }
+    HorizonResult {
+        horizon: u32::try_from(inputs.len() / m).unwrap_or(u32::MAX),
+        status: Status::Optimal,
+        cost: Some(1.0),
+        inputs: Some(Rows::from_row_major(inputs.to_vec(), m)),
+        states: Some(states),
+        iterations: 10,
+        solve_time_us: 100,
+        message: None,
+    }
+}
+
+/// [`rollout`] of the saturated LQR in closed loop toward `reference` (a state whose
+/// equilibrium the design has; the origin if `None`): inside the terminal set, a plan
+/// that passes every certification rule.
+///
+/// # Panics
+///
+/// If `reference` has no equilibrium (a test's mistake).
+#[must_use]
+pub fn lqr_rollout(
+    design: &Design,
+    state: &[f64],
+    reference: Option<&[f64]>,
+    horizon: u32,
+) -> HorizonResult {
+    let eq = match reference {
+        Some(r) => design
+            .equilibrium_for_state(r)
+            .expect("the reference is an equilibrium"),
+        None => design.origin(),
+    };
+    let mut x = DVector::from_column_slice(state);
+    let mut inputs = Vec::new();
+    for _ in 0..horizon {
+        let u = design.saturate(&design.lqr_input(&x, &eq));
+        x = &design.spec.a * &x + &design.spec.b * &u;
+        inputs.extend(u.iter());
+    }
+    rollout(design, state, &inputs)
+}
