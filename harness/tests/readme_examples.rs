@@ -42,27 +42,6 @@ fn section(heading: &str) -> String {
     out
 }
 
-/// The fenced ```toml blocks of a text.
-fn toml_blocks(text: &str) -> Vec<String> {
-    let mut out = Vec::new();
-    let mut current: Option<String> = None;
-    for line in text.lines() {
-        match &mut current {
-            None if line.trim() == "```toml" => current = Some(String::new()),
-            None => {}
-            Some(block) if line.trim_start().starts_with("```") => {
-                out.push(std::mem::take(block));
-                current = None;
-            }
-            Some(block) => {
-                block.push_str(line);
-                block.push('\n');
-            }
-        }
-    }
-    out
-}
-
 /// The code spans that open the rows of the tables in `text` (`| \`key\` | ...`).
 fn table_keys(text: &str) -> BTreeSet<String> {
     text.lines()
@@ -94,7 +73,7 @@ fn run_briefly(scenario: &Scenario) -> RunResult {
 }
 
 fn scenario_examples() -> Vec<Scenario> {
-    let blocks = toml_blocks(&section("## Scenario files"));
+    let blocks = test_support::fenced_blocks(&section("## Scenario files"), "toml");
     assert!(
         blocks.len() >= 2,
         "the Scenario files section has its examples"
@@ -143,7 +122,7 @@ fn the_full_example_uses_every_table_and_key() {
 
 #[test]
 fn the_fragment_of_the_scenarios_section_is_a_valid_cloud_table() {
-    let fragments = toml_blocks(&section("## Scenarios"));
+    let fragments = test_support::fenced_blocks(&section("## Scenarios"), "toml");
     assert!(!fragments.is_empty());
     for fragment in fragments {
         let text = format!(

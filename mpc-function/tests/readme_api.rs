@@ -62,31 +62,8 @@ fn section(heading: &str) -> &'static str {
     &body[..end]
 }
 
-/// The fenced ```lang blocks of a text.
-fn blocks(text: &str, lang: &str) -> Vec<String> {
-    let mut out = Vec::new();
-    let mut current: Option<String> = None;
-    for line in text.lines() {
-        match &mut current {
-            None if line.trim_start().strip_prefix("```") == Some(lang) => {
-                current = Some(String::new());
-            }
-            None => {}
-            Some(block) if line.trim_start().starts_with("```") => {
-                out.push(std::mem::take(block));
-                current = None;
-            }
-            Some(block) => {
-                block.push_str(line);
-                block.push('\n');
-            }
-        }
-    }
-    out
-}
-
 fn only_json_block(heading: &str) -> String {
-    let found = blocks(section(heading), "json");
+    let found = test_support::fenced_blocks(section(heading), "json");
     assert_eq!(found.len(), 1, "{heading}: expected one ```json block");
     found.into_iter().next().unwrap_or_default()
 }

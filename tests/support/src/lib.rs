@@ -1,5 +1,6 @@
 //! Fixtures shared by the workspace's tests and benchmarks: answers of the MPC function
-//! made without it, so that a test controls every number the controller receives.
+//! made without it, so that a test controls every number the controller receives, and
+//! the fenced examples of a README, for the tests that run them.
 //!
 //! ```
 //! use plant_model::{Design, catalog};
@@ -69,4 +70,39 @@ pub fn lqr_rollout(
         inputs.extend(u.iter());
     }
     rollout(design, state, &inputs)
+}
+
+/// The fenced blocks of a Markdown `text` whose info string is exactly `lang`
+/// (```` ```toml ````), each with its lines and a newline after each.
+///
+/// # Panics
+///
+/// If a `lang` block is not closed (the README is broken).
+///
+/// ```
+/// let text = "a\n```toml\nx = 1\n```\n```json\n{}\n```\n";
+/// assert_eq!(test_support::fenced_blocks(text, "toml"), vec!["x = 1\n".to_owned()]);
+/// ```
+#[must_use]
+pub fn fenced_blocks(text: &str, lang: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut current: Option<String> = None;
+    for line in text.lines() {
+        match &mut current {
+            None if line.trim().strip_prefix("```") == Some(lang) => {
+                current = Some(String::new());
+            }
+            None => {}
+            Some(block) if line.trim_start().starts_with("```") => {
+                out.push(std::mem::take(block));
+                current = None;
+            }
+            Some(block) => {
+                block.push_str(line);
+                block.push('\n');
+            }
+        }
+    }
+    assert!(current.is_none(), "an unclosed ```{lang} block");
+    out
 }
