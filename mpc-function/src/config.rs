@@ -21,6 +21,15 @@ pub struct EngineConfig {
     pub clarabel: SolverSettings,
     /// Worker threads for the horizons of a request; 0 means one per core.
     pub threads: usize,
+    /// How many warm-started chains a request's horizons are solved in (Riccati solver
+    /// only; 0: every horizon starts cold). The horizons, sorted, are dealt to the
+    /// chains in turn (with 2: the 1st, 3rd, 5th, ... and the 2nd, 4th, ...), and each
+    /// horizon of a chain starts from the solution of the one before it
+    /// ([`crate::riccati::RiccatiSolver::solve_warm`]), which takes about a third fewer
+    /// iterations. The chains are what the worker threads share, so at most this many
+    /// threads work on one request, and the answers depend only on the request and this
+    /// number, never on the threads or their timing.
+    pub warm_chains: usize,
     /// How many distinct inline specs keep their design and solvers (least recently used
     /// evicted); 0 disables the cache.
     pub inline_cache: usize,
@@ -39,6 +48,8 @@ pub struct EngineConfig {
 }
 
 impl EngineConfig {
+    /// Default of [`EngineConfig::warm_chains`].
+    pub const DEFAULT_WARM_CHAINS: usize = 2;
     /// Default of [`EngineConfig::inline_cache`].
     pub const DEFAULT_INLINE_CACHE: usize = 16;
     /// Default of [`EngineConfig::max_inline_states`].
@@ -53,6 +64,7 @@ impl Default for EngineConfig {
             riccati: RiccatiSettings::default(),
             clarabel: SolverSettings::default(),
             threads: 0,
+            warm_chains: Self::DEFAULT_WARM_CHAINS,
             inline_cache: Self::DEFAULT_INLINE_CACHE,
             max_inline_states: Self::DEFAULT_MAX_INLINE_STATES,
             derive_from_shorter: false,

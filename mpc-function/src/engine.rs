@@ -238,7 +238,7 @@ impl Engine {
 mod tests {
     use super::*;
     use crate::SolverKind;
-    use crate::schedule::schedule;
+    use crate::schedule::{chains, schedule};
     use mpc_protocol::Limits;
     use mpc_protocol::Status;
     use plant_model::{Design, ProblemSpec};
@@ -340,6 +340,65 @@ mod tests {
         assert_eq!(schedule(&[20, 6, 10, 6, 1], true), [4, 1, 3, 2, 0]);
         assert_eq!(schedule(&[20, 6, 10, 6, 1], false), [0, 2, 1, 3, 4]);
         assert!(schedule(&[], true).is_empty());
+    }
+
+    #[test]
+    fn warm_chains_deal_the_sorted_horizons_in_turn() {
+        let horizons = [20, 6, 10, 7, 1];
+        // Sorted: 1 (4), 6 (1), 7 (3), 10 (2), 20 (0).
+        let up = schedule(&horizons, true);
+        assert_eq!(chains(&horizons, &up, 2), [vec![4, 3, 0], vec![1, 2]]);
+        assert_eq!(chains(&horizons, &up, 1), [vec![4, 1, 3, 2, 0]]);
+        assert_eq!(chains(&horizons, &up, 9), [[4], [1], [3], [2], [0]]);
+        let down = schedule(&horizons, false);
+        assert_eq!(chains(&horizons, &down, 2), [vec![0, 3, 4], vec![2, 1]]);
+        // 0: every horizon alone, in the schedule's order.
+        assert_eq!(chains(&horizons, &down, 0), [[0], [2], [3], [1], [4]]);
+        assert!(chains(&[], &[], 2).is_empty());
+    }
+
+    /// The 17-horizon request near the constraints, every horizon solved, on an engine
+    /// with `threads` workers and `warm_chains` chains.
+    fn near_request_on(threads: usize, warm_chains: usize) -> SolveResponse {
+        let engine = Engine::with_catalog(EngineConfig {
+            threads,
+            warm_chains,
+            ..EngineConfig::default()
+        })
+        .unwrap();
+        let mut req = request("ball-and-beam", vec![-0.3, 0.2, 0.05], (6..=22).collect());
+        req.reference = Some(vec![0.47, 0.0, 0.0]);
+        engine.solve(&req).unwrap()
+    }
+
+    #[test]
+    fn warm_chains_answer_like_cold_starts_in_fewer_iterations_whatever_the_threads() {
+        let cold = near_request_on(1, 0);
+        let warm = near_request_on(1, 2);
+        let iterations = |r: &SolveResponse| r.results.iter().map(|h| h.iterations).sum::<u32>();
+        for (w, c) in warm.results.iter().zip(&cold.results) {
+            assert_eq!((w.horizon, w.status), (c.horizon, c.status));
+            assert_eq!(w.status, Status::Optimal, "N = {}", w.horizon);
+            let (wu, cu) = (w.inputs.as_ref().unwrap(), c.inputs.as_ref().unwrap());
+            for (a, b) in wu.iter().flatten().zip(cu.iter().flatten()) {
+                assert!((a - b).abs() < 1e-6, "N = {}: {a} vs {b}", w.horizon);
+            }
+        }
+        assert!(
+            iterations(&warm) * 4 < iterations(&cold) * 3,
+            "warm {} vs cold {} iterations",
+            iterations(&warm),
+            iterations(&cold)
+        );
+        // The answer depends on the chains, not on the threads that run them.
+        let strip = |mut r: SolveResponse| {
+            for h in &mut r.results {
+                h.solve_time_us = 0;
+            }
+            r.total_time_us = 0;
+            r
+        };
+        assert_eq!(strip(near_request_on(2, 2)), strip(warm));
     }
 
     #[test]

@@ -49,6 +49,10 @@ struct Cli {
     /// Worker threads for the horizons of a request (0: one per core).
     #[arg(long, default_value_t = 0)]
     threads: usize,
+    /// Warm-started chains a request's horizons are solved in (0: every horizon starts
+    /// cold); at most this many threads work on one request.
+    #[arg(long, default_value_t = EngineConfig::DEFAULT_WARM_CHAINS)]
+    warm_chains: usize,
     /// QP solver: riccati (structure-exploiting interior point, handing undecided horizons
     /// to Clarabel) or clarabel (the reference).
     #[arg(long, default_value_t = SolverKind::Riccati)]
@@ -70,6 +74,7 @@ async fn main() -> anyhow::Result<()> {
             max_horizons: cli.max_horizons,
         },
         threads: cli.threads,
+        warm_chains: cli.warm_chains,
         max_inline_states: cli.max_inline_states,
         derive_from_shorter: !cli.solve_every_horizon,
         solver: cli.solver,

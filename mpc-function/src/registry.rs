@@ -19,6 +19,7 @@ use plant_model::{Design, ProblemSpec};
 use crate::config::EngineConfig;
 use crate::error::{ApiError, EngineError};
 use crate::mpc::{Outcome, QpShape, Target, precheck};
+use crate::riccati::WarmStart;
 use crate::solvers::SolverSet;
 
 /// A loaded problem: its design, its QP data (every row of the terminal set, so that a
@@ -57,13 +58,15 @@ impl Problem {
         summary_of(&self.design.spec)
     }
 
-    /// Solves one horizon with a pooled solver set. `horizon` is in `1..=max_horizon`.
+    /// Solves one horizon with a pooled solver set, warm-started from (and leaving its
+    /// solution in) `warm` if given. `horizon` is in `1..=max_horizon`.
     pub(crate) fn solve(
         &self,
         horizon: u32,
         x0: &[f64],
         target: &Target,
         config: &EngineConfig,
+        warm: Option<&mut WarmStart>,
     ) -> Outcome {
         if let Some(outcome) = precheck(&self.shape, x0, target) {
             return outcome;
@@ -81,7 +84,8 @@ impl Problem {
         };
         let idle = pool.lock().unwrap_or_else(PoisonError::into_inner).pop();
         let mut set = idle.unwrap_or_else(|| SolverSet::new(config.solver, horizon as usize));
-        let outcome = set.solve(&self.shape, x0, target, &config.riccati, &config.clarabel);
+        let settings = (&config.riccati, &config.clarabel);
+        let outcome = set.solve(&self.shape, x0, target, settings, warm);
         pool.lock()
             .unwrap_or_else(PoisonError::into_inner)
             .push(set);

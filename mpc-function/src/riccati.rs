@@ -139,6 +139,10 @@ const CERTIFY_BELOW_STEP: f64 = 0.5;
 /// Smallest slack of the starting point.
 const START_SLACK: f64 = 0.03;
 
+/// Smallest multiplier of a warm start (and the multiplier of a row the other horizon
+/// does not have).
+const WARM_MULTIPLIER: f64 = 0.01;
+
 /// Independent accumulators of the reductions over the rows.
 const LANES: usize = 4;
 
@@ -225,6 +229,7 @@ pub struct RiccatiSolver {
     rp: Vec<f64>,
     w: Vec<f64>,
     inv_s: Vec<f64>,
+    inv_lam: Vec<f64>,
     t: Vec<f64>,
     gdz: Vec<f64>,
     ds: Vec<f64>,
@@ -253,6 +258,37 @@ pub struct RiccatiSolver {
     sol_p: Vec<f64>,
     sol_p2: Vec<f64>,
     vec_m: Vec<f64>,
+}
+
+/// The solution of one horizon, kept to start another horizon of the same [`QpShape`]
+/// from ([`RiccatiSolver::solve_warm`]): the inputs and the multipliers of every row.
+///
+/// Empty until a solve leaves an optimal solution in it; a solve that ends otherwise
+/// empties it, so a chain of warm starts never starts from a failed or infeasible solve.
+#[derive(Debug, Clone, Default)]
+pub struct WarmStart {
+    /// Horizon of the solution; 0 when empty.
+    horizon: usize,
+    /// Rows per stage of the shape it was solved for (a start of another shape is
+    /// ignored).
+    layout: (usize, usize, usize, usize),
+    /// Absolute inputs, `N m`.
+    inputs: Vec<f64>,
+    /// Multipliers in the solver's row order (input rows, state rows, terminal rows).
+    lam: Vec<f64>,
+}
+
+impl WarmStart {
+    /// Whether it holds a solution.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.horizon == 0
+    }
+
+    /// Forgets the solution.
+    pub fn clear(&mut self) {
+        self.horizon = 0;
+    }
 }
 
 /// What a backward sweep over the stages does ([`RiccatiSolver::sweep`]).
@@ -372,6 +408,7 @@ impl RiccatiSolver {
             rp: z(rows),
             w: z(rows),
             inv_s: z(rows),
+            inv_lam: z(rows),
             t: z(rows),
             gdz: z(rows),
             ds: z(rows),
@@ -421,6 +458,54 @@ impl RiccatiSolver {
     /// outcome, as is a solve that neither converges nor proves infeasibility within
     /// `max_iter` iterations.
     pub fn solve(&mut self, shape: &QpShape, x0: &[f64], target: &Target) -> Outcome {
+        self.solve_from(shape, x0, target, None)
+    }
+
+    /// As [`Self::solve`], starting from the solution in `warm` when it holds one (of
+    /// any horizon of the same shape, from the same `x0` and `target`), and leaving this
+    /// solve's solution in it when it is optimal (else emptying it).
+    ///
+    /// The start takes the other horizon's inputs for the stages both have (the LQR
+    /// policy after them, as in a cold start) and its multipliers for the rows both have,
+    /// floored at `0.01` (the rows only this horizon has start at `0.01`); the slacks are
+    /// those of the plan, floored as in a cold start. On the `mpc-bench` states, horizons
+    /// 6..22 each started from the one before take a third fewer iterations than cold
+    /// starts. The statuses are certified exactly as after a cold start: a start changes
+    /// the path to the solution, not the tests that end the solve.
+    pub fn solve_warm(
+        &mut self,
+        shape: &QpShape,
+        x0: &[f64],
+        target: &Target,
+        warm: &mut WarmStart,
+    ) -> Outcome {
+        let layout = (self.m, self.niu, self.nix, self.nt);
+        let start = (!warm.is_empty() && warm.layout == layout).then_some(&*warm);
+        let outcome = self.solve_from(shape, x0, target, start);
+        if outcome.status == Status::Optimal && outcome.inputs.is_some() {
+            warm.horizon = self.horizon;
+            warm.layout = layout;
+            warm.inputs.clear();
+            for k in 0..self.horizon {
+                for j in 0..self.m {
+                    warm.inputs.push(self.z[k * self.m + j] + target.u_r[j]);
+                }
+            }
+            warm.lam.clear();
+            warm.lam.extend_from_slice(&self.lam[..self.rows]);
+        } else {
+            warm.clear();
+        }
+        outcome
+    }
+
+    fn solve_from(
+        &mut self,
+        shape: &QpShape,
+        x0: &[f64],
+        target: &Target,
+        warm: Option<&WarmStart>,
+    ) -> Outcome {
         let (n, m) = (self.n, self.m);
         let fits = shape.n == n
             && shape.m == m
@@ -447,17 +532,24 @@ impl RiccatiSolver {
         // The common small sizes get kernels with the dimensions known at compile time
         // (unrolled loops); any other size runs the same code with runtime dimensions.
         match (n, m) {
-            (1, 1) => self.run(Fixed::<1, 1>, shape, x0, target),
-            (2, 1) => self.run(Fixed::<2, 1>, shape, x0, target),
-            (3, 1) => self.run(Fixed::<3, 1>, shape, x0, target),
-            (4, 1) => self.run(Fixed::<4, 1>, shape, x0, target),
-            (2, 2) => self.run(Fixed::<2, 2>, shape, x0, target),
-            (4, 2) => self.run(Fixed::<4, 2>, shape, x0, target),
-            _ => self.run(Dynamic { n, m }, shape, x0, target),
+            (1, 1) => self.run(Fixed::<1, 1>, shape, x0, target, warm),
+            (2, 1) => self.run(Fixed::<2, 1>, shape, x0, target, warm),
+            (3, 1) => self.run(Fixed::<3, 1>, shape, x0, target, warm),
+            (4, 1) => self.run(Fixed::<4, 1>, shape, x0, target, warm),
+            (2, 2) => self.run(Fixed::<2, 2>, shape, x0, target, warm),
+            (4, 2) => self.run(Fixed::<4, 2>, shape, x0, target, warm),
+            _ => self.run(Dynamic { n, m }, shape, x0, target, warm),
         }
     }
 
-    fn run<D: Dims>(&mut self, d: D, shape: &QpShape, x0: &[f64], target: &Target) -> Outcome {
+    fn run<D: Dims>(
+        &mut self,
+        d: D,
+        shape: &QpShape,
+        x0: &[f64],
+        target: &Target,
+        warm: Option<&WarmStart>,
+    ) -> Outcome {
         let (n, m, horizon) = (d.n(), d.m(), self.horizon);
         // Data: e_0 and the right-hand sides.
         for k in 0..horizon {
@@ -477,14 +569,19 @@ impl RiccatiSolver {
         for i in 0..n {
             self.z[horizon * m + i] = x0[i] - target.x_r[i];
         }
-        // The LQR policy v_k = -K e_k (the unconstrained optimum: P solves the DARE),
-        // clamped to the input bounds, and its rollout.
+        // The warm start's inputs for the stages it has, then the LQR policy
+        // v_k = -K e_k (the unconstrained optimum: P solves the DARE), clamped to the
+        // input bounds, and its rollout.
+        let warm_inputs = warm.map_or(&[][..], |w| &w.inputs[..]);
         for k in 0..horizon {
             let (v, e) = self.z.split_at_mut(horizon * m);
             for j in 0..m {
                 let mut u = 0.0;
                 for i in 0..n {
                     u -= shape.k[j * n + i] * e[k * n + i];
+                }
+                if let Some(&w) = warm_inputs.get(k * m + j) {
+                    u = w - target.u_r[j];
                 }
                 let lo = shape.u_min[j] - target.u_r[j];
                 let hi = shape.u_max[j] - target.u_r[j];
@@ -509,7 +606,10 @@ impl RiccatiSolver {
         }
         for i in 0..self.rows {
             self.s[i] = (self.g[i] - self.gz[i]).max(START_SLACK);
-            self.lam[i] = 1.0;
+        }
+        match warm {
+            None => self.lam.fill(1.0),
+            Some(warm) => self.warm_multipliers(warm),
         }
         self.ds.fill(0.0);
         self.dlam.fill(0.0);
@@ -626,6 +726,34 @@ impl RiccatiSolver {
         )
     }
 
+    /// The starting multipliers from `warm` (a solution of the same shape, see
+    /// [`Self::solve_warm`]): the rows both horizons have keep theirs, floored at
+    /// [`WARM_MULTIPLIER`]; the other rows start at it.
+    fn warm_multipliers(&mut self, warm: &WarmStart) {
+        let (niu, nix, nt) = (self.niu, self.nix, self.nt);
+        let (h, hw) = (self.horizon, warm.horizon);
+        let floor = |l: f64| l.max(WARM_MULTIPLIER);
+        self.lam.fill(WARM_MULTIPLIER);
+        let lam = &mut self.lam[..self.rows];
+        let from = &warm.lam;
+        let common = h.min(hw);
+        // Input rows of stages 0..common.
+        for i in 0..common * niu {
+            lam[i] = floor(from[i]);
+        }
+        // State rows of stages 1..common.
+        for k in 1..common {
+            for r in 0..nix {
+                lam[h * niu + (k - 1) * nix + r] = floor(from[hw * niu + (k - 1) * nix + r]);
+            }
+        }
+        // Terminal rows.
+        let (to_t, from_t) = (h * niu + (h - 1) * nix, hw * niu + (hw - 1) * nix);
+        for r in 0..nt {
+            lam[to_t + r] = floor(from[from_t + r]);
+        }
+    }
+
     /// The optimal outcome of the converged iterate, if its plan meets the constraints.
     fn finish(&self, shape: &QpShape, x0: &[f64], target: &Target, iterations: u32) -> Outcome {
         let (m, horizon) = (self.m, self.horizon);
@@ -671,6 +799,7 @@ impl RiccatiSolver {
             rp,
             w,
             inv_s,
+            inv_lam,
             t,
             gdz,
             ds,
@@ -681,7 +810,7 @@ impl RiccatiSolver {
             sign,
             ..
         } = &mut *self;
-        let (s, lam, g, gz, rp, w, inv_s, t) = (
+        let (s, lam, g, gz, rp, w, inv_s, inv_lam, t) = (
             &mut s[..rows],
             &mut lam[..rows],
             &g[..rows],
@@ -689,6 +818,7 @@ impl RiccatiSolver {
             &mut rp[..rows],
             &mut w[..rows],
             &mut inv_s[..rows],
+            &mut inv_lam[..rows],
             &mut t[..rows],
         );
         let (gdz, ds, dlam) = (&gdz[..rows], &ds[..rows], &dlam[..rows]);
@@ -702,6 +832,7 @@ impl RiccatiSolver {
             let inv = 1.0 / si;
             let wi = li * inv;
             inv_s[i] = inv;
+            inv_lam[i] = 1.0 / li;
             s[i] = si;
             lam[i] = li;
             gz[i] = gzi;
@@ -790,6 +921,8 @@ impl RiccatiSolver {
         let Self {
             s,
             lam,
+            inv_s,
+            inv_lam,
             rp,
             w,
             t,
@@ -809,9 +942,11 @@ impl RiccatiSolver {
         } else {
             (ds, dlam)
         };
-        let (s, lam, rp, w, t, gdz, ds, dlam) = (
+        let (s, lam, inv_s, inv_lam, rp, w, t, gdz, ds, dlam) = (
             &s[..rows],
             &lam[..rows],
+            &inv_s[..rows],
+            &inv_lam[..rows],
             &rp[..rows],
             &w[..rows],
             &t[..rows],
@@ -825,7 +960,7 @@ impl RiccatiSolver {
             dlam[i] = w[i] * gd + t[i];
             ds[i] = -rp[i] - gd;
         }
-        step_sums(s, lam, ds, dlam, cap)
+        step_sums([s, lam, ds, dlam, inv_s, inv_lam], cap)
     }
 
     /// One backward sweep over the stages doing any of (in this order at each stage, so
@@ -1331,38 +1466,44 @@ fn dot_and_inf_norm(a: &[f64], b: &[f64], c: &[f64]) -> (f64, f64) {
 }
 
 /// The longest step up to `cap` that keeps `s + α Δs` and `λ + α Δλ` non-negative, and
-/// `Σ s Δλ + λ Δs`, `Σ Δs Δλ` in [`LANES`] independent accumulators (equally long slices).
-fn step_sums(s: &[f64], lam: &[f64], ds: &[f64], dlam: &[f64], cap: f64) -> StepSums {
-    let (mut cross, mut square) = ([0.0; LANES], [0.0; LANES]);
-    let mut max_step = cap;
-    let mut row = |si: f64, li: f64, dsi: f64, dl: f64, cross: &mut f64, square: &mut f64| {
-        if si + max_step * dsi < 0.0 {
-            max_step = max_step.min(-si / dsi);
-        }
-        if li + max_step * dl < 0.0 {
-            max_step = max_step.min(-li / dl);
-        }
-        *cross += si * dl + li * dsi;
-        *square += dsi * dl;
-    };
-    let chunks = s
-        .chunks_exact(LANES)
-        .zip(lam.chunks_exact(LANES))
-        .zip(ds.chunks_exact(LANES).zip(dlam.chunks_exact(LANES)));
-    for ((sc, lc), (dsc, dlc)) in chunks {
+/// `Σ s Δλ + λ Δs`, `Σ Δs Δλ`, from equally long `[s, λ, Δs, Δλ, 1/s, 1/λ]`.
+///
+/// A row bounds the step by `s / -Δs` where `Δs < 0`, so the longest step is
+/// `1 / max(-Δs/s, -Δλ/λ)` over the rows (the reciprocals are those of the iteration, so
+/// no division per row). That maximum and the sums have no branch and are taken in
+/// [`LANES`] independent accumulators, so the loop vectorizes.
+fn step_sums(rows: [&[f64]; 6], cap: f64) -> StepSums {
+    let (mut cross, mut square, mut ratio) = ([0.0; LANES], [0.0; LANES], [0.0f64; LANES]);
+    let max = |a: f64, b: f64| if b > a { b } else { a };
+    let [s, lam, ds, dlam, inv_s, inv_lam] = rows.map(|r| r.chunks_exact(LANES));
+    let rest = [
+        s.remainder(),
+        lam.remainder(),
+        ds.remainder(),
+        dlam.remainder(),
+    ];
+    let rest_inv = [inv_s.remainder(), inv_lam.remainder()];
+    let chunks = s.zip(lam).zip(ds.zip(dlam)).zip(inv_s.zip(inv_lam));
+    for (((s, lam), (ds, dlam)), (inv_s, inv_lam)) in chunks {
+        let lanes = |c: &[f64]| -> [f64; LANES] { c.try_into().unwrap_or([0.0; LANES]) };
+        let (s, lam, ds, dlam) = (lanes(s), lanes(lam), lanes(ds), lanes(dlam));
+        let (inv_s, inv_lam) = (lanes(inv_s), lanes(inv_lam));
         for l in 0..LANES {
-            row(sc[l], lc[l], dsc[l], dlc[l], &mut cross[l], &mut square[l]);
+            cross[l] += s[l] * dlam[l] + lam[l] * ds[l];
+            square[l] += ds[l] * dlam[l];
+            ratio[l] = max(max(ratio[l], -ds[l] * inv_s[l]), -dlam[l] * inv_lam[l]);
         }
     }
-    let full = s.len() / LANES * LANES;
-    for (((&si, &li), &dsi), &dl) in s[full..]
-        .iter()
-        .zip(&lam[full..])
-        .zip(&ds[full..])
-        .zip(&dlam[full..])
-    {
-        row(si, li, dsi, dl, &mut cross[0], &mut square[0]);
+    let [s, lam, ds, dlam] = rest;
+    let [inv_s, inv_lam] = rest_inv;
+    for i in 0..s.len() {
+        cross[0] += s[i] * dlam[i] + lam[i] * ds[i];
+        square[0] += ds[i] * dlam[i];
+        ratio[0] = max(max(ratio[0], -ds[i] * inv_s[i]), -dlam[i] * inv_lam[i]);
     }
+    let ratio = ratio.iter().fold(0.0f64, |a, &b| max(a, b));
+    // (A NaN row is skipped by `max`; it makes `cross` NaN, which ends the solve.)
+    let max_step = if ratio * cap > 1.0 { 1.0 / ratio } else { cap };
     StepSums {
         max_step,
         cross: cross.iter().sum(),
@@ -1486,6 +1627,51 @@ mod tests {
         RiccatiSolver::new(shape, horizon, &RiccatiSettings::default())
             .unwrap()
             .solve(shape, x0, target)
+    }
+
+    #[test]
+    fn a_warm_start_holds_only_optimal_solutions_of_the_same_shape() {
+        let d = design("paper-example");
+        let shape = QpShape::new(&d);
+        let target = shape.target(&d.origin());
+        let settings = RiccatiSettings::default();
+        let x0 = [3.0, 0.15];
+        let mut warm = WarmStart::default();
+        let mut n8 = RiccatiSolver::new(&shape, 8, &settings).unwrap();
+        let mut n9 = RiccatiSolver::new(&shape, 9, &settings).unwrap();
+        // An infeasible horizon leaves it empty; a start from empty is a cold start.
+        assert_eq!(
+            n8.solve_warm(&shape, &x0, &target, &mut warm).status,
+            Status::Infeasible
+        );
+        assert!(warm.is_empty());
+        let cold = n9.solve(&shape, &x0, &target);
+        assert_eq!(n9.solve_warm(&shape, &x0, &target, &mut warm), cold);
+        assert!(!warm.is_empty());
+        // A start of another shape (ball-and-beam, 3 states) is ignored.
+        let b = design("ball-and-beam");
+        let b_shape = QpShape::new(&b);
+        let b_target = b_shape.target(&b.origin());
+        let b_x0 = [0.3, 0.0, 0.0];
+        let mut b10 = RiccatiSolver::new(&b_shape, 10, &settings).unwrap();
+        let b_cold = b10.solve(&b_shape, &b_x0, &b_target);
+        assert_eq!(
+            b10.solve_warm(&b_shape, &b_x0, &b_target, &mut warm),
+            b_cold
+        );
+        // From its own neighbour it takes fewer iterations to the same plan.
+        let mut b11 = RiccatiSolver::new(&b_shape, 11, &settings).unwrap();
+        let b11_cold = b11.solve(&b_shape, &b_x0, &b_target);
+        let b11_warm = b11.solve_warm(&b_shape, &b_x0, &b_target, &mut warm);
+        assert!(b11_warm.iterations < b11_cold.iterations, "{b11_warm:?}");
+        for (w, c) in b11_warm
+            .inputs
+            .unwrap()
+            .iter()
+            .zip(b11_cold.inputs.unwrap())
+        {
+            assert!((w[0] - c[0]).abs() < 1e-6);
+        }
     }
 
     #[test]

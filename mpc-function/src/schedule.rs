@@ -11,6 +11,7 @@ use mpc_protocol::{HorizonResult, Rows, Status, ValidSolveRequest};
 use crate::config::EngineConfig;
 use crate::mpc::{Outcome, Target, extend_with_lqr};
 use crate::registry::Problem;
+use crate::riccati::WarmStart;
 
 /// Solves the horizons shortest first, spread over `threads` workers of `pool`; a
 /// horizon whose turn comes after the deadline (or after cancellation) is skipped.
@@ -32,10 +33,12 @@ pub(crate) fn solve_horizons(
         .and_then(|ms| Duration::try_from_secs_f64(ms / 1000.0).ok());
     let derive = config.derive_from_shorter;
     let order = schedule(horizons, deadline.is_some() || derive);
+    let chains = chains(horizons, &order, config.warm_chains);
+    let warm_start = config.warm_chains > 0;
     // The shortest horizon solved so far whose terminal constraint is inactive: longer
     // ones need no solve of their own (see `extend_with_lqr`).
     let inactive_at = AtomicU32::new(u32::MAX);
-    let one = |index: usize| -> Slot {
+    let one = |index: usize, warm: &mut WarmStart| -> Slot {
         let horizon = horizons[index];
         if derive && horizon > inactive_at.load(Ordering::Acquire) {
             return Slot::default();
@@ -44,7 +47,8 @@ pub(crate) fn solve_horizons(
             return Slot::default();
         }
         let start = Instant::now();
-        let outcome = problem.solve(horizon, valid.state(), target, config);
+        let warm = warm_start.then_some(warm);
+        let outcome = problem.solve(horizon, valid.state(), target, config, warm);
         if outcome.terminal_inactive {
             inactive_at.fetch_min(horizon, Ordering::AcqRel);
         }
@@ -53,17 +57,24 @@ pub(crate) fn solve_horizons(
             solve_time_us: micros(start.elapsed()),
         }
     };
+    // One chain in its order, each horizon starting from the last one solved.
+    let chain = |indices: &[usize], each: &mut dyn FnMut(usize, Slot)| {
+        let mut warm = WarmStart::default();
+        for &index in indices {
+            each(index, one(index, &mut warm));
+        }
+    };
 
-    let workers = threads.min(horizons.len());
+    let workers = threads.min(chains.len());
     let mut slots: Vec<Slot> = if workers <= 1 {
         let mut slots: Vec<Slot> = vec![Slot::default(); horizons.len()];
-        for &index in &order {
-            slots[index] = one(index);
+        for indices in &chains {
+            chain(indices, &mut |index, slot| slots[index] = slot);
         }
         slots
     } else {
-        // Workers take the next horizon in `order` from a shared counter, so that the
-        // horizons start in that order whatever their solve times.
+        // Workers take the next chain from a shared counter, so that the chains start
+        // in order whatever their solve times.
         let next = AtomicUsize::new(0);
         let shared: Vec<Mutex<Slot>> = (0..horizons.len())
             .map(|_| Mutex::new(Slot::default()))
@@ -71,9 +82,10 @@ pub(crate) fn solve_horizons(
         let work = || {
             loop {
                 let k = next.fetch_add(1, Ordering::Relaxed);
-                let Some(&index) = order.get(k) else { break };
-                let slot = one(index);
-                *shared[index].lock().unwrap_or_else(PoisonError::into_inner) = slot;
+                let Some(indices) = chains.get(k) else { break };
+                chain(indices, &mut |index, slot| {
+                    *shared[index].lock().unwrap_or_else(PoisonError::into_inner) = slot;
+                });
             }
         };
         pool.in_place_scope(|scope| {
@@ -161,6 +173,33 @@ pub(crate) fn schedule(horizons: &[u32], shortest_first: bool) -> Vec<usize> {
         order.sort_by_key(|&i| std::cmp::Reverse(horizons[i]));
     }
     order
+}
+
+/// The chains of [`crate::EngineConfig::warm_chains`]: the horizons sorted and dealt
+/// to `count` chains in turn, each chain in the direction of `order` (shortest or longest
+/// first), and the chains in the order of their first horizons in `order`. With
+/// `count = 0`, every horizon is a chain of its own, in `order`.
+pub(crate) fn chains(horizons: &[u32], order: &[usize], count: usize) -> Vec<Vec<usize>> {
+    if count == 0 {
+        return order.iter().map(|&i| vec![i]).collect();
+    }
+    let mut sorted = order.to_vec();
+    sorted.sort_by_key(|&i| horizons[i]);
+    let count = count.min(sorted.len());
+    let mut chains: Vec<Vec<usize>> = (0..count)
+        .map(|c| sorted.iter().skip(c).step_by(count).copied().collect())
+        .collect();
+    let ascending = order
+        .first()
+        .zip(order.last())
+        .is_none_or(|(&a, &b)| horizons[a] <= horizons[b]);
+    if !ascending {
+        for chain in &mut chains {
+            chain.reverse();
+        }
+        chains.sort_by_key(|chain| std::cmp::Reverse(chain.first().map(|&i| horizons[i])));
+    }
+    chains
 }
 
 /// Whole microseconds, saturating.

@@ -19,7 +19,7 @@ use std::str::FromStr;
 use mpc_protocol::Status;
 
 use crate::mpc::{HorizonSolver, Outcome, QpShape, SolverSettings, Target};
-use crate::riccati::{RiccatiSettings, RiccatiSolver};
+use crate::riccati::{RiccatiSettings, RiccatiSolver, WarmStart};
 
 /// Which QP solver answers the horizons.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -84,15 +84,18 @@ impl SolverSet {
     }
 
     /// Solves the horizon from `x0` towards `target` with the chosen solver (see the
-    /// module docs for the hand-over).
+    /// module docs for the hand-over). With `warm`, the Riccati solver starts from the
+    /// solution in it and leaves its own there ([`RiccatiSolver::solve_warm`]); a horizon
+    /// that Clarabel answers empties it.
     pub fn solve(
         &mut self,
         shape: &QpShape,
         x0: &[f64],
         target: &Target,
-        riccati: &RiccatiSettings,
-        clarabel: &SolverSettings,
+        settings: (&RiccatiSettings, &SolverSettings),
+        warm: Option<&mut WarmStart>,
     ) -> Outcome {
+        let (riccati, clarabel) = settings;
         if self.kind == SolverKind::Clarabel {
             return self.clarabel(shape, x0, target, clarabel);
         }
@@ -105,9 +108,15 @@ impl SolverSet {
         let Some(solver) = self.riccati.as_mut() else {
             return Outcome::without_plan(Status::Failed, 0, None);
         };
-        let first = solver.solve(shape, x0, target);
+        let (first, warm) = match warm {
+            Some(warm) => (solver.solve_warm(shape, x0, target, warm), Some(warm)),
+            None => (solver.solve(shape, x0, target), None),
+        };
         if first.status != Status::Failed {
             return first;
+        }
+        if let Some(warm) = warm {
+            warm.clear();
         }
         let reason = first.message.unwrap_or_default();
         let mut second = self.clarabel(shape, x0, target, clarabel);

@@ -3,13 +3,15 @@
 //! (1-6 states, 1-3 inputs), random states, references and horizons, the statuses are the
 //! same, and where both are optimal the inputs agree within 1e-5 and the costs within 1e-6
 //! relative. The engine's Riccati path (which hands undecided horizons to Clarabel)
-//! agrees on every draw; the Riccati solver alone decides almost every draw itself.
+//! agrees on every draw; the Riccati solver alone decides almost every draw itself. Both
+//! hold as well when the solve starts from the solution of another horizon (the engine's
+//! warm chains).
 
 use std::sync::OnceLock;
 
 use mpc_function::SolverSettings;
 use mpc_function::mpc::{HorizonSolver, Outcome, QpShape};
-use mpc_function::riccati::{RiccatiSettings, RiccatiSolver};
+use mpc_function::riccati::{RiccatiSettings, RiccatiSolver, WarmStart};
 use mpc_function::solvers::{SolverKind, SolverSet};
 use mpc_protocol::Status;
 use plant_model::spec::RawMatrix;
@@ -201,6 +203,7 @@ proptest! {
         unit in prop::collection::vec(0.0..1.0f64, 6),
         reference in -1.0..1.0f64,
         horizon in 1usize..=25,
+        from in 1usize..=25,
     ) {
         let pool = pool();
         let (design, shape) = &pool[which % pool.len()];
@@ -220,9 +223,28 @@ proptest! {
         } else {
             prop_assert_ne!(clarabel.status, Status::Failed, "{}", label);
         }
-        // The engine's Riccati path always agrees.
+        // Started from the solution of another horizon (as the engine's warm chains do),
+        // it is right or undecided all the same.
+        let mut warm = WarmStart::default();
+        RiccatiSolver::new(shape, from, &RiccatiSettings::default())
+            .unwrap()
+            .solve_warm(shape, &x0, &target, &mut warm);
+        let warmed = RiccatiSolver::new(shape, horizon, &RiccatiSettings::default())
+            .unwrap()
+            .solve_warm(shape, &x0, &target, &mut warm);
+        let warm_label = format!("{label}, warm from N = {from}");
+        if warmed.status != Status::Failed {
+            assert_agree(&warm_label, &warmed, &clarabel)?;
+        }
+        prop_assert_eq!(warm.is_empty(), warmed.status != Status::Optimal, "{}", warm_label);
+        // The engine's Riccati path always agrees, cold or warm.
+        let settings = (&RiccatiSettings::default(), &SolverSettings::default());
         let mut set = SolverSet::new(SolverKind::Riccati, horizon);
-        let engine = set.solve(shape, &x0, &target, &RiccatiSettings::default(), &SolverSettings::default());
+        let engine = set.solve(shape, &x0, &target, settings, None);
         assert_agree(&label, &engine, &clarabel)?;
+        let mut warm = WarmStart::default();
+        SolverSet::new(SolverKind::Riccati, from).solve(shape, &x0, &target, settings, Some(&mut warm));
+        let engine = set.solve(shape, &x0, &target, settings, Some(&mut warm));
+        assert_agree(&warm_label, &engine, &clarabel)?;
     }
 }
