@@ -77,10 +77,10 @@
 //! still in cache, in independent accumulators. A box row is `±` one entry of `z` (an
 //! index and a sign, no multiply by `G`); the terminal rows are dense rows of `H` on
 //! `e_N`, and `H'WH` is summed from the products `h_i h_j` (`i <= j`) of each row,
-//! computed once per solver (they do not depend on the reference). `1/s` is computed
-//! once per iteration (for `W` and the corrector's `t`), and the step to the boundary
-//! takes no division per row: a row only lowers the current bound `α` when
-//! `s + αΔs < 0` (or `λ + αΔλ < 0`), which few rows do. The stage recursions are the
+//! computed once per solver (they do not depend on the reference). `1/s` and `1/λ`
+//! are computed once per iteration (for `W`, the corrector's `t` and the steps), so the
+//! step to the boundary takes no division or branch per row: it is
+//! `1 / max(-Δs/s, -Δλ/λ)` over the rows, a vectorizable maximum of products. The stage recursions are the
 //! costates with the dual residual (and the certificate below), the factorization, and
 //! two solves (each a backward and a forward recursion). They run as backward sweeps that
 //! do several of them stage by stage, so that their independent dependency chains
@@ -96,6 +96,20 @@
 //! (From `v = 0`, `s >= 1` the ball-and-beam cases near the constraints took 15 % more
 //! iterations; with the floor 0.1 instead of 0.03, horizons 6..22 of the `mpc-bench`
 //! states near the constraints took 5-10 % more, and 0.02-0.04 are equally good.)
+//!
+//! A **warm start** ([`RiccatiSolver::solve_warm`], [`WarmStart`]) begins instead from
+//! the solution of another horizon of the same QP, from the same state and reference:
+//! its inputs on the stages both horizons have (the LQR policy after them), the slacks of
+//! that plan floored at 0.03 as above, and its multipliers on the rows both have, floored
+//! at 0.01 (the other rows start at 0.01). Multipliers of a converged solve are near 0 on
+//! the inactive rows and large on the active ones, so the first Newton step already
+//! sees which constraints matter. The inputs alone do not help (from them with `λ = 1`,
+//! 6.5 iterations instead of 6.1); with the multipliers, horizons 6..22 of the
+//! `mpc-bench` states, each started from the one before, take 3.8 iterations instead of
+//! 5.7 (floors 0.001-0.03 are equally good), and from two horizons before 4.0. The
+//! engine solves a request's horizons in such chains ([`crate::EngineConfig::warm_chains`]).
+//! A start changes the path, not the tests that end the solve: the statuses below are
+//! certified the same way.
 //!
 //! # Statuses
 //!
