@@ -9,10 +9,12 @@
 //! with [`crate::Engine::load_problems`] are designed when loaded, so that a bad spec fails at
 //! startup.
 
-use std::collections::{HashMap, VecDeque};
+use std::collections::HashMap;
+use std::num::NonZeroUsize;
 use std::path::Path;
 use std::sync::{Arc, Mutex, OnceLock, PoisonError, RwLock};
 
+use lru::LruCache;
 use mpc_protocol::{ProblemDims, ProblemSummary, ProblemsResponse, Status, code};
 use plant_model::{Design, ProblemSpec};
 
@@ -162,16 +164,21 @@ struct Entries {
     by_name: HashMap<String, usize>,
 }
 
+/// The design of one inline spec, or why it has none; set by the first request of it.
+type InlineDesign = OnceLock<Result<Arc<Problem>, ApiError>>;
+
 /// Every problem an engine serves: registered ones ([`Entries`]) and the inline specs
 /// designed so far.
 pub(crate) struct Registry {
     entries: RwLock<Entries>,
-    /// Inline specs by their canonical JSON text, most recently used last.
-    inline: Mutex<VecDeque<(String, Arc<Problem>)>>,
+    /// Inline specs by their canonical JSON text, least recently used evicted (`None`
+    /// when the cache is off). Each holds the design once it is done: the first request
+    /// of a spec designs it, and the requests that arrive meanwhile (the FMU's per-horizon
+    /// fan-out sends one per horizon at once) wait for that design instead of each
+    /// designing it again.
+    inline: Mutex<Option<LruCache<String, Arc<InlineDesign>>>>,
     /// [`mpc_protocol::Limits::max_horizon`]: how many solver pools a problem has.
     max_horizon: u32,
-    /// [`EngineConfig::inline_cache`].
-    inline_cache: usize,
     /// [`EngineConfig::max_inline_states`].
     max_inline_states: usize,
 }
@@ -181,9 +188,8 @@ impl Registry {
     pub(crate) fn new(config: &EngineConfig) -> Self {
         Self {
             entries: RwLock::new(Entries::default()),
-            inline: Mutex::new(VecDeque::new()),
+            inline: Mutex::new(NonZeroUsize::new(config.inline_cache).map(LruCache::new)),
             max_horizon: config.limits.max_horizon,
-            inline_cache: config.inline_cache,
             max_inline_states: config.max_inline_states,
         }
     }
@@ -275,7 +281,8 @@ impl Registry {
         self.inline
             .lock()
             .unwrap_or_else(PoisonError::into_inner)
-            .len()
+            .as_ref()
+            .map_or(0, LruCache::len)
     }
 
     /// [`crate::Engine::design_all`].
@@ -316,27 +323,12 @@ impl Registry {
         Some(Arc::clone(&problem.design))
     }
 
-    /// The problem of an inline spec, from the cache or designed now.
+    /// The problem of an inline spec, from the cache or designed now (once, however
+    /// many requests of it arrive while it is designed).
     pub(crate) fn inline_problem(
         &self,
-        spec: &serde_json::Value,
+        value: &serde_json::Value,
     ) -> Result<Arc<Problem>, ApiError> {
-        let capacity = self.inline_cache;
-        let key = if capacity > 0 {
-            serde_json::to_string(spec).ok()
-        } else {
-            None
-        };
-        if let Some(key) = &key {
-            let mut cache = self.inline.lock().unwrap_or_else(PoisonError::into_inner);
-            if let Some(pos) = cache.iter().position(|(k, _)| k == key) {
-                if let Some(entry) = cache.remove(pos) {
-                    let problem = Arc::clone(&entry.1);
-                    cache.push_back(entry);
-                    return Ok(problem);
-                }
-            }
-        }
         let invalid = |message: String| {
             ApiError::new(
                 422,
@@ -344,7 +336,7 @@ impl Registry {
                 format!("invalid inline spec: {message}"),
             )
         };
-        let spec = ProblemSpec::from_json_value(spec).map_err(|e| invalid(e.to_string()))?;
+        let spec = ProblemSpec::from_json_value(value).map_err(|e| invalid(e.to_string()))?;
         let max_states = self.max_inline_states;
         if spec.states() > max_states {
             return Err(invalid(format!(
@@ -352,18 +344,70 @@ impl Registry {
                 spec.states()
             )));
         }
-        // Designed outside the lock: a terminal set can take milliseconds.
-        let design = Design::new(spec).map_err(|e| invalid(e.to_string()))?;
-        let problem = Arc::new(Problem::new(design, self.max_horizon));
-        if let Some(key) = key {
+        let design = |spec: ProblemSpec| {
+            Design::new(spec)
+                .map(|design| Arc::new(Problem::new(design, self.max_horizon)))
+                .map_err(|e| invalid(e.to_string()))
+        };
+        let cell = {
             let mut cache = self.inline.lock().unwrap_or_else(PoisonError::into_inner);
-            if !cache.iter().any(|(k, _)| *k == key) {
-                if cache.len() >= capacity {
-                    cache.pop_front();
-                }
-                cache.push_back((key, Arc::clone(&problem)));
-            }
-        }
-        Ok(problem)
+            let Some(cache) = cache.as_mut() else {
+                drop(cache);
+                return design(spec);
+            };
+            // Keyed by the spec's JSON text as parsed (keys sorted, no spacing).
+            let key = serde_json::to_string(value).unwrap_or_default();
+            Arc::clone(cache.get_or_insert(key, || Arc::new(InlineDesign::default())))
+        };
+        // Designed outside the cache's lock (a terminal set can take seconds); requests
+        // of the same spec wait here for the one design.
+        cell.get_or_init(|| design(spec)).clone()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn concurrent_requests_of_a_new_inline_spec_share_one_design() {
+        let registry = Registry::new(&EngineConfig::default());
+        let mut spec =
+            serde_json::to_value(plant_model::catalog::raw("ball-and-beam").unwrap()).unwrap();
+        spec["name"] = "inline-beam".into();
+        let barrier = std::sync::Barrier::new(4);
+        let problems: Vec<Arc<Problem>> = std::thread::scope(|scope| {
+            let workers: Vec<_> = (0..4)
+                .map(|_| {
+                    scope.spawn(|| {
+                        barrier.wait();
+                        registry.inline_problem(&spec).unwrap()
+                    })
+                })
+                .collect();
+            workers.into_iter().map(|w| w.join().unwrap()).collect()
+        });
+        assert!(problems.iter().all(|p| Arc::ptr_eq(p, &problems[0])));
+        assert_eq!(registry.inline_cached(), 1);
+        // A spec that fails its design is answered with the same error every time.
+        spec["q"] = serde_json::json!([[-1, 0, 0], [0, 1, 0], [0, 0, 1]]);
+        let first = registry.inline_problem(&spec).map(|_| ()).unwrap_err();
+        let second = registry.inline_problem(&spec).map(|_| ()).unwrap_err();
+        assert_eq!(first, second);
+        assert_eq!(first.status, 422);
+    }
+
+    #[test]
+    fn without_a_cache_every_request_designs_its_spec() {
+        let registry = Registry::new(&EngineConfig {
+            inline_cache: 0,
+            ..EngineConfig::default()
+        });
+        let spec =
+            serde_json::to_value(plant_model::catalog::raw("paper-example").unwrap()).unwrap();
+        let a = registry.inline_problem(&spec).unwrap();
+        let b = registry.inline_problem(&spec).unwrap();
+        assert!(!Arc::ptr_eq(&a, &b));
+        assert_eq!(registry.inline_cached(), 0);
     }
 }
