@@ -37,7 +37,7 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
-use mpc_protocol::Status;
+use mpc_protocol::{Rows, Status};
 use plant_model::{Design, Equilibrium};
 
 /// Rows of `H` whose largest entry is below this do not involve `e` (same threshold as
@@ -477,9 +477,9 @@ pub struct Outcome {
     /// Cost of eq. (1) of the returned plan, when optimal.
     pub cost: Option<f64>,
     /// `N` rows of `m` absolute inputs, when optimal.
-    pub inputs: Option<Vec<Vec<f64>>>,
+    pub inputs: Option<Rows>,
     /// `N + 1` rows of `n` absolute predicted states, when optimal.
-    pub states: Option<Vec<Vec<f64>>>,
+    pub states: Option<Rows>,
     /// Interior-point iterations.
     pub iterations: u32,
     /// Why the solve is not optimal (or how an optimal plan was obtained), for humans.
@@ -764,14 +764,13 @@ impl HorizonSolver {
             );
         }
 
-        let inputs: Vec<Vec<f64>> = (0..horizon)
-            .map(|k| {
+        let inputs = (0..horizon)
+            .flat_map(|k| {
                 let v = &z[shape.v_index(k)..shape.v_index(k) + m];
-                (0..m)
-                    .map(|j| (target.u_r[j] + v[j]).clamp(shape.u_min[j], shape.u_max[j]))
-                    .collect()
+                (0..m).map(|j| (target.u_r[j] + v[j]).clamp(shape.u_min[j], shape.u_max[j]))
             })
             .collect();
+        let inputs = Rows::from_row_major(inputs, m);
         plan_outcome(shape, target, x0, inputs, iterations)
     }
 }
@@ -783,20 +782,20 @@ pub(crate) fn plan_outcome(
     shape: &QpShape,
     target: &Target,
     x0: &[f64],
-    inputs: Vec<Vec<f64>>,
+    inputs: Rows,
     iterations: u32,
 ) -> Outcome {
-    let n = shape.n;
+    let (n, m) = (shape.n, shape.m);
     let horizon = inputs.len();
-    let mut states = Vec::with_capacity(horizon + 1);
-    states.push(x0.to_vec());
+    // The states row-major in one buffer, then one scratch buffer for the deviations
+    // (n, then m): two allocations besides the returned rows.
+    let mut states = vec![0.0; (horizon + 1) * n];
+    states[..n].copy_from_slice(x0);
     let mut cost = 0.0;
-    // One scratch buffer for the deviations (n, then m) and A x (n): no allocation per
-    // stage besides the returned states.
-    let mut scratch = vec![0.0; 2 * n + shape.m];
-    for u in &inputs {
-        let (dev, ax) = scratch.split_at_mut(n + shape.m);
-        let x = &states[states.len() - 1];
+    let mut dev = vec![0.0; n + m];
+    for (k, u) in inputs.iter().enumerate() {
+        let (past, next) = states.split_at_mut((k + 1) * n);
+        let x = &past[k * n..];
         for ((d, a), b) in dev.iter_mut().zip(x).zip(&target.x_r) {
             *d = a - b;
         }
@@ -804,31 +803,31 @@ pub(crate) fn plan_outcome(
         for ((d, a), b) in dev.iter_mut().zip(u).zip(&target.u_r) {
             *d = a - b;
         }
-        cost += quad_form(&shape.r, &dev[..shape.m]);
-        mat_vec(&shape.a, x, ax);
-        let mut next = ax.to_vec();
+        cost += quad_form(&shape.r, &dev[..m]);
+        let next = &mut next[..n];
+        mat_vec(&shape.a, x, next);
         for (i, xi) in next.iter_mut().enumerate() {
-            *xi += shape.b[i * shape.m..(i + 1) * shape.m]
+            *xi += shape.b[i * m..(i + 1) * m]
                 .iter()
                 .zip(u)
                 .map(|(b, u)| b * u)
                 .sum::<f64>();
         }
-        states.push(next);
     }
-    let e_n: Vec<f64> = states[horizon]
+    let e_n: Vec<f64> = states[horizon * n..]
         .iter()
         .zip(&target.x_r)
         .map(|(a, b)| a - b)
         .collect();
     cost += quad_form(&shape.p, &e_n);
-    if !cost.is_finite() || states.iter().flatten().any(|v| !v.is_finite()) {
+    if !cost.is_finite() || states.iter().any(|v| !v.is_finite()) {
         return Outcome::without_plan(
             Status::Failed,
             iterations,
             Some("the predicted trajectory is not finite".to_owned()),
         );
     }
+    let states = Rows::from_row_major(states, n);
     let terminal_inactive = shape.has_terminal && {
         let mut he = vec![0.0; shape.terminal_h.len()];
         mat_vec(&shape.terminal_h_e, &e_n, &mut he);
@@ -880,7 +879,7 @@ pub fn extend_with_lqr(
         return None;
     }
     let mut plan = inputs.clone();
-    let mut x = states[inputs.len()].clone();
+    let mut x = states[inputs.len()].to_vec();
     let mut kx = vec![0.0; m];
     let mut ax = vec![0.0; n];
     let mut bu = vec![0.0; n];
@@ -893,7 +892,7 @@ pub fn extend_with_lqr(
         mat_vec(&shape.a, &x, &mut ax);
         mat_vec(&shape.b, &u, &mut bu);
         x = ax.iter().zip(&bu).map(|(a, b)| a + b).collect();
-        plan.push(u);
+        plan.push(&u);
     }
     let x0 = &states[0];
     let mut outcome = plan_outcome(shape, target, x0, plan, 0);
@@ -939,7 +938,12 @@ mod tests {
         let derived = extend_with_lqr(&shape, &target, &base, 12).unwrap();
         let direct = solve(12, &[-1.0, 0.16]);
         assert_eq!(derived.iterations, 0);
-        for (a, b) in derived.inputs.unwrap().iter().zip(direct.inputs.unwrap()) {
+        for (a, b) in derived
+            .inputs
+            .unwrap()
+            .iter()
+            .zip(direct.inputs.unwrap().iter())
+        {
             assert!((a[0] - b[0]).abs() < 1e-6, "{} vs {}", a[0], b[0]);
         }
         assert!((derived.cost.unwrap() - direct.cost.unwrap()).abs() < 1e-6);

@@ -137,7 +137,7 @@
 // the formulas above.
 #![allow(clippy::needless_range_loop)]
 
-use mpc_protocol::Status;
+use mpc_protocol::{Rows, Status};
 
 use crate::mpc::{Outcome, QpShape, Target, plan_outcome, precheck};
 
@@ -771,15 +771,14 @@ impl RiccatiSolver {
     /// The optimal outcome of the converged iterate, if its plan meets the constraints.
     fn finish(&self, shape: &QpShape, x0: &[f64], target: &Target, iterations: u32) -> Outcome {
         let (m, horizon) = (self.m, self.horizon);
-        let inputs: Vec<Vec<f64>> = (0..horizon)
-            .map(|k| {
-                (0..m)
-                    .map(|j| {
-                        (target.u_r[j] + self.z[k * m + j]).clamp(shape.u_min[j], shape.u_max[j])
-                    })
-                    .collect()
+        let inputs = (0..horizon)
+            .flat_map(|k| {
+                (0..m).map(move |j| {
+                    (target.u_r[j] + self.z[k * m + j]).clamp(shape.u_min[j], shape.u_max[j])
+                })
             })
             .collect();
+        let inputs = Rows::from_row_major(inputs, m);
         let outcome = plan_outcome(shape, target, x0, inputs, iterations);
         let Some(states) = &outcome.states else {
             return outcome;
@@ -1370,7 +1369,7 @@ impl RiccatiSolver {
 
 /// The first state bound (k = 1..N-1) or terminal row that `states` violates by more
 /// than [`PLAN_TOL`]` (1 + |rhs|)`, named for the message.
-fn plan_violation(shape: &QpShape, target: &Target, states: &[Vec<f64>]) -> Option<String> {
+fn plan_violation(shape: &QpShape, target: &Target, states: &Rows) -> Option<String> {
     let n = shape.n;
     let horizon = states.len().checked_sub(1)?;
     let tol = |rhs: f64| PLAN_TOL * (1.0 + rhs.abs());
@@ -1682,7 +1681,7 @@ mod tests {
             .inputs
             .unwrap()
             .iter()
-            .zip(b11_cold.inputs.unwrap())
+            .zip(b11_cold.inputs.unwrap().iter())
         {
             assert!((w[0] - c[0]).abs() < 1e-6);
         }

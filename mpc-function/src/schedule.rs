@@ -6,7 +6,7 @@ use std::sync::atomic::{AtomicU32, AtomicUsize, Ordering};
 use std::sync::{Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
-use mpc_protocol::{HorizonResult, Rows, Status, ValidSolveRequest};
+use mpc_protocol::{HorizonResult, Status, ValidSolveRequest};
 
 use crate::config::EngineConfig;
 use crate::mpc::{Outcome, Target, extend_with_lqr};
@@ -133,8 +133,8 @@ pub(crate) fn solve_horizons(
                 horizon,
                 status: outcome.status,
                 cost: outcome.cost,
-                inputs: outcome.inputs.as_deref().map(Rows::from),
-                states: outcome.states.as_deref().map(Rows::from),
+                inputs: outcome.inputs,
+                states: outcome.states,
                 iterations: outcome.iterations,
                 solve_time_us: slot.solve_time_us,
                 message: outcome.message,

@@ -776,7 +776,7 @@ fn tolerance_cases(design: &Design) -> Vec<(Vec<f64>, QpShape, Target)> {
             }
             let u = out
                 .inputs
-                .map_or_else(|| vec![0.0; design.spec.inputs()], |u| u[0].clone());
+                .map_or_else(|| vec![0.0; design.spec.inputs()], |u| u[0].to_vec());
             let next = &design.spec.a * nalgebra::DVector::from_column_slice(&x)
                 + &design.spec.b * nalgebra::DVector::from_column_slice(&u);
             x = next.iter().copied().collect();
