@@ -1486,30 +1486,25 @@ fn dot_and_inf_norm(a: &[f64], b: &[f64], c: &[f64]) -> (f64, f64) {
 /// no division per row). That maximum and the sums have no branch and are taken in
 /// [`LANES`] independent accumulators, so the loop vectorizes.
 fn step_sums(rows: [&[f64]; 6], cap: f64) -> StepSums {
+    let [s, lam, ds, dlam, inv_s, inv_lam] = rows;
     let (mut cross, mut square, mut ratio) = ([0.0; LANES], [0.0; LANES], [0.0f64; LANES]);
     let max = |a: f64, b: f64| if b > a { b } else { a };
-    let [s, lam, ds, dlam, inv_s, inv_lam] = rows.map(|r| r.chunks_exact(LANES));
-    let rest = [
-        s.remainder(),
-        lam.remainder(),
-        ds.remainder(),
-        dlam.remainder(),
-    ];
-    let rest_inv = [inv_s.remainder(), inv_lam.remainder()];
-    let chunks = s.zip(lam).zip(ds.zip(dlam)).zip(inv_s.zip(inv_lam));
-    for (((s, lam), (ds, dlam)), (inv_s, inv_lam)) in chunks {
-        let lanes = |c: &[f64]| -> [f64; LANES] { c.try_into().unwrap_or([0.0; LANES]) };
-        let (s, lam, ds, dlam) = (lanes(s), lanes(lam), lanes(ds), lanes(dlam));
-        let (inv_s, inv_lam) = (lanes(inv_s), lanes(inv_lam));
-        for l in 0..LANES {
-            cross[l] += s[l] * dlam[l] + lam[l] * ds[l];
-            square[l] += ds[l] * dlam[l];
-            ratio[l] = max(max(ratio[l], -ds[l] * inv_s[l]), -dlam[l] * inv_lam[l]);
+    let chunks = s
+        .chunks_exact(LANES)
+        .zip(lam.chunks_exact(LANES))
+        .zip(ds.chunks_exact(LANES))
+        .zip(dlam.chunks_exact(LANES))
+        .zip(inv_s.chunks_exact(LANES))
+        .zip(inv_lam.chunks_exact(LANES));
+    for (((((s, l), ds), dl), is), il) in chunks {
+        for k in 0..LANES {
+            cross[k] += s[k] * dl[k] + l[k] * ds[k];
+            square[k] += ds[k] * dl[k];
+            ratio[k] = max(max(ratio[k], -ds[k] * is[k]), -dl[k] * il[k]);
         }
     }
-    let [s, lam, ds, dlam] = rest;
-    let [inv_s, inv_lam] = rest_inv;
-    for i in 0..s.len() {
+    let full = s.len() / LANES * LANES;
+    for i in full..s.len() {
         cross[0] += s[i] * dlam[i] + lam[i] * ds[i];
         square[0] += ds[i] * dlam[i];
         ratio[0] = max(max(ratio[0], -ds[i] * inv_s[i]), -dlam[i] * inv_lam[i]);
