@@ -56,6 +56,9 @@ struct Cli {
     /// Worker threads of the engine (0: one per core).
     #[arg(long, global = true, default_value_t = 0)]
     threads: usize,
+    /// Warm-started chains per request (0: every horizon starts cold).
+    #[arg(long, global = true, default_value_t = EngineConfig::DEFAULT_WARM_CHAINS)]
+    warm_chains: usize,
     /// The same reference in every request, or a different one in each.
     #[arg(long, value_enum, global = true, default_value_t = Reference::Fixed)]
     reference: Reference,
@@ -168,15 +171,16 @@ fn main() -> anyhow::Result<()> {
         settings.iterative_refinement = refinement;
     }
     let derive = !cli.solve_every_horizon;
-    let engine = || engine(&settings, derive, cli.solver, cli.threads);
+    let engine = || engine(&settings, derive, cli.solver, (cli.threads, cli.warm_chains));
     println!(
-        "solver {}, {} worker threads, {}, states {:?}, reference {:?}",
+        "solver {}, {} worker threads, {} warm chains, {}, states {:?}, reference {:?}",
         cli.solver,
         if cli.threads == 0 {
             "per-core".to_owned()
         } else {
             cli.threads.to_string()
         },
+        cli.warm_chains,
         if derive {
             "longer horizons derived where exact"
         } else {
@@ -234,12 +238,13 @@ fn engine(
     settings: &SolverSettings,
     derive_from_shorter: bool,
     solver: SolverKind,
-    threads: usize,
+    (threads, warm_chains): (usize, usize),
 ) -> anyhow::Result<Engine> {
     Engine::with_catalog(EngineConfig {
         clarabel: settings.clone(),
         solver,
         threads,
+        warm_chains,
         derive_from_shorter,
         ..EngineConfig::default()
     })
