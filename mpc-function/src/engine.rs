@@ -91,10 +91,15 @@ impl Engine {
             .thread_name(|i| format!("mpc-solve-{i}"))
             .build()
             .map_err(|e| EngineError::Config(format!("cannot start worker threads: {e}")))?;
+        let designer = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("mpc-design-{i}"))
+            .build()
+            .map_err(|e| EngineError::Config(format!("cannot start design threads: {e}")))?;
         Ok(Self {
             inner: Arc::new(Inner {
                 threads,
-                registry: Registry::new(&config),
+                registry: Registry::new(&config, designer),
                 config,
                 pool,
             }),

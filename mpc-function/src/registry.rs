@@ -8,6 +8,11 @@
 //! it slowed the first request down by about as much as it saved later ones. Specs loaded
 //! with [`crate::Engine::load_problems`] are designed when loaded, so that a bad spec fails at
 //! startup.
+//!
+//! A catalog problem or inline spec is designed once: requests of it that arrive while it
+//! is designed wait for that design. The design runs on threads of its own (the engine's
+//! design pool, handed over from a new thread), never on the workers that solve, so that
+//! a waiting request can never be the worker the design needs (see `design_apart`).
 
 use std::collections::HashMap;
 use std::num::NonZeroUsize;
@@ -100,8 +105,9 @@ impl Problem {
 pub(crate) struct Entry {
     pub(crate) name: String,
     summary: ProblemSummary,
-    /// The spec still to design (lazy entries only).
+    /// The spec still to design, and the pool to design it on (lazy entries only).
     spec: Option<ProblemSpec>,
+    designer: Option<Arc<rayon::ThreadPool>>,
     max_horizon: u32,
     pub(crate) problem: OnceLock<Result<Arc<Problem>, String>>,
 }
@@ -113,16 +119,18 @@ impl Entry {
             name: problem.name.clone(),
             summary,
             spec: None,
+            designer: None,
             max_horizon: 0,
             problem: OnceLock::from(Ok(Arc::new(problem))),
         }
     }
 
-    fn lazy(spec: ProblemSpec, max_horizon: u32) -> Self {
+    fn lazy(spec: ProblemSpec, max_horizon: u32, designer: Arc<rayon::ThreadPool>) -> Self {
         Self {
             name: spec.name.clone(),
             summary: summary_of(&spec),
             spec: Some(spec),
+            designer: Some(designer),
             max_horizon,
             problem: OnceLock::new(),
         }
@@ -137,12 +145,50 @@ impl Entry {
                     .spec
                     .clone()
                     .ok_or_else(|| format!("{}: no spec to design", self.name))?;
-                Design::new(spec)
+                design_apart(self.designer.as_deref(), spec)
                     .map(|design| Arc::new(Problem::new(design, self.max_horizon)))
                     .map_err(|e| format!("{}: {e}", self.name))
             })
             .clone()
     }
+}
+
+/// [`Design::new`] for a design inside a `OnceLock` initialization that other requests
+/// of the problem wait for: on `designer`'s threads, called from a thread of its own.
+///
+/// The design runs its LPs with rayon. On the engine's pool, a worker that waits for an
+/// LP another worker took runs other jobs of the pool meanwhile, and one of them can be a
+/// request of the same problem, which then waits for the very initialization it is
+/// inside of, forever (`OnceLock` is not reentrant; a worker blocked that way while
+/// holding a stolen LP hangs the design too). So the design runs on a pool that runs no
+/// engine jobs, and is handed to it from a new thread: a worker of the engine's pool that
+/// handed it over itself would run engine jobs while it waits, this one only waits.
+fn design_apart(
+    designer: Option<&rayon::ThreadPool>,
+    spec: ProblemSpec,
+) -> Result<Design, plant_model::DesignError> {
+    let here = spec.clone();
+    let design = move || match designer {
+        Some(pool) => pool.install(|| Design::new(spec)),
+        None => Design::new(spec),
+    };
+    apart(design).unwrap_or_else(|| Design::new(here))
+}
+
+/// `job` on a new thread, outside every rayon pool, while the caller waits (a panic of
+/// `job` is resumed in the caller); `None` if no thread can be started.
+fn apart<T: Send>(job: impl FnOnce() -> T + Send) -> Option<T> {
+    std::thread::scope(|scope| {
+        let handle = std::thread::Builder::new()
+            .name("mpc-design".into())
+            .spawn_scoped(scope, job)
+            .ok()?;
+        Some(
+            handle
+                .join()
+                .unwrap_or_else(|panic| std::panic::resume_unwind(panic)),
+        )
+    })
 }
 
 fn summary_of(spec: &ProblemSpec) -> ProblemSummary {
@@ -181,16 +227,20 @@ pub(crate) struct Registry {
     max_horizon: u32,
     /// [`EngineConfig::max_inline_states`].
     max_inline_states: usize,
+    /// The threads that design problems on first use (see [`design_apart`]).
+    designer: Arc<rayon::ThreadPool>,
 }
 
 impl Registry {
-    /// No problems yet, with the limits of `config`.
-    pub(crate) fn new(config: &EngineConfig) -> Self {
+    /// No problems yet, with the limits of `config`; first-use designs run on
+    /// `designer`.
+    pub(crate) fn new(config: &EngineConfig, designer: rayon::ThreadPool) -> Self {
         Self {
             entries: RwLock::new(Entries::default()),
             inline: Mutex::new(NonZeroUsize::new(config.inline_cache).map(LruCache::new)),
             max_horizon: config.limits.max_horizon,
             max_inline_states: config.max_inline_states,
+            designer: Arc::new(designer),
         }
     }
 
@@ -252,7 +302,7 @@ impl Registry {
         self.insert_entries(
             specs
                 .into_iter()
-                .map(|spec| Entry::lazy(spec, max_horizon))
+                .map(|spec| Entry::lazy(spec, max_horizon, Arc::clone(&self.designer)))
                 .collect(),
         )
     }
@@ -345,7 +395,7 @@ impl Registry {
             )));
         }
         let design = |spec: ProblemSpec| {
-            Design::new(spec)
+            design_apart(Some(&self.designer), spec)
                 .map(|design| Arc::new(Problem::new(design, self.max_horizon)))
                 .map_err(|e| invalid(e.to_string()))
         };
@@ -369,9 +419,34 @@ impl Registry {
 mod tests {
     use super::*;
 
+    fn designer() -> rayon::ThreadPool {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap()
+    }
+
+    #[test]
+    fn designs_run_outside_the_pool_whose_worker_waits_for_them() {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let (worker, job) = pool.install(|| {
+            let worker = rayon::current_thread_index();
+            (worker, apart(rayon::current_thread_index).unwrap())
+        });
+        assert!(worker.is_some());
+        // Not a worker of any pool: its rayon work goes to the global pool, and the
+        // engine's worker runs no other job meanwhile.
+        assert_eq!(job, None);
+        let panicked = std::panic::catch_unwind(|| apart(|| panic!("design failed")));
+        assert!(panicked.is_err(), "a panic reaches the caller");
+    }
+
     #[test]
     fn concurrent_requests_of_a_new_inline_spec_share_one_design() {
-        let registry = Registry::new(&EngineConfig::default());
+        let registry = Registry::new(&EngineConfig::default(), designer());
         let mut spec =
             serde_json::to_value(plant_model::catalog::raw("ball-and-beam").unwrap()).unwrap();
         spec["name"] = "inline-beam".into();
@@ -399,10 +474,13 @@ mod tests {
 
     #[test]
     fn without_a_cache_every_request_designs_its_spec() {
-        let registry = Registry::new(&EngineConfig {
-            inline_cache: 0,
-            ..EngineConfig::default()
-        });
+        let registry = Registry::new(
+            &EngineConfig {
+                inline_cache: 0,
+                ..EngineConfig::default()
+            },
+            designer(),
+        );
         let spec =
             serde_json::to_value(plant_model::catalog::raw("paper-example").unwrap()).unwrap();
         let a = registry.inline_problem(&spec).unwrap();

@@ -171,7 +171,14 @@ fn main() -> anyhow::Result<()> {
         settings.iterative_refinement = refinement;
     }
     let derive = !cli.solve_every_horizon;
-    let engine = || engine(&settings, derive, cli.solver, (cli.threads, cli.warm_chains));
+    let engine = || {
+        engine(
+            &settings,
+            derive,
+            cli.solver,
+            (cli.threads, cli.warm_chains),
+        )
+    };
     println!(
         "solver {}, {} worker threads, {} warm chains, {}, states {:?}, reference {:?}",
         cli.solver,
