@@ -22,13 +22,20 @@ pub struct EngineConfig {
     /// Worker threads for the horizons of a request; 0 means one per core.
     pub threads: usize,
     /// How many warm-started chains a request's horizons are solved in (Riccati solver
-    /// only; 0: every horizon starts cold). The horizons, sorted, are dealt to the
-    /// chains in turn (with 2: the 1st, 3rd, 5th, ... and the 2nd, 4th, ...), and each
-    /// horizon of a chain starts from the solution of the one before it
+    /// only; 0: every horizon starts cold). The distinct horizons, sorted, are dealt to
+    /// the chains in turn (with 2: the 1st, 3rd, 5th, ... and the 2nd, 4th, ...), each
+    /// chain runs in the direction of the schedule (shortest first under a deadline or
+    /// with [`EngineConfig::derive_from_shorter`], else longest first), and each horizon
+    /// of a chain starts from the solution of the one before it
     /// ([`crate::riccati::RiccatiSolver::solve_warm`]), which takes about a third fewer
     /// iterations. The chains are what the worker threads share, so at most this many
-    /// threads work on one request, and the answers depend only on the request and this
-    /// number, never on the threads or their timing.
+    /// threads work on one request. An answer depends on the request (which other
+    /// horizons it asks for, its deadline) and this number, never on the threads or their
+    /// timing; a horizon's plan can differ in its last digits from the same horizon asked
+    /// for alone. Off (0) by default, so that in-process users such as the harness, whose
+    /// execution-time model counts iterations per horizon as if the horizons ran in
+    /// parallel, keep that model's meaning; the `mpc-function` binary uses
+    /// [`EngineConfig::DEFAULT_WARM_CHAINS`] (`--warm-chains`).
     pub warm_chains: usize,
     /// How many distinct inline specs keep their design and solvers (least recently used
     /// evicted); 0 disables the cache.
@@ -48,7 +55,7 @@ pub struct EngineConfig {
 }
 
 impl EngineConfig {
-    /// Default of [`EngineConfig::warm_chains`].
+    /// [`EngineConfig::warm_chains`] of the `mpc-function` binary and `mpc-bench`.
     pub const DEFAULT_WARM_CHAINS: usize = 2;
     /// Default of [`EngineConfig::inline_cache`].
     pub const DEFAULT_INLINE_CACHE: usize = 16;
@@ -64,7 +71,7 @@ impl Default for EngineConfig {
             riccati: RiccatiSettings::default(),
             clarabel: SolverSettings::default(),
             threads: 0,
-            warm_chains: Self::DEFAULT_WARM_CHAINS,
+            warm_chains: 0,
             inline_cache: Self::DEFAULT_INLINE_CACHE,
             max_inline_states: Self::DEFAULT_MAX_INLINE_STATES,
             derive_from_shorter: false,

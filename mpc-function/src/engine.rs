@@ -371,7 +371,9 @@ mod tests {
             ..EngineConfig::default()
         })
         .unwrap();
-        let mut req = request("ball-and-beam", vec![-0.3, 0.2, 0.05], (6..=22).collect());
+        // Horizons 6..22, and 14 once more.
+        let horizons = (6..=22).chain([14]).collect();
+        let mut req = request("ball-and-beam", vec![-0.3, 0.2, 0.05], horizons);
         req.reference = Some(vec![0.47, 0.0, 0.0]);
         engine.solve(&req).unwrap()
     }
@@ -395,6 +397,9 @@ mod tests {
             iterations(&warm),
             iterations(&cold)
         );
+        // A horizon asked for twice is solved once.
+        assert_eq!(warm.results[17].inputs, warm.results[8].inputs);
+        assert_eq!(warm.results[17].horizon, 14);
         // The answer depends on the chains, not on the threads that run them.
         let strip = |mut r: SolveResponse| {
             for h in &mut r.results {

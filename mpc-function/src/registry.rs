@@ -145,7 +145,7 @@ impl Entry {
                     .spec
                     .clone()
                     .ok_or_else(|| format!("{}: no spec to design", self.name))?;
-                design_apart(self.designer.as_deref(), spec)
+                design_apart(self.designer.as_deref(), spec)?
                     .map(|design| Arc::new(Problem::new(design, self.max_horizon)))
                     .map_err(|e| format!("{}: {e}", self.name))
             })
@@ -163,16 +163,17 @@ impl Entry {
 /// holding a stolen LP hangs the design too). So the design runs on a pool that runs no
 /// engine jobs, and is handed to it from a new thread: a worker of the engine's pool that
 /// handed it over itself would run engine jobs while it waits, this one only waits.
+/// `Err` if no thread can be started (designing here instead would bring the hang back).
 fn design_apart(
     designer: Option<&rayon::ThreadPool>,
     spec: ProblemSpec,
-) -> Result<Design, plant_model::DesignError> {
-    let here = spec.clone();
+) -> Result<Result<Design, plant_model::DesignError>, String> {
     let design = move || match designer {
         Some(pool) => pool.install(|| Design::new(spec)),
+        // Rayon's global pool, which runs no engine jobs either.
         None => Design::new(spec),
     };
-    apart(design).unwrap_or_else(|| Design::new(here))
+    apart(design).ok_or_else(|| "cannot start a thread to design the problem".to_owned())
 }
 
 /// `job` on a new thread, outside every rayon pool, while the caller waits (a panic of
@@ -208,6 +209,15 @@ fn summary_of(spec: &ProblemSpec) -> ProblemSummary {
 struct Entries {
     order: Vec<Arc<Entry>>,
     by_name: HashMap<String, usize>,
+}
+
+/// 422 `invalid_spec` naming the problem with an inline spec.
+fn invalid_spec(message: &dyn std::fmt::Display) -> ApiError {
+    ApiError::new(
+        422,
+        code::INVALID_SPEC,
+        format!("invalid inline spec: {message}"),
+    )
 }
 
 /// The design of one inline spec, or why it has none; set by the first request of it.
@@ -379,39 +389,58 @@ impl Registry {
         &self,
         value: &serde_json::Value,
     ) -> Result<Arc<Problem>, ApiError> {
-        let invalid = |message: String| {
-            ApiError::new(
-                422,
-                code::INVALID_SPEC,
-                format!("invalid inline spec: {message}"),
-            )
+        // Keyed by the spec's JSON text as parsed (keys sorted, no spacing), computed
+        // outside the lock; a spec without one is designed and not cached.
+        let key = serde_json::to_string(value).ok();
+        let cached = |key: &String| {
+            let mut cache = self.inline.lock().unwrap_or_else(PoisonError::into_inner);
+            cache
+                .as_mut()
+                .and_then(|cache| cache.get(key).map(Arc::clone))
         };
-        let spec = ProblemSpec::from_json_value(value).map_err(|e| invalid(e.to_string()))?;
+        if let Some(cell) = key.as_ref().and_then(cached) {
+            // Designed, or being designed by the request that put it there (the closure
+            // only runs if that one panicked).
+            return cell
+                .get_or_init(|| self.parse_inline(value).and_then(|s| self.design_inline(s)))
+                .clone();
+        }
+        // Invalid specs are answered without taking a place in the cache.
+        let spec = self.parse_inline(value)?;
+        let cell = key.and_then(|key| {
+            let mut cache = self.inline.lock().unwrap_or_else(PoisonError::into_inner);
+            let cache = cache.as_mut()?;
+            Some(Arc::clone(
+                cache.get_or_insert(key, || Arc::new(InlineDesign::default())),
+            ))
+        });
+        match cell {
+            // Designed outside the cache's lock (a terminal set can take seconds);
+            // requests of the same spec wait here for the one design.
+            Some(cell) => cell.get_or_init(|| self.design_inline(spec)).clone(),
+            None => self.design_inline(spec),
+        }
+    }
+
+    /// An inline spec, parsed and within [`EngineConfig::max_inline_states`].
+    fn parse_inline(&self, value: &serde_json::Value) -> Result<ProblemSpec, ApiError> {
+        let spec = ProblemSpec::from_json_value(value).map_err(|e| invalid_spec(&e))?;
         let max_states = self.max_inline_states;
         if spec.states() > max_states {
-            return Err(invalid(format!(
+            return Err(invalid_spec(&format!(
                 "A: {} states, at most {max_states} are accepted in an inline spec (load larger problems with --problems)",
                 spec.states()
             )));
         }
-        let design = |spec: ProblemSpec| {
-            design_apart(Some(&self.designer), spec)
-                .map(|design| Arc::new(Problem::new(design, self.max_horizon)))
-                .map_err(|e| invalid(e.to_string()))
-        };
-        let cell = {
-            let mut cache = self.inline.lock().unwrap_or_else(PoisonError::into_inner);
-            let Some(cache) = cache.as_mut() else {
-                drop(cache);
-                return design(spec);
-            };
-            // Keyed by the spec's JSON text as parsed (keys sorted, no spacing).
-            let key = serde_json::to_string(value).unwrap_or_default();
-            Arc::clone(cache.get_or_insert(key, || Arc::new(InlineDesign::default())))
-        };
-        // Designed outside the cache's lock (a terminal set can take seconds); requests
-        // of the same spec wait here for the one design.
-        cell.get_or_init(|| design(spec)).clone()
+        Ok(spec)
+    }
+
+    fn design_inline(&self, spec: ProblemSpec) -> Result<Arc<Problem>, ApiError> {
+        match design_apart(Some(&self.designer), spec) {
+            Ok(Ok(design)) => Ok(Arc::new(Problem::new(design, self.max_horizon))),
+            Ok(Err(e)) => Err(invalid_spec(&e)),
+            Err(e) => Err(ApiError::new(500, code::INTERNAL, e)),
+        }
     }
 }
 
@@ -464,12 +493,19 @@ mod tests {
         });
         assert!(problems.iter().all(|p| Arc::ptr_eq(p, &problems[0])));
         assert_eq!(registry.inline_cached(), 1);
-        // A spec that fails its design is answered with the same error every time.
-        spec["q"] = serde_json::json!([[-1, 0, 0], [0, 1, 0], [0, 0, 1]]);
+        // A spec that parses but has no design (no state is weighted, so the LQR does
+        // not stabilize the unstable ball) is answered 422, and the answer is kept.
+        spec["Q"] = serde_json::json!([[0, 0, 0], [0, 0, 0], [0, 0, 0]]);
         let first = registry.inline_problem(&spec).map(|_| ()).unwrap_err();
+        assert_eq!(first.status, 422, "{first:?}");
+        assert_eq!(registry.inline_cached(), 2, "{first:?}");
         let second = registry.inline_problem(&spec).map(|_| ()).unwrap_err();
         assert_eq!(first, second);
-        assert_eq!(first.status, 422);
+        // A spec that does not parse takes no place in the cache.
+        spec["no_such_field"] = 1.into();
+        let third = registry.inline_problem(&spec).map(|_| ()).unwrap_err();
+        assert!(third.message.contains("no_such_field"), "{third:?}");
+        assert_eq!(registry.inline_cached(), 2);
     }
 
     #[test]

@@ -283,9 +283,11 @@ pub struct RiccatiSolver {
 pub struct WarmStart {
     /// Horizon of the solution; 0 when empty.
     horizon: usize,
-    /// Rows per stage of the shape it was solved for (a start of another shape is
-    /// ignored).
-    layout: (usize, usize, usize, usize),
+    /// States, inputs and rows per stage of the shape it was solved for: a start whose
+    /// sizes differ from the solver's is ignored (one of the same sizes is only
+    /// meaningful for the same QP, which is the caller's to ensure; it can cost
+    /// iterations, never a wrong status).
+    layout: (usize, usize, usize, usize, usize),
     /// Absolute inputs, `N m`.
     inputs: Vec<f64>,
     /// Multipliers in the solver's row order (input rows, state rows, terminal rows).
@@ -493,7 +495,7 @@ impl RiccatiSolver {
         target: &Target,
         warm: &mut WarmStart,
     ) -> Outcome {
-        let layout = (self.m, self.niu, self.nix, self.nt);
+        let layout = (self.n, self.m, self.niu, self.nix, self.nt);
         let start = (!warm.is_empty() && warm.layout == layout).then_some(&*warm);
         let outcome = self.solve_from(shape, x0, target, start);
         if outcome.status == Status::Optimal && outcome.inputs.is_some() {
@@ -927,8 +929,7 @@ impl RiccatiSolver {
     /// `ds_aff`/`dlam_aff` for the predictor, else into `ds`/`dlam`), with `G Δz` in
     /// `gdz` (kept for the update), the longest step up to `cap` and the sums for `μ`.
     ///
-    /// The longest step is found without a division per row: a row only lowers the
-    /// current bound `α` when `s + α Δs < 0` (or `λ + α Δλ < 0`), which few rows do.
+    /// The longest step takes no division or branch per row ([`step_sums`]).
     fn step_rows<D: Dims>(&mut self, d: D, shape: &QpShape, predictor: bool, cap: f64) -> StepSums {
         let (horizon, rows) = (self.horizon, self.rows);
         let Self {

@@ -12,9 +12,12 @@ use crate::config::EngineConfig;
 use crate::mpc::{Outcome, Target, extend_with_lqr};
 use crate::registry::Problem;
 use crate::riccati::WarmStart;
+use crate::solvers::SolverKind;
 
-/// Solves the horizons shortest first, spread over `threads` workers of `pool`; a
-/// horizon whose turn comes after the deadline (or after cancellation) is skipped.
+/// Solves the horizons in the order of [`schedule`], in the warm-started chains of
+/// [`chains`], spread over `threads` workers of `pool`; a horizon whose turn comes after
+/// the deadline (or after cancellation) is skipped, and a horizon asked for twice is
+/// solved once.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn solve_horizons(
     pool: &rayon::ThreadPool,
@@ -32,9 +35,26 @@ pub(crate) fn solve_horizons(
         .deadline_ms()
         .and_then(|ms| Duration::try_from_secs_f64(ms / 1000.0).ok());
     let derive = config.derive_from_shorter;
-    let order = schedule(horizons, deadline.is_some() || derive);
-    let chains = chains(horizons, &order, config.warm_chains);
-    let warm_start = config.warm_chains > 0;
+    // A horizon asked for twice is solved once (its first occurrence) and copied.
+    let first: Vec<usize> = (0..horizons.len())
+        .map(|i| {
+            horizons[..i]
+                .iter()
+                .position(|&h| h == horizons[i])
+                .unwrap_or(i)
+        })
+        .collect();
+    let order: Vec<usize> = schedule(horizons, deadline.is_some() || derive)
+        .into_iter()
+        .filter(|&i| first[i] == i)
+        .collect();
+    // Clarabel takes no warm start: its horizons are spread over every worker.
+    let count = match config.solver {
+        SolverKind::Riccati => config.warm_chains,
+        SolverKind::Clarabel => 0,
+    };
+    let chains = chains(horizons, &order, count);
+    let warm_start = count > 0;
     // The shortest horizon solved so far whose terminal constraint is inactive: longer
     // ones need no solve of their own (see `extend_with_lqr`).
     let inactive_at = AtomicU32::new(u32::MAX);
@@ -67,14 +87,24 @@ pub(crate) fn solve_horizons(
 
     let workers = threads.min(chains.len());
     let mut slots: Vec<Slot> = if workers <= 1 {
+        // One worker: the horizons in `order` (so that shortest first stays exact), each
+        // from the last solution of its chain.
         let mut slots: Vec<Slot> = vec![Slot::default(); horizons.len()];
-        for indices in &chains {
-            chain(indices, &mut |index, slot| slots[index] = slot);
+        let mut chain_of = vec![0; horizons.len()];
+        for (c, indices) in chains.iter().enumerate() {
+            for &index in indices {
+                chain_of[index] = c;
+            }
+        }
+        let mut warm = vec![WarmStart::default(); chains.len()];
+        for &index in &order {
+            slots[index] = one(index, &mut warm[chain_of[index]]);
         }
         slots
     } else {
         // Workers take the next chain from a shared counter, so that the chains start
-        // in order whatever their solve times.
+        // in order whatever their solve times (with more chains than workers, a chain
+        // starts when a worker has finished one).
         let next = AtomicUsize::new(0);
         let shared: Vec<Mutex<Slot>> = (0..horizons.len())
             .map(|_| Mutex::new(Slot::default()))
@@ -125,6 +155,11 @@ pub(crate) fn solve_horizons(
         }
     }
 
+    for (i, &f) in first.iter().enumerate() {
+        if f != i {
+            slots[i] = slots[f].clone();
+        }
+    }
     slots
         .into_iter()
         .zip(horizons)

@@ -108,15 +108,13 @@ impl SolverSet {
         let Some(solver) = self.riccati.as_mut() else {
             return Outcome::without_plan(Status::Failed, 0, None);
         };
-        let (first, warm) = match warm {
-            Some(warm) => (solver.solve_warm(shape, x0, target, warm), Some(warm)),
-            None => (solver.solve(shape, x0, target), None),
+        // A failed warm solve has emptied `warm`: Clarabel's answer leaves no start.
+        let first = match warm {
+            Some(warm) => solver.solve_warm(shape, x0, target, warm),
+            None => solver.solve(shape, x0, target),
         };
         if first.status != Status::Failed {
             return first;
-        }
-        if let Some(warm) = warm {
-            warm.clear();
         }
         let reason = first.message.unwrap_or_default();
         let mut second = self.clarabel(shape, x0, target, clarabel);

@@ -184,8 +184,9 @@ async fn port_variable_selects_the_port_on_all_interfaces() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_lets_an_in_flight_request_finish() {
-    // One worker thread and Clarabel (the slower solver): 64 horizons of 200 steps take
-    // well over 100 ms even in release.
+    // One worker thread, Clarabel (the slower solver) and every horizon solved: 64
+    // horizons of 137..200 steps take well over 100 ms even in release (distinct: a
+    // repeated horizon is solved once).
     let server = Server::start(
         &[
             "--listen",
@@ -196,6 +197,7 @@ async fn sigterm_lets_an_in_flight_request_finish() {
             "1",
             "--solver",
             "clarabel",
+            "--solve-every-horizon",
         ],
         &[],
     )
@@ -204,7 +206,7 @@ async fn sigterm_lets_an_in_flight_request_finish() {
     let slow = SolveRequest {
         problem: Some("ball-and-beam".into()),
         state: vec![0.1, 0.0, 0.0],
-        horizons: vec![200; 64],
+        horizons: (137..=200).collect(),
         ..SolveRequest::default()
     };
     let in_flight = tokio::spawn(async move { client.solve(&slow).await });
