@@ -130,7 +130,7 @@ fn main() -> Result<()> {
             lib.display()
         );
     }
-    warn_if_older(&lib, &exe);
+    warn_if_stale(&lib);
     let out = match args.out {
         Some(out) => out,
         // <target>/release/fmu-package -> <target>/fmu/AssistedController.fmu
@@ -165,15 +165,19 @@ fn main() -> Result<()> {
     Ok(())
 }
 
-/// A library older than this program is likely stale (built before the last change).
-fn warn_if_older(lib: &Path, exe: &Path) {
+/// A shared library older than the crate's rlib beside it is stale: the crate was
+/// rebuilt since (for this program, say) without its `cdylib`. One build writes both
+/// together, so unlike this program's own time (linked later, minutes later on a busy
+/// machine) the rlib's tells a stale library from a fresh one.
+fn warn_if_stale(lib: &Path) {
     let modified = |p: &Path| fs::metadata(p).and_then(|m| m.modified()).ok();
-    if let (Some(lib_time), Some(exe_time)) = (modified(lib), modified(exe)) {
-        if lib_time + std::time::Duration::from_secs(60) < exe_time {
+    let rlib = lib.with_file_name("libcontroller_fmu.rlib");
+    if let (Some(lib_time), Some(rlib_time)) = (modified(lib), modified(&rlib)) {
+        if lib_time + std::time::Duration::from_secs(60) < rlib_time {
             eprintln!(
                 "warning: {} is older than {}; rebuild it with `cargo build --release -p controller-fmu`",
                 lib.display(),
-                exe.display()
+                rlib.display()
             );
         }
     }
