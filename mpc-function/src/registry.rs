@@ -105,9 +105,8 @@ impl Problem {
 pub(crate) struct Entry {
     pub(crate) name: String,
     summary: ProblemSummary,
-    /// The spec still to design, and the pool to design it on (lazy entries only).
-    spec: Option<ProblemSpec>,
-    designer: Option<Arc<rayon::ThreadPool>>,
+    /// The spec still to design and the pool to design it on (lazy entries only).
+    lazy: Option<(ProblemSpec, Arc<rayon::ThreadPool>)>,
     max_horizon: u32,
     pub(crate) problem: OnceLock<Result<Arc<Problem>, String>>,
 }
@@ -118,8 +117,7 @@ impl Entry {
         Self {
             name: problem.name.clone(),
             summary,
-            spec: None,
-            designer: None,
+            lazy: None,
             max_horizon: 0,
             problem: OnceLock::from(Ok(Arc::new(problem))),
         }
@@ -129,8 +127,7 @@ impl Entry {
         Self {
             name: spec.name.clone(),
             summary: summary_of(&spec),
-            spec: Some(spec),
-            designer: Some(designer),
+            lazy: Some((spec, designer)),
             max_horizon,
             problem: OnceLock::new(),
         }
@@ -141,11 +138,11 @@ impl Entry {
     pub(crate) fn get(&self) -> Result<Arc<Problem>, String> {
         self.problem
             .get_or_init(|| {
-                let spec = self
-                    .spec
-                    .clone()
+                let (spec, designer) = self
+                    .lazy
+                    .as_ref()
                     .ok_or_else(|| format!("{}: no spec to design", self.name))?;
-                design_apart(self.designer.as_deref(), spec)?
+                design_apart(designer, spec.clone())?
                     .map(|design| Arc::new(Problem::new(design, self.max_horizon)))
                     .map_err(|e| format!("{}: {e}", self.name))
             })
@@ -165,15 +162,11 @@ impl Entry {
 /// handed it over itself would run engine jobs while it waits, this one only waits.
 /// `Err` if no thread can be started (designing here instead would bring the hang back).
 fn design_apart(
-    designer: Option<&rayon::ThreadPool>,
+    designer: &rayon::ThreadPool,
     spec: ProblemSpec,
 ) -> Result<Result<Design, plant_model::DesignError>, String> {
-    let design = move || match designer {
-        Some(pool) => pool.install(|| Design::new(spec)),
-        // Rayon's global pool, which runs no engine jobs either.
-        None => Design::new(spec),
-    };
-    apart(design).ok_or_else(|| "cannot start a thread to design the problem".to_owned())
+    apart(move || designer.install(|| Design::new(spec)))
+        .ok_or_else(|| "cannot start a thread to design the problem".to_owned())
 }
 
 /// `job` on a new thread, outside every rayon pool, while the caller waits (a panic of
@@ -436,7 +429,7 @@ impl Registry {
     }
 
     fn design_inline(&self, spec: ProblemSpec) -> Result<Arc<Problem>, ApiError> {
-        match design_apart(Some(&self.designer), spec) {
+        match design_apart(&self.designer, spec) {
             Ok(Ok(design)) => Ok(Arc::new(Problem::new(design, self.max_horizon))),
             Ok(Err(e)) => Err(invalid_spec(&e)),
             Err(e) => Err(ApiError::new(500, code::INTERNAL, e)),
@@ -457,11 +450,7 @@ mod tests {
 
     #[test]
     fn designs_run_outside_the_pool_whose_worker_waits_for_them() {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(2)
-            .build()
-            .unwrap();
-        let (worker, job) = pool.install(|| {
+        let (worker, job) = designer().install(|| {
             let worker = rayon::current_thread_index();
             (worker, apart(rayon::current_thread_index).unwrap())
         });

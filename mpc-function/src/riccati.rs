@@ -1638,6 +1638,15 @@ mod tests {
             .solve(shape, x0, target)
     }
 
+    /// Both plans have the same inputs, each within 1e-6.
+    fn assert_same_inputs(a: &Outcome, b: &Outcome) {
+        let (a, b) = (a.inputs.as_ref().unwrap(), b.inputs.as_ref().unwrap());
+        assert_eq!(a.len(), b.len());
+        for (x, y) in a.iter().flatten().zip(b.iter().flatten()) {
+            assert!((x - y).abs() < 1e-6, "{x} vs {y}");
+        }
+    }
+
     #[test]
     fn a_warm_start_holds_only_optimal_solutions_of_the_same_shape() {
         let d = design("paper-example");
@@ -1673,14 +1682,7 @@ mod tests {
         let b11_cold = b11.solve(&b_shape, &b_x0, &b_target);
         let b11_warm = b11.solve_warm(&b_shape, &b_x0, &b_target, &mut warm);
         assert!(b11_warm.iterations < b11_cold.iterations, "{b11_warm:?}");
-        for (w, c) in b11_warm
-            .inputs
-            .unwrap()
-            .iter()
-            .zip(b11_cold.inputs.unwrap().iter())
-        {
-            assert!((w[0] - c[0]).abs() < 1e-6);
-        }
+        assert_same_inputs(&b11_warm, &b11_cold);
     }
 
     #[test]
@@ -1747,14 +1749,7 @@ mod tests {
                 assert!(out.message.unwrap().contains("did not converge"));
             } else {
                 assert_eq!(out.status, Status::Optimal, "max_iter = {max_iter}");
-                for (a, b) in out
-                    .inputs
-                    .unwrap()
-                    .iter()
-                    .zip(reference.inputs.as_ref().unwrap())
-                {
-                    assert!((a[0] - b[0]).abs() < 1e-6);
-                }
+                assert_same_inputs(&out, &reference);
             }
         }
     }
