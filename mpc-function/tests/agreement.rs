@@ -83,6 +83,7 @@ fn random_spec(rng: &mut SplitMix, n: usize, m: usize, index: usize) -> RawSpec 
         b: Some(RawMatrix::Rows(b)),
         ac: None,
         bc: None,
+        dynamics: None,
         c: None,
         q: diag(&q),
         r: diag(&r),

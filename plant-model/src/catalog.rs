@@ -3,13 +3,15 @@
 
 use std::path::Path;
 
+use crate::dynamics::{RawDynamics, RawIntegrator};
 use crate::spec::{ProblemSpec, RawMatrix, RawPlant, RawSpec, SpecError};
 
 /// Names of the built-in problems, in catalog order.
-pub const NAMES: [&str; 3] = [
+pub const NAMES: [&str; 4] = [
     "paper-example",
     "paper-example-model-error",
     "ball-and-beam",
+    "ball-and-beam-nonlinear",
 ];
 
 /// Standard gravity, m/s^2.
@@ -28,6 +30,7 @@ fn paper_example_raw() -> RawSpec {
         b: Some(rows(&[&[0.0248], &[0.0327]])),
         ac: None,
         bc: None,
+        dynamics: None,
         c: None,
         q: rows(&[&[10.0, 0.0], &[0.0, 10.0]]),
         r: rows(&[&[1.0]]),
@@ -56,44 +59,84 @@ pub fn raw(name: &str) -> Option<RawSpec> {
                     .into(),
             );
             raw.plant = Some(RawPlant {
-                a: rows(&[&[0.95, 1.4544], &[-0.0327, 0.9315]]),
+                a: Some(rows(&[&[0.95, 1.4544], &[-0.0327, 0.9315]])),
                 b: None,
+                dynamics: None,
             });
             Some(raw)
         }
-        "ball-and-beam" => {
-            let k = -(5.0 / 7.0) * GRAVITY_M_S2;
-            Some(RawSpec {
-                name: "ball-and-beam".into(),
-                description: Some(
-                    "Ball and beam (triple integrator): ball position m, ball velocity m/s, \
-                     beam angle rad; input motor voltage V"
-                        .into(),
-                ),
-                dt: 0.05,
-                a: None,
-                b: None,
-                ac: Some(rows(&[&[0.0, 1.0, 0.0], &[0.0, 0.0, k], &[0.0, 0.0, 0.0]])),
-                bc: Some(rows(&[&[0.0], &[0.0], &[0.44]])),
-                c: Some(rows(&[&[1.0, 0.0, 0.0], &[0.0, 0.0, 1.0]])),
-                q: rows(&[&[400.0, 0.0, 0.0], &[0.0, 5.0, 0.0], &[0.0, 0.0, 0.0]]),
-                r: rows(&[&[0.25]]),
-                x_min: Some(vec![-0.55, -10.0, -std::f64::consts::FRAC_PI_4]),
-                x_max: Some(vec![0.55, 10.0, std::f64::consts::FRAC_PI_4]),
-                u_min: Some(vec![-10.0]),
-                u_max: Some(vec![10.0]),
-                terminal: None,
-                plant: None,
-                state_names: Some(vec![
-                    "ball position m".into(),
-                    "ball velocity m/s".into(),
-                    "beam angle rad".into(),
-                ]),
-                input_names: Some(vec!["motor voltage V".into()]),
-                output_names: Some(vec!["ball position m".into(), "beam angle rad".into()]),
-            })
+        "ball-and-beam" => Some(ball_and_beam_raw()),
+        "ball-and-beam-nonlinear" => {
+            let mut raw = ball_and_beam_raw();
+            raw.name = "ball-and-beam-nonlinear".into();
+            raw.description = Some(
+                "Ball and beam with its nonlinear physics: the ball's acceleration is \
+                 5/7 (r adot^2 - g sin a), the beam angle rate 0.44 V; states, input, \
+                 costs and bounds of ball-and-beam"
+                    .into(),
+            );
+            raw.ac = None;
+            raw.bc = None;
+            raw.dynamics = Some(ball_and_beam_dynamics());
+            Some(raw)
         }
         _ => None,
+    }
+}
+
+/// The ball and beam's physics: `r' = v`, `v' = 5/7 (r adot^2 - g sin a)`,
+/// `a' = adot = 0.44 V`, by RK4 with 4 steps per sample.
+fn ball_and_beam_dynamics() -> RawDynamics {
+    RawDynamics {
+        states: vec!["r".into(), "v".into(), "a".into()],
+        inputs: vec!["V".into()],
+        parameters: [("g".to_string(), GRAVITY_M_S2)].into_iter().collect(),
+        f: vec![
+            "v".into(),
+            "5/7*(r*(0.44*V)^2 - g*sin(a))".into(),
+            "0.44*V".into(),
+        ],
+        x_op: None,
+        u_op: None,
+        integrator: RawIntegrator {
+            method: "rk4".into(),
+            substeps: Some(4),
+        },
+    }
+}
+
+/// The linear ball and beam (triple integrator), the paper's process.
+fn ball_and_beam_raw() -> RawSpec {
+    let k = -(5.0 / 7.0) * GRAVITY_M_S2;
+    RawSpec {
+        name: "ball-and-beam".into(),
+        description: Some(
+            "Ball and beam (triple integrator): ball position m, ball velocity m/s, \
+             beam angle rad; input motor voltage V"
+                .into(),
+        ),
+        dt: 0.05,
+        a: None,
+        b: None,
+        ac: Some(rows(&[&[0.0, 1.0, 0.0], &[0.0, 0.0, k], &[0.0, 0.0, 0.0]])),
+        bc: Some(rows(&[&[0.0], &[0.0], &[0.44]])),
+        dynamics: None,
+        c: Some(rows(&[&[1.0, 0.0, 0.0], &[0.0, 0.0, 1.0]])),
+        q: rows(&[&[400.0, 0.0, 0.0], &[0.0, 5.0, 0.0], &[0.0, 0.0, 0.0]]),
+        r: rows(&[&[0.25]]),
+        x_min: Some(vec![-0.55, -10.0, -std::f64::consts::FRAC_PI_4]),
+        x_max: Some(vec![0.55, 10.0, std::f64::consts::FRAC_PI_4]),
+        u_min: Some(vec![-10.0]),
+        u_max: Some(vec![10.0]),
+        terminal: None,
+        plant: None,
+        state_names: Some(vec![
+            "ball position m".into(),
+            "ball velocity m/s".into(),
+            "beam angle rad".into(),
+        ]),
+        input_names: Some(vec!["motor voltage V".into()]),
+        output_names: Some(vec!["ball position m".into(), "beam angle rad".into()]),
     }
 }
 

@@ -20,6 +20,23 @@
 //! terminal                                   (u8: 0 invariant, 1 none)
 //! ```
 //!
+//! followed, for a spec with nonlinear `dynamics` only (so a linear spec's
+//! fingerprint is what it always was), by
+//!
+//! ```text
+//! "dynamics/v1"
+//! method, substeps                           (u8: 0 rk4, 1 euler; u64)
+//! parameter count, then each value           (u64; f64, in name order)
+//! x_op, u_op                                 (f64 each)
+//! for each f[i]: length, canonical form      (u64; UTF-8 bytes)
+//! ```
+//!
+//! where the canonical form of an expression is fully parenthesized, names states and
+//! inputs by slot (`x0`, `u0`) and parameters by their place in name order (`p0`), and
+//! spells numbers in their shortest round-trip form (`Dynamics::canonical_f`): two
+//! spellings of one expression share it, renaming a symbol does not change it, and
+//! any change of the mathematics does. `A` and `B` above are then the linearization.
+//!
 //! where every `f64` is its IEEE 754 bit pattern, little endian, with `-0.0` written as
 //! `0.0`. It covers exactly what the MPC and the controller's design depend on: the
 //! discrete model (a continuous spec enters through its zero-order-hold discretization,
@@ -30,6 +47,7 @@
 
 use sha2::{Digest, Sha256};
 
+use crate::dynamics::Method;
 use crate::spec::{ProblemSpec, TerminalKind};
 
 /// The domain separator at the start of the canonical form.
@@ -80,6 +98,27 @@ impl ProblemSpec {
             TerminalKind::Invariant => 0u8,
             TerminalKind::None => 1,
         }]);
+        if let Some(d) = &self.dynamics {
+            hasher.update(b"dynamics/v1");
+            let integrator = d.integrator();
+            hasher.update([match integrator.method {
+                Method::Rk4 => 0u8,
+                Method::Euler => 1,
+            }]);
+            hasher.update(u64::from(integrator.substeps).to_le_bytes());
+            hasher.update((d.parameters().len() as u64).to_le_bytes());
+            let mut number = |v: f64| {
+                let v = if v == 0.0 { 0.0 } else { v };
+                hasher.update(v.to_bits().to_le_bytes());
+            };
+            d.parameters().iter().for_each(|(_, v)| number(*v));
+            let (x_op, u_op) = d.operating_point();
+            x_op.iter().chain(u_op).copied().for_each(&mut number);
+            for text in d.canonical_f() {
+                hasher.update((text.len() as u64).to_le_bytes());
+                hasher.update(text.as_bytes());
+            }
+        }
         let digest = hasher.finalize();
         let mut text = String::with_capacity(PREFIX.len() + 2 * digest.len());
         text.push_str(PREFIX);

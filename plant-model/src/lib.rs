@@ -36,6 +36,8 @@
 
 pub mod catalog;
 pub mod design;
+pub mod dynamics;
+pub mod expr;
 pub mod fingerprint;
 pub mod linalg;
 pub mod plant;
@@ -43,6 +45,7 @@ pub mod polytope;
 pub mod spec;
 
 pub use design::{Design, DesignError, Equilibrium, ReferenceError, TerminalSet};
+pub use dynamics::{Dynamics, RawDynamics};
 pub use plant::{Plant, PlantConfig, PlantError};
 pub use polytope::Polytope;
-pub use spec::{Names, ProblemSpec, RawSpec, SpecError, TerminalKind};
+pub use spec::{Names, ProblemSpec, RawSpec, SpecError, TerminalKind, TruePlant};

@@ -1,5 +1,10 @@
 //! Simulation of the true plant: `x+ = A_p x + B_p (sat(u) + d)`, `y = C x + v`.
 //!
+//! A plant with nonlinear dynamics (the spec's `dynamics`, or those of its `plant`
+//! section) is integrated instead, with the spec's method at
+//! [`PLANT_REFINEMENT`] times its sub-steps per sample, the input held over the
+//! sample: `x+ = F_fine(x, sat(u) + d)`.
+//!
 //! The true plant may differ from the controller's model (the spec's `plant`
 //! override), the actuator saturates at the spec's input bounds, and measurement noise
 //! `v` and an input disturbance `d` are optional. All randomness comes from a ChaCha
@@ -10,7 +15,16 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
+use std::sync::Arc;
+
+use crate::dynamics::Dynamics;
 use crate::spec::ProblemSpec;
+
+/// How many times finer than the controller's model the true plant integrates a
+/// nonlinear spec: the spec's sub-steps times this per sample. With RK4 the plant's
+/// own integration error is then `10^4` times smaller than the model's, so what the
+/// evaluation shows is the physics, not the integrator.
+pub const PLANT_REFINEMENT: u32 = 10;
 
 /// How the simulated plant departs from the ideal model.
 #[derive(Debug, Clone, PartialEq)]
@@ -66,6 +80,7 @@ pub enum PlantError {
 pub struct Plant {
     a: DMatrix<f64>,
     b: DMatrix<f64>,
+    dynamics: Option<Arc<Dynamics>>,
     c: DMatrix<f64>,
     u_min: DVector<f64>,
     u_max: DVector<f64>,
@@ -130,6 +145,7 @@ impl Plant {
         Ok(Plant {
             a: a.clone(),
             b: b.clone(),
+            dynamics: spec.plant_dynamics().cloned(),
             c: spec.c.clone(),
             u_min: spec.u_min.clone(),
             u_max: spec.u_max.clone(),
@@ -187,7 +203,18 @@ impl Plant {
                 applied[i] += d.sample(&mut self.rng);
             }
         }
-        self.x = &self.a * &self.x + &self.b * &applied;
+        self.x = match &self.dynamics {
+            Some(d) => {
+                let steps = d.integrator().substeps * PLANT_REFINEMENT;
+                DVector::from_vec(d.integrate::<f64>(
+                    self.x.as_slice(),
+                    applied.as_slice(),
+                    d.dt(),
+                    steps,
+                ))
+            }
+            None => &self.a * &self.x + &self.b * &applied,
+        };
         Ok(applied)
     }
 }

@@ -10,10 +10,12 @@
 #![doc = include_str!("../README.md")]
 
 use std::path::Path;
+use std::sync::Arc;
 
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
+use crate::dynamics::{Dynamics, RawDynamics};
 use crate::linalg;
 
 /// A matrix as written in a spec: rows of numbers, or a bare number for a 1x1 matrix.
@@ -30,12 +32,15 @@ pub enum RawMatrix {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawPlant {
-    /// Discrete plant state matrix at the spec's `dt`.
-    #[serde(rename = "A")]
-    pub a: RawMatrix,
+    /// Discrete plant state matrix at the spec's `dt` (or `dynamics`).
+    #[serde(rename = "A", default, skip_serializing_if = "Option::is_none")]
+    pub a: Option<RawMatrix>,
     /// Discrete plant input matrix; defaults to the model's `B`.
     #[serde(rename = "B", default, skip_serializing_if = "Option::is_none")]
     pub b: Option<RawMatrix>,
+    /// Nonlinear dynamics of the true plant (instead of `A`, `B`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dynamics: Option<RawDynamics>,
 }
 
 /// The spec document exactly as written.
@@ -61,6 +66,9 @@ pub struct RawSpec {
     /// Continuous input matrix.
     #[serde(rename = "Bc", default, skip_serializing_if = "Option::is_none")]
     pub bc: Option<RawMatrix>,
+    /// Nonlinear dynamics `x' = f(x, u)`, instead of a linear model.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dynamics: Option<RawDynamics>,
     /// Measured outputs y = C x (default identity).
     #[serde(rename = "C", default, skip_serializing_if = "Option::is_none")]
     pub c: Option<RawMatrix>,
@@ -215,6 +223,27 @@ impl SpecError {
     }
 }
 
+/// The true plant of a spec whose `plant` section differs from the model.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TruePlant {
+    /// `x+ = A x + B u`.
+    Linear {
+        /// Discrete state matrix.
+        a: DMatrix<f64>,
+        /// Discrete input matrix.
+        b: DMatrix<f64>,
+    },
+    /// Nonlinear dynamics, with their linearization at the operating point.
+    Nonlinear {
+        /// The dynamics.
+        dynamics: Arc<Dynamics>,
+        /// `dF/dx` at the operating point.
+        a: DMatrix<f64>,
+        /// `dF/du` at the operating point.
+        b: DMatrix<f64>,
+    },
+}
+
 /// A validated control problem: discrete model, cost and bounds.
 ///
 /// Bounds that a spec omits are infinite. Every matrix is finite and has the right
@@ -248,8 +277,12 @@ pub struct ProblemSpec {
     pub u_max: DVector<f64>,
     /// Terminal constraint kind.
     pub terminal: TerminalKind,
-    /// True plant `(A, B)` when it differs from the model.
-    pub plant: Option<(DMatrix<f64>, DMatrix<f64>)>,
+    /// Nonlinear dynamics, when the spec gives them; `a`, `b` are then their
+    /// linearization at the operating point, and every state and input is a deviation
+    /// from it ([`crate::dynamics`]).
+    pub dynamics: Option<Arc<Dynamics>>,
+    /// The true plant when it differs from the model.
+    pub plant: Option<TruePlant>,
     /// Human names of states, inputs and outputs, where given.
     pub names: Names,
 }
@@ -270,11 +303,31 @@ impl ProblemSpec {
         self.c.nrows()
     }
 
-    /// The true plant's `(A, B)`: the override when present, else the model.
+    /// The true plant's `(A, B)`: the override when present, else the model (for a
+    /// nonlinear plant, its linearization).
     pub fn plant_model(&self) -> (&DMatrix<f64>, &DMatrix<f64>) {
         match &self.plant {
-            Some((a, b)) => (a, b),
+            Some(TruePlant::Linear { a, b } | TruePlant::Nonlinear { a, b, .. }) => (a, b),
             None => (&self.a, &self.b),
+        }
+    }
+
+    /// The true plant's nonlinear dynamics: the override's, else the model's; `None`
+    /// when the true plant is linear.
+    pub fn plant_dynamics(&self) -> Option<&Arc<Dynamics>> {
+        match &self.plant {
+            Some(TruePlant::Nonlinear { dynamics, .. }) => Some(dynamics),
+            Some(TruePlant::Linear { .. }) => None,
+            None => self.dynamics.as_ref(),
+        }
+    }
+
+    /// One sample of the controller's model from `x` with input `u` (deviations): the
+    /// nonlinear step when the spec has dynamics, else `A x + B u`.
+    pub fn model_step(&self, x: &DVector<f64>, u: &DVector<f64>) -> DVector<f64> {
+        match &self.dynamics {
+            Some(d) => DVector::from_vec(d.step::<f64>(x.as_slice(), u.as_slice())),
+            None => &self.a * x + &self.b * u,
         }
     }
 
@@ -324,13 +377,26 @@ impl ProblemSpec {
                 format!("must be a positive number of seconds, got {}", raw.dt),
             ));
         }
-        let (a, b) = match (&raw.a, &raw.b, &raw.ac, &raw.bc) {
-            (Some(a), Some(b), None, None) => {
+        let dynamics = match &raw.dynamics {
+            None => None,
+            Some(d) => {
+                if raw.a.is_some() || raw.b.is_some() || raw.ac.is_some() || raw.bc.is_some() {
+                    return Err(SpecError::field(
+                        "dynamics",
+                        "give either nonlinear `dynamics` or a linear model (`A`, `B` or `Ac`, `Bc`), not both",
+                    ));
+                }
+                Some(Dynamics::from_raw(d, raw.dt, "dynamics")?)
+            }
+        };
+        let (a, b) = match (&dynamics, &raw.a, &raw.b, &raw.ac, &raw.bc) {
+            (Some(d), ..) => linearize(d, "dynamics")?,
+            (None, Some(a), Some(b), None, None) => {
                 let a = to_matrix("A", a)?;
                 let b = to_matrix("B", b)?;
                 (a, b)
             }
-            (None, None, Some(ac), Some(bc)) => {
+            (None, None, None, Some(ac), Some(bc)) => {
                 let ac = to_matrix("Ac", ac)?;
                 let bc = to_matrix("Bc", bc)?;
                 check_square("Ac", &ac)?;
@@ -339,18 +405,22 @@ impl ProblemSpec {
                 check_finite_matrix("Ac", &a)?;
                 (a, b)
             }
-            (Some(_), None, _, _) => return Err(SpecError::field("B", "missing (A is given)")),
-            (None, Some(_), _, _) => return Err(SpecError::field("A", "missing (B is given)")),
-            (None, None, Some(_), None) => {
+            (None, Some(_), None, _, _) => {
+                return Err(SpecError::field("B", "missing (A is given)"));
+            }
+            (None, None, Some(_), _, _) => {
+                return Err(SpecError::field("A", "missing (B is given)"));
+            }
+            (None, None, None, Some(_), None) => {
                 return Err(SpecError::field("Bc", "missing (Ac is given)"));
             }
-            (None, None, None, Some(_)) => {
+            (None, None, None, None, Some(_)) => {
                 return Err(SpecError::field("Ac", "missing (Bc is given)"));
             }
-            (None, None, None, None) => {
+            (None, None, None, None, None) => {
                 return Err(SpecError::field(
                     "A",
-                    "missing: give a discrete model `A`, `B` or a continuous one `Ac`, `Bc`",
+                    "missing: give a discrete model `A`, `B`, a continuous one `Ac`, `Bc`, or nonlinear `dynamics`",
                 ));
             }
             _ => {
@@ -420,20 +490,69 @@ impl ProblemSpec {
         let mode = linalg::uncontrollable_unstable_mode(&a, &b)
             .map_err(|e| SpecError::field("A", e.to_string()))?;
         if let Some(mode) = mode {
+            let (field, what) = if dynamics.is_some() {
+                (
+                    "dynamics",
+                    "the linearization at the operating point (A, B)",
+                )
+            } else {
+                ("B", "(A, B)")
+            };
             return Err(SpecError::field(
-                "B",
+                field,
                 format!(
-                    "(A, B) is not stabilizable: the mode with eigenvalue {:.4}{:+.4}i is not controllable",
+                    "{what} is not stabilizable: the mode with eigenvalue {:.4}{:+.4}i is not controllable",
                     mode.re, mode.im
                 ),
             ));
         }
         let plant = match &raw.plant {
             None => None,
-            Some(p) => {
-                let pa = to_matrix("plant.A", &p.a)?;
+            Some(RawPlant {
+                a: None,
+                b: None,
+                dynamics: Some(d),
+            }) => {
+                let dynamics = Dynamics::from_raw(d, raw.dt, "plant.dynamics")?;
+                if dynamics.states() != n || dynamics.inputs() != m {
+                    return Err(SpecError::field(
+                        "plant.dynamics",
+                        format!(
+                            "has {} states and {} inputs, the model has {n} and {m}",
+                            dynamics.states(),
+                            dynamics.inputs()
+                        ),
+                    ));
+                }
+                let (pa, pb) = linearize(&dynamics, "plant.dynamics")?;
+                Some(TruePlant::Nonlinear {
+                    dynamics,
+                    a: pa,
+                    b: pb,
+                })
+            }
+            Some(RawPlant {
+                dynamics: Some(_), ..
+            }) => {
+                return Err(SpecError::field(
+                    "plant.dynamics",
+                    "give either `dynamics` or `A` (with `B`) in `plant`, not both",
+                ));
+            }
+            Some(RawPlant { a: None, .. }) => {
+                return Err(SpecError::field(
+                    "plant.A",
+                    "missing: a `plant` section gives `A` (and optionally `B`) or `dynamics`",
+                ));
+            }
+            Some(RawPlant {
+                a: Some(pa),
+                b: pb,
+                dynamics: None,
+            }) => {
+                let pa = to_matrix("plant.A", pa)?;
                 check_shape("plant.A", &pa, n, n)?;
-                let pb = match &p.b {
+                let pb = match pb {
                     Some(pb) => {
                         let pb = to_matrix("plant.B", pb)?;
                         check_shape("plant.B", &pb, n, m)?;
@@ -441,7 +560,7 @@ impl ProblemSpec {
                     }
                     None => b.clone(),
                 };
-                Some((pa, pb))
+                Some(TruePlant::Linear { a: pa, b: pb })
             }
         };
         check_names("state_names", raw.state_names.as_ref(), n, "states")?;
@@ -471,13 +590,15 @@ impl ProblemSpec {
             u_min,
             u_max,
             terminal,
+            dynamics,
             plant,
             names,
         })
     }
 
     /// The spec as a document in discrete form (continuous models are written as
-    /// their discretization); reading it back gives an equal spec.
+    /// their discretization, nonlinear ones as their `dynamics`); reading it back
+    /// gives an equal spec.
     pub fn to_raw(&self) -> RawSpec {
         let opt_bound = |v: &DVector<f64>| -> Option<Vec<f64>> {
             if v.iter().all(|x| x.is_infinite()) {
@@ -495,10 +616,11 @@ impl ProblemSpec {
             name: self.name.clone(),
             description: self.description.clone(),
             dt: self.dt_s,
-            a: Some(from_matrix(&self.a)),
-            b: Some(from_matrix(&self.b)),
+            a: self.dynamics.is_none().then(|| from_matrix(&self.a)),
+            b: self.dynamics.is_none().then(|| from_matrix(&self.b)),
             ac: None,
             bc: None,
+            dynamics: self.dynamics.as_ref().map(|d| d.to_raw()),
             c,
             q: from_matrix(&self.q),
             r: from_matrix(&self.r),
@@ -507,9 +629,17 @@ impl ProblemSpec {
             u_min: opt_bound(&self.u_min),
             u_max: opt_bound(&self.u_max),
             terminal: Some(self.terminal.as_str().to_string()),
-            plant: self.plant.as_ref().map(|(a, b)| RawPlant {
-                a: from_matrix(a),
-                b: Some(from_matrix(b)),
+            plant: self.plant.as_ref().map(|p| match p {
+                TruePlant::Linear { a, b } => RawPlant {
+                    a: Some(from_matrix(a)),
+                    b: Some(from_matrix(b)),
+                    dynamics: None,
+                },
+                TruePlant::Nonlinear { dynamics, .. } => RawPlant {
+                    a: None,
+                    b: None,
+                    dynamics: Some(dynamics.to_raw()),
+                },
             }),
             state_names: self.names.states.clone(),
             input_names: self.names.inputs.clone(),
@@ -527,6 +657,19 @@ impl ProblemSpec {
     pub fn to_toml(&self) -> Result<String, SpecError> {
         toml::to_string(&self.to_raw()).map_err(|e| SpecError::Parse(e.to_string()))
     }
+}
+
+/// The linearization `(A, B)` of one sample at the operating point.
+fn linearize(d: &Dynamics, field: &str) -> Result<(DMatrix<f64>, DMatrix<f64>), SpecError> {
+    let n = d.states();
+    let (_, a, b) = d.step_jacobian(&vec![0.0; n], &vec![0.0; d.inputs()]);
+    if a.iter().chain(b.iter()).any(|v| !v.is_finite()) {
+        return Err(SpecError::field(
+            field,
+            "the linearization of one sample at the operating point is not finite",
+        ));
+    }
+    Ok((a, b))
 }
 
 fn to_matrix(field: &str, raw: &RawMatrix) -> Result<DMatrix<f64>, SpecError> {

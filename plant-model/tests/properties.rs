@@ -138,6 +138,7 @@ prop_compose! {
             b: Some(RawMatrix::Rows(b)),
             ac: None,
             bc: None,
+            dynamics: None,
             c: None,
             q: diag(&q),
             r: diag(&r),

@@ -5,6 +5,7 @@
 use std::collections::BTreeSet;
 
 use plant_model::design::{MAX_DETERMINEDNESS_INDEX, STEADY_STATE_MARGIN};
+use plant_model::dynamics::{RawDynamics, RawIntegrator};
 use plant_model::spec::{RawMatrix, RawPlant};
 use plant_model::{Design, ProblemSpec, RawSpec, TerminalKind, catalog};
 
@@ -113,6 +114,22 @@ fn the_toml_example_is_continuous_with_the_plant_it_describes() {
     assert_eq!(back.plant, spec.plant);
 }
 
+/// A `dynamics` section with every optional field present.
+fn dynamics() -> RawDynamics {
+    RawDynamics {
+        states: vec![],
+        inputs: vec![],
+        parameters: [("g".to_string(), 1.0)].into_iter().collect(),
+        f: vec![],
+        x_op: Some(vec![]),
+        u_op: Some(vec![]),
+        integrator: RawIntegrator {
+            method: "rk4".into(),
+            substeps: Some(1),
+        },
+    }
+}
+
 /// Every key a spec may have, from a document with every optional field present.
 fn every_key() -> BTreeSet<String> {
     let m = || RawMatrix::Scalar(1.0);
@@ -124,6 +141,7 @@ fn every_key() -> BTreeSet<String> {
         b: Some(m()),
         ac: Some(m()),
         bc: Some(m()),
+        dynamics: Some(dynamics()),
         c: Some(m()),
         q: m(),
         r: m(),
@@ -133,8 +151,9 @@ fn every_key() -> BTreeSet<String> {
         u_max: Some(vec![]),
         terminal: Some("none".into()),
         plant: Some(RawPlant {
-            a: m(),
+            a: Some(m()),
             b: Some(m()),
+            dynamics: Some(dynamics()),
         }),
         state_names: Some(vec![]),
         input_names: Some(vec![]),

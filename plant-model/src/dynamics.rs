@@ -1,0 +1,604 @@
+//! Nonlinear dynamics `x' = f(x, u)`: parsed expressions, the spec's fixed-step
+//! integrator, and exact Jacobians of one sample.
+//!
+//! # Coordinates
+//!
+//! The expressions are written in the physical variables (`h1` the level of tank 1 in
+//! cm). Everything else in a spec, and everything the controller, the MPC and the
+//! harness exchange, is in **deviations from the operating point**: `x = x_phys - x_op`,
+//! `u = u_phys - u_op`. So the bounds, `Q`, `R`, `C`, set-points and the FMU's signals
+//! of a nonlinear spec are deviations, as they are in a linear model identified around
+//! an operating point. For the ball and beam the operating point is the origin and
+//! the two coincide.
+//!
+//! # One sample
+//!
+//! [`Dynamics::step`] advances `x` by `dt` with the input held (zero-order hold, as the
+//! FMU's output is): `substeps` steps of the classical Runge-Kutta method (or explicit
+//! Euler) of length `h = dt / substeps`,
+//!
+//! ```text
+//! k1 = f(x, u)            k2 = f(x + h/2 k1, u)
+//! k3 = f(x + h/2 k2, u)   k4 = f(x + h k3, u)      x+ = x + h/6 (k1 + 2 k2 + 2 k3 + k4)
+//! ```
+//!
+//! The step is generic over the number type ([`Real`]): with `f64` it simulates, with
+//! dual numbers ([`num_dual::Dual64`], one seeded direction per pass) it gives the exact
+//! derivative of the discrete map `x+ = F(x, u)` itself, `A = dF/dx`, `B = dF/du`
+//! ([`Dynamics::step_jacobian`]): the Jacobian of the integrator's arithmetic, not of the
+//! continuous flow, and no finite difference. The spec's `A`, `B` are this Jacobian at
+//! the operating point, so the linear design (DARE, LQR, terminal set) is the design of
+//! the very map the controller rolls plans out on. For a linear `f` with a nilpotent
+//! matrix of index at most 4 (the ball and beam's triple integrator) RK4 is exact and
+//! the linearization equals the zero-order-hold discretization.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use nalgebra::DMatrix;
+use num_dual::Dual64;
+use serde::{Deserialize, Serialize};
+
+use crate::expr::{Expr, Real, Symbols};
+use crate::spec::SpecError;
+
+/// Largest `|f_i|` (per second) at an operating point that counts as an equilibrium,
+/// relative to `1 + max(|x_op|, |u_op|)`: rounding of typed-in decimals, not a
+/// modelling error.
+pub const EQUILIBRIUM_TOL: f64 = 1e-9;
+
+/// Largest number of integrator sub-steps per sample a spec may ask for.
+pub const MAX_SUBSTEPS: u32 = 1000;
+
+/// The `dynamics` section as written.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawDynamics {
+    /// Names of the states, as used in `f` (identifiers).
+    pub states: Vec<String>,
+    /// Names of the inputs, as used in `f`.
+    pub inputs: Vec<String>,
+    /// Named constants used in `f`.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub parameters: BTreeMap<String, f64>,
+    /// One expression per state: its time derivative.
+    pub f: Vec<String>,
+    /// The operating point's state (physical); default the origin.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub x_op: Option<Vec<f64>>,
+    /// The operating point's input (physical); default zero.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub u_op: Option<Vec<f64>>,
+    /// The fixed-step integrator of one sample.
+    pub integrator: RawIntegrator,
+}
+
+/// The `integrator` of a `dynamics` section as written.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawIntegrator {
+    /// `"rk4"` or `"euler"`.
+    pub method: String,
+    /// Steps per sample (default 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub substeps: Option<u32>,
+}
+
+/// A fixed-step integration method.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// The classical fourth-order Runge-Kutta method.
+    Rk4,
+    /// Explicit (forward) Euler, first order.
+    Euler,
+}
+
+impl Method {
+    /// The spelling used in specs.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Method::Rk4 => "rk4",
+            Method::Euler => "euler",
+        }
+    }
+}
+
+/// The integrator of one sample: `substeps` steps of `method`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Integrator {
+    /// The method.
+    pub method: Method,
+    /// Steps per sample, at least 1.
+    pub substeps: u32,
+}
+
+/// Validated nonlinear dynamics in deviation coordinates ([module docs](self)).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dynamics {
+    states: Vec<String>,
+    inputs: Vec<String>,
+    parameters: Vec<(String, f64)>,
+    f: Vec<Expr>,
+    f_text: Vec<String>,
+    x_op: Vec<f64>,
+    u_op: Vec<f64>,
+    integrator: Integrator,
+    dt: f64,
+}
+
+fn field(name: impl Into<String>, message: impl Into<String>) -> SpecError {
+    SpecError::Field {
+        field: name.into(),
+        message: message.into(),
+    }
+}
+
+fn check_symbols(field_name: &str, names: &[String], taken: &[&String]) -> Result<(), SpecError> {
+    for (i, name) in names.iter().enumerate() {
+        let mut chars = name.chars();
+        let ok = chars
+            .next()
+            .is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+            && chars.all(|c| c.is_ascii_alphanumeric() || c == '_');
+        if !ok {
+            return Err(field(
+                format!("{field_name}[{i}]"),
+                format!("{name:?} is not a name (a letter or `_`, then letters, digits, `_`)"),
+            ));
+        }
+        if name == "pi" || crate::expr::is_function(name) {
+            return Err(field(
+                format!("{field_name}[{i}]"),
+                format!("`{name}` is reserved (a constant or a function)"),
+            ));
+        }
+        if names[..i].contains(name) || taken.contains(&name) {
+            return Err(field(
+                format!("{field_name}[{i}]"),
+                format!("`{name}` is used twice"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+impl Dynamics {
+    /// Validates a `dynamics` section; `prefix` names it in errors (`dynamics`,
+    /// `plant.dynamics`).
+    pub fn from_raw(raw: &RawDynamics, dt: f64, prefix: &str) -> Result<Arc<Dynamics>, SpecError> {
+        let at = |name: &str| format!("{prefix}.{name}");
+        if raw.states.is_empty() {
+            return Err(field(at("states"), "must name at least one state"));
+        }
+        if raw.inputs.is_empty() {
+            return Err(field(at("inputs"), "must name at least one input"));
+        }
+        check_symbols(&at("states"), &raw.states, &[])?;
+        check_symbols(
+            &at("inputs"),
+            &raw.inputs,
+            &raw.states.iter().collect::<Vec<_>>(),
+        )?;
+        let parameters: Vec<(String, f64)> = raw
+            .parameters
+            .iter()
+            .map(|(k, v)| (k.clone(), *v))
+            .collect();
+        let taken: Vec<&String> = raw.states.iter().chain(&raw.inputs).collect();
+        for (name, value) in &parameters {
+            check_symbols(&at("parameters"), std::slice::from_ref(name), &taken)
+                .map_err(|_| field(at(&format!("parameters.{name}")), "is not a free name (a letter or `_`, then letters, digits, `_`; not a state, an input, `pi` or a function)"))?;
+            if !value.is_finite() {
+                return Err(field(
+                    at(&format!("parameters.{name}")),
+                    format!("must be a finite number, got {value}"),
+                ));
+            }
+        }
+        let n = raw.states.len();
+        let m = raw.inputs.len();
+        if raw.f.len() != n {
+            return Err(field(
+                at("f"),
+                format!(
+                    "has {} expressions, there are {n} states (one derivative each)",
+                    raw.f.len()
+                ),
+            ));
+        }
+        let symbols = Symbols {
+            states: &raw.states,
+            inputs: &raw.inputs,
+            parameters: &parameters,
+        };
+        let f = raw
+            .f
+            .iter()
+            .enumerate()
+            .map(|(i, text)| {
+                Expr::parse(text, symbols)
+                    .map_err(|e| field(format!("{}[{i}]", at("f")), e.to_string()))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let point = |name: &str, v: &Option<Vec<f64>>, len: usize| -> Result<Vec<f64>, SpecError> {
+            let Some(v) = v else {
+                return Ok(vec![0.0; len]);
+            };
+            if v.len() != len {
+                return Err(field(
+                    at(name),
+                    format!("must have {len} entries, got {}", v.len()),
+                ));
+            }
+            if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+                return Err(field(
+                    format!("{}[{i}]", at(name)),
+                    format!("must be a finite number, got {}", v[i]),
+                ));
+            }
+            Ok(v.clone())
+        };
+        let x_op = point("x_op", &raw.x_op, n)?;
+        let u_op = point("u_op", &raw.u_op, m)?;
+        let method = match raw.integrator.method.as_str() {
+            "rk4" => Method::Rk4,
+            "euler" => Method::Euler,
+            other => {
+                return Err(field(
+                    at("integrator.method"),
+                    format!("must be \"rk4\" or \"euler\", got {other:?}"),
+                ));
+            }
+        };
+        let substeps = raw.integrator.substeps.unwrap_or(1);
+        if substeps == 0 || substeps > MAX_SUBSTEPS {
+            return Err(field(
+                at("integrator.substeps"),
+                format!("must be 1 to {MAX_SUBSTEPS}, got {substeps}"),
+            ));
+        }
+        let dynamics = Dynamics {
+            states: raw.states.clone(),
+            inputs: raw.inputs.clone(),
+            parameters,
+            f,
+            f_text: raw.f.clone(),
+            x_op,
+            u_op,
+            integrator: Integrator { method, substeps },
+            dt,
+        };
+        // The operating point: finite, an equilibrium, with finite derivatives.
+        let vars: Vec<f64> = dynamics
+            .x_op
+            .iter()
+            .chain(&dynamics.u_op)
+            .copied()
+            .collect();
+        let scale = 1.0 + vars.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        for (i, e) in dynamics.f.iter().enumerate() {
+            if let Some(column) = e.first_non_finite(&vars) {
+                return Err(field(
+                    format!("{}[{i}]", at("f")),
+                    format!("at column {column}: not finite at the operating point"),
+                ));
+            }
+            let value = e.eval::<f64>(&vars);
+            if value.abs() > EQUILIBRIUM_TOL * scale {
+                return Err(field(
+                    at("x_op"),
+                    format!(
+                        "the operating point is not an equilibrium: f[{i}] = {value:.6e} there \
+                         (at most {:.1e} allowed); choose x_op, u_op with f(x_op, u_op) = 0",
+                        EQUILIBRIUM_TOL * scale
+                    ),
+                ));
+            }
+        }
+        let (_, jx, ju) = dynamics.rhs_jacobian(&dynamics.x_op, &dynamics.u_op);
+        for i in 0..n {
+            let bad = (0..n)
+                .find(|&j| !jx[(i, j)].is_finite())
+                .map(|j| raw.states[j].clone())
+                .or_else(|| {
+                    (0..m)
+                        .find(|&j| !ju[(i, j)].is_finite())
+                        .map(|j| raw.inputs[j].clone())
+                });
+            if let Some(var) = bad {
+                return Err(field(
+                    format!("{}[{i}]", at("f")),
+                    format!("its derivative by `{var}` is not finite at the operating point"),
+                ));
+            }
+        }
+        Ok(Arc::new(dynamics))
+    }
+
+    /// The section as a document (reading it back gives equal dynamics).
+    pub fn to_raw(&self) -> RawDynamics {
+        let nonzero = |v: &[f64]| v.iter().any(|x| *x != 0.0).then(|| v.to_vec());
+        RawDynamics {
+            states: self.states.clone(),
+            inputs: self.inputs.clone(),
+            parameters: self.parameters.iter().cloned().collect(),
+            f: self.f_text.clone(),
+            x_op: nonzero(&self.x_op),
+            u_op: nonzero(&self.u_op),
+            integrator: RawIntegrator {
+                method: self.integrator.method.as_str().to_string(),
+                substeps: Some(self.integrator.substeps),
+            },
+        }
+    }
+
+    /// Number of states n.
+    pub fn states(&self) -> usize {
+        self.states.len()
+    }
+
+    /// Number of inputs m.
+    pub fn inputs(&self) -> usize {
+        self.inputs.len()
+    }
+
+    /// The state symbols.
+    pub fn state_symbols(&self) -> &[String] {
+        &self.states
+    }
+
+    /// The input symbols.
+    pub fn input_symbols(&self) -> &[String] {
+        &self.inputs
+    }
+
+    /// The parameters, sorted by name.
+    pub fn parameters(&self) -> &[(String, f64)] {
+        &self.parameters
+    }
+
+    /// The expressions as written.
+    pub fn f_text(&self) -> &[String] {
+        &self.f_text
+    }
+
+    /// The operating point `(x_op, u_op)`, physical.
+    pub fn operating_point(&self) -> (&[f64], &[f64]) {
+        (&self.x_op, &self.u_op)
+    }
+
+    /// The integrator of one sample.
+    pub fn integrator(&self) -> Integrator {
+        self.integrator
+    }
+
+    /// The sample period the step integrates over.
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    /// The canonical form of the expressions (`x0`, `u0` for states and inputs, `p0`
+    /// for the first parameter in name order), one per state.
+    pub fn canonical_f(&self) -> Vec<String> {
+        let slots: Vec<(String, f64)> = self
+            .parameters
+            .iter()
+            .enumerate()
+            .map(|(k, (_, v))| (format!("p{k}"), *v))
+            .collect();
+        self.f
+            .iter()
+            .map(|e| e.canonical(self.states(), &slots))
+            .collect()
+    }
+
+    /// `f` at physical `vars = [x..., u...]`, into `out`.
+    pub fn rhs<T: Real>(&self, vars: &[T], out: &mut [T]) {
+        for (o, e) in out.iter_mut().zip(&self.f) {
+            *o = e.eval(vars);
+        }
+    }
+
+    /// `f(x, u)` and its Jacobians `df/dx`, `df/du` at physical `(x, u)`, exact (dual
+    /// numbers, one direction per pass).
+    pub fn rhs_jacobian(&self, x: &[f64], u: &[f64]) -> (Vec<f64>, DMatrix<f64>, DMatrix<f64>) {
+        let n = self.states();
+        let m = self.inputs();
+        let mut vars: Vec<Dual64> = x.iter().chain(u).map(|&v| Dual64::from_re(v)).collect();
+        let mut out = vec![Dual64::from_re(0.0); n];
+        let mut value = vec![0.0; n];
+        let mut jx = DMatrix::zeros(n, n);
+        let mut ju = DMatrix::zeros(n, m);
+        for k in 0..n + m {
+            vars[k].eps = 1.0;
+            self.rhs(&vars, &mut out);
+            vars[k].eps = 0.0;
+            for i in 0..n {
+                value[i] = out[i].re;
+                if k < n {
+                    jx[(i, k)] = out[i].eps;
+                } else {
+                    ju[(i, k - n)] = out[i].eps;
+                }
+            }
+        }
+        (value, jx, ju)
+    }
+
+    /// Integrates `x` (deviation) over `duration` seconds with `u` (deviation) held, in
+    /// `steps` steps of the spec's method. Generic over the number type.
+    pub fn integrate<T: Real>(&self, x: &[T], u: &[T], duration: f64, steps: u32) -> Vec<T> {
+        let n = self.states();
+        let h = duration / f64::from(steps.max(1));
+        let mut vars: Vec<T> = Vec::with_capacity(n + self.inputs());
+        vars.extend(x.iter().zip(&self.x_op).map(|(&xi, &op)| xi + T::cst(op)));
+        vars.extend(u.iter().zip(&self.u_op).map(|(&ui, &op)| ui + T::cst(op)));
+        let zero = T::cst(0.0);
+        let mut k = [vec![zero; n], vec![zero; n], vec![zero; n], vec![zero; n]];
+        let mut probe = vars.clone();
+        for _ in 0..steps.max(1) {
+            match self.integrator.method {
+                Method::Euler => {
+                    self.rhs(&vars, &mut k[0]);
+                    for i in 0..n {
+                        vars[i] = vars[i] + T::cst(h) * k[0][i];
+                    }
+                }
+                Method::Rk4 => {
+                    let [k1, k2, k3, k4] = &mut k;
+                    self.rhs(&vars, k1);
+                    for i in 0..n {
+                        probe[i] = vars[i] + T::cst(h / 2.0) * k1[i];
+                    }
+                    self.rhs(&probe, k2);
+                    for i in 0..n {
+                        probe[i] = vars[i] + T::cst(h / 2.0) * k2[i];
+                    }
+                    self.rhs(&probe, k3);
+                    for i in 0..n {
+                        probe[i] = vars[i] + T::cst(h) * k3[i];
+                    }
+                    self.rhs(&probe, k4);
+                    for i in 0..n {
+                        vars[i] = vars[i]
+                            + T::cst(h / 6.0)
+                                * (k1[i] + T::cst(2.0) * k2[i] + T::cst(2.0) * k3[i] + k4[i]);
+                    }
+                }
+            }
+        }
+        vars.truncate(n);
+        for (v, &op) in vars.iter_mut().zip(&self.x_op) {
+            *v = *v - T::cst(op);
+        }
+        vars
+    }
+
+    /// One sample `x+ = F(x, u)` in deviations, by the spec's integrator.
+    pub fn step<T: Real>(&self, x: &[T], u: &[T]) -> Vec<T> {
+        self.integrate(x, u, self.dt, self.integrator.substeps)
+    }
+
+    /// `F(x, u)` and its exact Jacobians `A = dF/dx`, `B = dF/du` (deviations).
+    pub fn step_jacobian(&self, x: &[f64], u: &[f64]) -> (Vec<f64>, DMatrix<f64>, DMatrix<f64>) {
+        let n = self.states();
+        let m = self.inputs();
+        let mut xs: Vec<Dual64> = x.iter().map(|&v| Dual64::from_re(v)).collect();
+        let mut us: Vec<Dual64> = u.iter().map(|&v| Dual64::from_re(v)).collect();
+        let mut a = DMatrix::zeros(n, n);
+        let mut b = DMatrix::zeros(n, m);
+        let mut value = vec![0.0; n];
+        for k in 0..n + m {
+            if k < n {
+                xs[k].eps = 1.0;
+            } else {
+                us[k - n].eps = 1.0;
+            }
+            let next = self.step(&xs, &us);
+            if k < n {
+                xs[k].eps = 0.0;
+            } else {
+                us[k - n].eps = 0.0;
+            }
+            for i in 0..n {
+                value[i] = next[i].re;
+                if k < n {
+                    a[(i, k)] = next[i].eps;
+                } else {
+                    b[(i, k - n)] = next[i].eps;
+                }
+            }
+        }
+        (value, a, b)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ball_and_beam(substeps: u32, method: &str) -> Arc<Dynamics> {
+        let raw = RawDynamics {
+            states: vec!["r".into(), "v".into(), "a".into()],
+            inputs: vec!["V".into()],
+            parameters: [("g".to_string(), 9.80665)].into_iter().collect(),
+            f: vec![
+                "v".into(),
+                "5/7*(r*(0.44*V)^2 - g*sin(a))".into(),
+                "0.44*V".into(),
+            ],
+            x_op: None,
+            u_op: None,
+            integrator: RawIntegrator {
+                method: method.into(),
+                substeps: Some(substeps),
+            },
+        };
+        Dynamics::from_raw(&raw, 0.05, "dynamics").unwrap()
+    }
+
+    #[test]
+    fn the_step_jacobian_is_the_derivative_of_the_step() {
+        // Against central differences of the f64 step (a check of the dual-number
+        // derivative, not how it is computed).
+        let d = ball_and_beam(4, "rk4");
+        let x = [0.3, -0.4, 0.2];
+        let u = [3.0];
+        let (value, a, b) = d.step_jacobian(&x, &u);
+        assert_eq!(value, d.step::<f64>(&x, &u));
+        let eps = 1e-6;
+        for j in 0..4 {
+            let mut xp = x.to_vec();
+            let mut up = u.to_vec();
+            let mut xm = x.to_vec();
+            let mut um = u.to_vec();
+            if j < 3 {
+                xp[j] += eps;
+                xm[j] -= eps;
+            } else {
+                up[0] += eps;
+                um[0] -= eps;
+            }
+            let (fp, fm) = (d.step::<f64>(&xp, &up), d.step::<f64>(&xm, &um));
+            for i in 0..3 {
+                let fd = (fp[i] - fm[i]) / (2.0 * eps);
+                let exact = if j < 3 { a[(i, j)] } else { b[(i, 0)] };
+                assert!(
+                    (fd - exact).abs() < 1e-8,
+                    "d x+[{i}] / d z[{j}]: {fd} vs {exact}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn euler_is_first_order_and_rk4_fourth_order() {
+        // x' = -x + u has the solution x(t) = u + (x0 - u) e^-t.
+        let raw = RawDynamics {
+            states: vec!["x".into()],
+            inputs: vec!["u".into()],
+            parameters: BTreeMap::new(),
+            f: vec!["-x + u + 0.1*sin(x)^2".into()],
+            x_op: None,
+            u_op: None,
+            integrator: RawIntegrator {
+                method: "rk4".into(),
+                substeps: Some(1),
+            },
+        };
+        let rk4 = Dynamics::from_raw(&raw, 1.0, "dynamics").unwrap();
+        let mut euler_raw = raw.clone();
+        euler_raw.integrator.method = "euler".into();
+        let euler = Dynamics::from_raw(&euler_raw, 1.0, "dynamics").unwrap();
+        let reference = rk4.integrate(&[1.0], &[0.5], 1.0, 4096)[0];
+        let order = |d: &Dynamics, coarse: u32| {
+            let e1 = (d.integrate(&[1.0], &[0.5], 1.0, coarse)[0] - reference).abs();
+            let e2 = (d.integrate(&[1.0], &[0.5], 1.0, 2 * coarse)[0] - reference).abs();
+            (e1 / e2).log2()
+        };
+        let p_rk4 = order(&rk4, 8);
+        let p_euler = order(&euler, 64);
+        assert!((p_rk4 - 4.0).abs() < 0.1, "RK4 order {p_rk4}");
+        assert!((p_euler - 1.0).abs() < 0.05, "Euler order {p_euler}");
+    }
+}
