@@ -13,7 +13,9 @@
 //! 3. **Requested state** ([`DiscardReason::FirstState`]): `x_0` equals the state asked
 //!    about to [`FIRST_STATE_TOL`].
 //! 4. **This model** ([`DiscardReason::Model`]): the controller rolls the inputs out
-//!    itself, `x̄_0 = x_req`, `x̄_{k+1} = A x̄_k + B u_k`, and every state of the result
+//!    itself, `x̄_0 = x_req`, `x̄_{k+1} = A x̄_k + B u_k` (for a spec with nonlinear
+//!    `dynamics`, `x̄_{k+1} = F(x̄_k, u_k)`, one sample of the spec's integrator,
+//!    `plant_model::Dynamics::step`), and every state of the result
 //!    must match its `x̄_k` to [`MODEL_TOL`]. A plan whose states were predicted by
 //!    another model (a skewed actuator gain, a version skew between controller and
 //!    function) or invented is not a plan for this model.
@@ -280,6 +282,8 @@ pub(crate) struct Scratch {
     x_hi: Vec<f64>,
     x: Vec<f64>,
     next: Vec<f64>,
+    /// The nonlinear model, when the spec has one (then `a`, `b` are unused).
+    dynamics: Option<std::sync::Arc<plant_model::Dynamics>>,
 }
 
 impl Scratch {
@@ -312,6 +316,7 @@ impl Scratch {
             x_hi: spec.x_max.iter().map(|&b| widen(b, 1.0)).collect(),
             x: vec![0.0; n],
             next: vec![0.0; n],
+            dynamics: spec.dynamics.clone(),
         }
     }
 }
@@ -374,20 +379,26 @@ pub(crate) fn certify(
         x_hi,
         x,
         next,
+        dynamics,
     } = scratch;
     let (n, m) = (*n, *m);
     x.copy_from_slice(claim.x_req.as_slice());
     for (k, u) in inputs.iter().enumerate() {
-        // x̄_{k+1} = A x̄_k + B u_k
-        for i in 0..n {
-            let mut v = 0.0;
-            for j in 0..n {
-                v += a[i * n + j] * x[j];
+        if let Some(d) = dynamics {
+            // x̄_{k+1} = F(x̄_k, u_k)
+            next.copy_from_slice(&d.step::<f64>(x, u));
+        } else {
+            // x̄_{k+1} = A x̄_k + B u_k
+            for i in 0..n {
+                let mut v = 0.0;
+                for j in 0..n {
+                    v += a[i * n + j] * x[j];
+                }
+                for j in 0..m {
+                    v += b[i * m + j] * u[j];
+                }
+                next[i] = v;
             }
-            for j in 0..m {
-                v += b[i * m + j] * u[j];
-            }
-            next[i] = v;
         }
         std::mem::swap(x, next);
         let claimed = &states[k + 1];

@@ -16,6 +16,11 @@
 //! * if no input keeps `x+` inside (the set is empty, or the solver cannot decide), the
 //!   blend is applied: the guard never makes the input worse than eq. (gradual).
 //!
+//! For a spec with nonlinear `dynamics`, `x+ = F(x̂, u)` (one sample of the spec's
+//! integrator); the projection's constraints are its linearization in `u` at `u_b`,
+//! `F(x̂, u_b) + B_b (u - u_b)` with `B_b = dF/du` exact, and the input it finds is
+//! kept only when the nonlinear `F(x̂, u)` is inside the bounds.
+//!
 //! The guard is for the nominal model, like the plan it protects.
 
 use clarabel::solver::{
@@ -44,16 +49,23 @@ pub(crate) enum Guarded {
 /// `x` (the state `u_b` is applied in).
 pub(crate) fn guard(design: &Design, x: &DVector<f64>, u_b: &DVector<f64>) -> Guarded {
     let spec = &design.spec;
-    let free = &spec.a * x;
-    let next = &free + &spec.b * u_b;
+    let next = spec.model_step(x, u_b);
     if design.state_admissible(&next, 0.0) {
         return Guarded::Kept;
     }
+    // x+ = free + B u: exact for a linear model, the linearization at u_b otherwise.
+    let (free, b_mat) = match &spec.dynamics {
+        None => (&spec.a * x, spec.b.clone()),
+        Some(d) => {
+            let (_, _, b_b) = d.step_jacobian(x.as_slice(), u_b.as_slice());
+            (&next - &b_b * u_b, b_b)
+        }
+    };
     // Rows G u <= g: the state bounds of x+ (finite ones), then the input bounds.
     let (n, m) = (spec.states(), spec.inputs());
     let mut rows: Vec<(Vec<f64>, f64)> = Vec::with_capacity(2 * (n + m));
     for i in 0..n {
-        let b_row: Vec<f64> = (0..m).map(|j| spec.b[(i, j)]).collect();
+        let b_row: Vec<f64> = (0..m).map(|j| b_mat[(i, j)]).collect();
         let (lo, hi) = (spec.x_min[i], spec.x_max[i]);
         if hi.is_finite() {
             rows.push((
@@ -104,7 +116,7 @@ pub(crate) fn guard(design: &Design, x: &DVector<f64>, u_b: &DVector<f64>) -> Gu
         return Guarded::Impossible;
     }
     let u = design.saturate(&DVector::from_column_slice(&solver.solution.x));
-    let moved_next = &free + &spec.b * &u;
+    let moved_next = spec.model_step(x, &u);
     if u.iter().all(|v| v.is_finite()) && design.state_admissible(&moved_next, 0.0) {
         Guarded::Moved(u)
     } else {

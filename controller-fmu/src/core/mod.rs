@@ -27,7 +27,9 @@
 //!
 //! 1. [`Controller::begin_step`] takes `y_k` and the set-point `r` (of the first state)
 //!    for `k+1`, updates the estimate `x̂_k` ([observer](#observer)), predicts
-//!    `x̂_{k+1} = A x̂_k + B u_k`, completes `r` into the equilibrium `(x_r, u_r)` and
+//!    `x̂_{k+1} = A x̂_k + B u_k` (`F(x̂_k, u_k)`, one sample of the spec's integrator,
+//!    for a spec with nonlinear `dynamics`), completes `r` into the equilibrium
+//!    `(x_r, u_r)` and
 //!    returns the requests for `x̂_{k+1}` with `seq = k+1` (sample indices count from
 //!    0, so the first requests carry `seq = 1`).
 //! 2. The driver (FMU or harness) sends them and collects what arrives in time.
@@ -344,7 +346,8 @@ impl Controller {
     }
 
     /// Sample k: measurement `y_k` (one per row of C), set-point `r` of the first state
-    /// for k+1. Updates `x̂_k`, predicts `x̂_{k+1} = A x̂_k + B u_k`, returns the requests
+    /// for k+1. Updates `x̂_k`, predicts `x̂_{k+1} = A x̂_k + B u_k` (or `F(x̂_k, u_k)`
+    /// for nonlinear dynamics), returns the requests
     /// for k+1 (none without `cloud` and `edge`).
     ///
     /// # Errors
@@ -379,7 +382,7 @@ impl Controller {
         };
         let spec = &self.design.spec;
         let u_now = DVector::from_column_slice(&self.output.u);
-        let x_pred = &spec.a * &x_hat + &spec.b * &u_now;
+        let x_pred = spec.model_step(&x_hat, &u_now);
         if x_pred.iter().any(|v| !v.is_finite()) {
             return Err(StepError::Overflow("the state estimate"));
         }

@@ -7,6 +7,14 @@
 //! of `(A', C')` with weights `W` (process) and `V` (measurement) of [`ObserverConfig`].
 //! The first estimate
 //! is `C^+ y_0` (pseudo-inverse): the measured part exactly, the rest zero.
+//!
+//! For a spec with nonlinear `dynamics` the controller predicts with the nonlinear
+//! model, `x_{k|k-1} = F(x_{k-1}, u_{k-1})` (one sample of the spec's integrator), and
+//! corrects with the gain `L` of the linearization at the operating point: a
+//! constant-gain extended Kalman filter. The outputs are linear (`y = C x`), so the
+//! correction itself is exact; only the covariance is not propagated along the
+//! trajectory, which keeps the observer's cost and its error dynamics those of the
+//! linear design.
 
 use nalgebra::{DMatrix, DVector};
 use plant_model::{ProblemSpec, linalg};

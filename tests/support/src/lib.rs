@@ -17,17 +17,17 @@ use nalgebra::DVector;
 use plant_model::Design;
 
 /// An `optimal` result with the given inputs (`horizon` rows of `m`, row-major) from
-/// `state`, its states rolled out by the design's model (`x_{k+1} = A x_k + B u_k`):
-/// honest for that model, though the inputs need not keep any bound.
+/// `state`, its states rolled out by the design's model (`x_{k+1} = A x_k + B u_k`, or
+/// one sample of the nonlinear dynamics when the spec has them): honest for that
+/// model, though the inputs need not keep any bound.
 #[must_use]
 pub fn rollout(design: &Design, state: &[f64], inputs: &[f64]) -> HorizonResult {
-    let (a, b) = (&design.spec.a, &design.spec.b);
     let m = design.spec.inputs();
     let mut x = DVector::from_column_slice(state);
     let mut states = Rows::with_capacity(inputs.len() / m + 1, state.len());
     states.push(state);
     for u in inputs.chunks_exact(m) {
-        x = a * &x + b * DVector::from_column_slice(u);
+        x = design.spec.model_step(&x, &DVector::from_column_slice(u));
         states.push(x.as_slice());
     }
     HorizonResult {
@@ -66,7 +66,7 @@ pub fn lqr_rollout(
     let mut inputs = Vec::new();
     for _ in 0..horizon {
         let u = design.saturate(&design.lqr_input(&x, &eq));
-        x = &design.spec.a * &x + &design.spec.b * &u;
+        x = design.spec.model_step(&x, &u);
         inputs.extend(u.iter());
     }
     rollout(design, state, &inputs)
