@@ -222,7 +222,8 @@ impl Param {
         match self {
             Param::Problem => {
                 "Control problem: resources/problem.json (the spec this FMU is made for), \
-                 a catalog name (paper-example, paper-example-model-error, ball-and-beam) or \
+                 a catalog name (paper-example, paper-example-model-error, ball-and-beam, \
+                 ball-and-beam-nonlinear) or \
                  the path of a JSON/TOML spec file with the dimensions of this FMU"
             }
             Param::CloudUrl => {
@@ -485,6 +486,19 @@ mod tests {
     use plant_model::catalog;
 
     use super::*;
+
+    #[test]
+    fn the_problem_parameter_names_every_catalog_problem() {
+        let text = Param::Problem.description();
+        for name in catalog::NAMES {
+            assert!(
+                text.contains(&format!(" {name},"))
+                    || text.contains(&format!("({name},"))
+                    || text.contains(&format!(" {name})")),
+                "{name} missing from {text:?}"
+            );
+        }
+    }
 
     fn ball_and_beam() -> VariableTable {
         VariableTable::for_spec(&catalog::get("ball-and-beam").unwrap())

@@ -1,0 +1,138 @@
+"""The FMU of a nonlinear spec (`ball-and-beam-nonlinear`): both checkers users trust,
+the spec it carries, and its observer on the ball and beam's real physics, simulated
+here independently (numpy, RK4 with 40 sub-steps per sample, the input held over the
+sample), against the FMU of the linear `ball-and-beam` on the same plant."""
+
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import zipfile
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+
+from conftest import DT, GRAVITY, U_MAX, X_MAX, Fmu, callbacks, package_fmu
+
+
+class NonlinearBallAndBeam:
+    """r' = v, v' = 5/7 (r adot^2 - g sin a), a' = adot = 0.44 V; y = (r, a)."""
+
+    SUBSTEPS = 40
+
+    def __init__(self):
+        self.x = np.zeros(3)
+
+    def measure(self):
+        return np.array([self.x[0], self.x[2]])
+
+    @staticmethod
+    def f(x, u):
+        adot = 0.44 * u
+        return np.array([x[1], 5.0 / 7.0 * (x[0] * adot * adot - GRAVITY * math.sin(x[2])),
+                         adot])
+
+    def step(self, u):
+        u = float(np.clip(u, -U_MAX, U_MAX))
+        h = DT / self.SUBSTEPS
+        x = self.x
+        for _ in range(self.SUBSTEPS):
+            k1 = self.f(x, u)
+            k2 = self.f(x + h / 2 * k1, u)
+            k3 = self.f(x + h / 2 * k2, u)
+            k4 = self.f(x + h * k3, u)
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        self.x = x
+
+
+def square_wave(amplitude):
+    return lambda t: 0.0 if t < 0.5 else (amplitude if int((t - 0.5) // 3.0) % 2 == 0
+                                          else -amplitude)
+
+
+@pytest.fixture(scope="module")
+def packaged(tmp_path_factory):
+    out = tmp_path_factory.mktemp("nonlinear")
+    made = {}
+    for ident, problem in [("BallBeamNonlinear", "ball-and-beam-nonlinear"),
+                           ("BallBeamLinear", "ball-and-beam")]:
+        path = package_fmu(problem, out / f"{ident}.fmu", ident)
+        unzipped = out / ident
+        extract(path, str(unzipped))
+        made[problem] = (path, read_model_description(path), str(unzipped))
+    return made
+
+
+def run(packaged, problem, schedule, seconds=9.0):
+    path, md, unzipped = packaged[problem]
+    fmu = Fmu(md, unzipped, name=problem, logger=callbacks())
+    try:
+        fmu.init(reals={"setpoint_limit": 0.4})
+        plant = NonlinearBallAndBeam()
+        rows = []
+        for _ in range(int(round(seconds / DT))):
+            u = fmu.real("u[1]")
+            fmu.step(plant.measure(), schedule(fmu.t))
+            # After the step at t, x_hat is the prediction of the state at t + h.
+            x_hat = fmu.real("x_hat[1]", "x_hat[2]", "x_hat[3]")
+            plant.step(u)
+            rows.append((*plant.x, *x_hat, u, fmu.integer("mode")))
+    finally:
+        fmu.free()
+    trace = np.array(rows)
+    return {"x": trace[:, 0:3], "x_hat": trace[:, 3:6], "u": trace[:, 6],
+            "mode": trace[:, 7].astype(int)}
+
+
+def test_both_checkers_pass(packaged):
+    from fmpy.validation import validate_fmu
+
+    path = packaged["ball-and-beam-nonlinear"][0]
+    assert validate_fmu(path) == []
+    fmutool = shutil.which("fmutool", path=os.path.dirname(sys.executable))
+    assert fmutool, "fmutool (fmu-manipulation-toolbox) is not installed in this environment"
+    done = subprocess.run([fmutool, "-input", path, "-check"], capture_output=True,
+                          text=True, timeout=120)
+    text = done.stdout + done.stderr
+    assert done.returncode == 0, text
+    assert "seems to be compliant with FMI-2.0" in text, text
+    assert "No semantic error against the FMI-2 standard" in text, text
+    assert not any(line.startswith(("WARNING", "ERROR")) for line in text.splitlines()), text
+
+
+def test_the_fmu_carries_the_nonlinear_spec(packaged):
+    path, md, _ = packaged["ball-and-beam-nonlinear"]
+    with zipfile.ZipFile(path) as z:
+        spec = json.loads(z.read("resources/problem.json"))
+    assert spec["dynamics"]["f"][1] == "5/7*(r*(0.44*V)^2 - g*sin(a))"
+    assert spec["dynamics"]["integrator"] == {"method": "rk4", "substeps": 4}
+    assert "A" not in spec
+    names = [v.name for v in md.modelVariables]
+    for name in ["y[1]", "y[2]", "r", "u[1]", "x_hat[1]", "x_hat[2]", "x_hat[3]"]:
+        assert name in names
+    linear_md = packaged["ball-and-beam"][1]
+    assert md.guid != linear_md.guid
+
+
+def test_the_nonlinear_observer_tracks_the_real_physics_better(packaged):
+    # Set-points the LQR alone handles on the real physics (+-0.30 m): both FMUs keep
+    # the ball on the beam; the nonlinear one predicts with the sine of the beam angle
+    # and the centripetal term, so its velocity estimate (the unmeasured state) is
+    # closer to the truth (measured: 5e-8 against 0.27 m/s).
+    schedule = square_wave(0.30)
+    nonlinear = run(packaged, "ball-and-beam-nonlinear", schedule)
+    linear = run(packaged, "ball-and-beam", schedule)
+    for trace in (nonlinear, linear):
+        assert np.max(np.abs(trace["x"][:, 0])) <= X_MAX[0]
+        assert np.all(np.abs(trace["u"]) <= U_MAX)
+        assert np.all(trace["mode"] == 0)
+    error = {name: np.max(np.abs(t["x_hat"][:, 1] - t["x"][:, 1]))
+             for name, t in [("nonlinear", nonlinear), ("linear", linear)]}
+    # One-sample prediction of the unmeasured velocity: the FMU's RK4 (4 sub-steps)
+    # against this plant's (40) differs by rounding and RK4's error; the linear model
+    # misses the sine and the centripetal term by tenths of a m/s.
+    assert error["nonlinear"] < 1e-5, error
+    assert error["linear"] > 0.05, error
