@@ -102,7 +102,10 @@ async fn binary_serves_the_api_with_a_key() {
     let server = Server::start(&["--listen", "127.0.0.1:0", "--api-key", KEY], &[]).await;
     let client = server.client(Some(KEY));
     assert!(client.health().await.unwrap().is_ok());
-    assert_eq!(client.problems().await.unwrap().problems.len(), 3);
+    assert_eq!(
+        client.problems().await.unwrap().problems.len(),
+        plant_model::catalog::NAMES.len()
+    );
     let response = client.solve(&paper_example()).await.unwrap();
     let statuses: Vec<Status> = response.results.iter().map(|r| r.status).collect();
     assert_eq!(
