@@ -14,6 +14,7 @@ use crate::latency::{LatencyModel, Lognormal};
 use crate::node::NodeConfig;
 use crate::plots::{Fig5, Fig6, Fig7, Histogram, PhasePlane, PlotPath, TimeLine, TimePanel, color};
 use crate::results::{Outcome, PaperResult};
+use crate::scenario::NONLINEAR_SCENARIOS;
 use crate::stats::box_summary;
 use crate::text::{decimal, point, short};
 
@@ -78,6 +79,7 @@ pub fn fig5(result: &PaperResult) -> Fig5<'_> {
             .scenarios
             .first()
             .map_or(f64::INFINITY, |o| o.metrics.x1_bound),
+        y_max: None,
         panels: vec![
             panel(
                 format!(
@@ -133,6 +135,61 @@ pub fn fig5(result: &PaperResult) -> Fig5<'_> {
                 Vec::new(),
             ),
         ],
+    }
+}
+
+/// A line of `o` whose legend says what it ran on: `model M, plant P`, or `model and
+/// plant M`.
+fn labelled(o: &Outcome, c: RGBColor, dashed: bool) -> TimeLine<'_> {
+    let (model, plant) = (&o.run.problem, &o.prepared.plant.name);
+    TimeLine {
+        run: &o.run,
+        label: if model == plant {
+            format!("model and plant {model}")
+        } else {
+            format!("model {model}, plant {plant}")
+        },
+        color: c,
+        dashed,
+    }
+}
+
+/// The nonlinear section's figure: the ball position of each of its scenarios
+/// ([`NONLINEAR_SCENARIOS`]) in a panel of its own, with the run it is compared with
+/// ([`PaperResult::counterpart`]) dashed. The y axis reaches the largest |x1| drawn, up
+/// to three times the bound.
+pub fn nonlinear(result: &PaperResult) -> Fig5<'_> {
+    let panels: Vec<TimePanel<'_>> = NONLINEAR_SCENARIOS
+        .iter()
+        .filter_map(|name| result.get(name))
+        .map(|o| {
+            let other = result.counterpart(&o.run.name);
+            TimePanel {
+                title: match other {
+                    Some(c) => format!("{} (red), {} (dashed)", o.run.name, c.run.name),
+                    None => format!("{} (red)", o.run.name),
+                },
+                lines: std::iter::once(labelled(o, color::RED, false))
+                    .chain(other.map(|c| labelled(c, plotters::style::BLACK, true)))
+                    .collect(),
+                shaded: Vec::new(),
+            }
+        })
+        .collect();
+    let bound = result
+        .nonlinear
+        .first()
+        .map_or(f64::INFINITY, |o| o.metrics.x1_bound);
+    let largest = panels
+        .iter()
+        .flat_map(|p| &p.lines)
+        .flat_map(|l| &l.run.rows)
+        .map(|r| r.x[0].abs())
+        .fold(0.0, f64::max);
+    Fig5 {
+        bound,
+        y_max: Some((1.1 * largest).clamp(1.3 * bound, 3.0 * bound)),
+        panels,
     }
 }
 
@@ -334,6 +391,7 @@ pub fn run_figure(outcome: &Outcome) -> Fig5<'_> {
     let name = &outcome.run.name;
     Fig5 {
         bound: outcome.run.x_max.first().copied().unwrap_or(1.0),
+        y_max: None,
         panels: vec![TimePanel {
             title: format!("{name}: x1 against time"),
             lines: vec![TimeLine {

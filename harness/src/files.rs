@@ -12,6 +12,8 @@
 //! | `fig7_latency.svg/.png`            | yes     |       | Fig. 7: latency histograms A and B         |
 //! | `example_horizons.svg/.png`        | yes     |       | IV.E: LQR and MPC N = 5, 8, 10, 13 from beta |
 //! | `example_connection_loss.svg/.png` | yes     |       | IV.E: open loop, gradual shift, connected  |
+//! | `nonlinear.csv`                    | yes     |       | the nonlinear section's table              |
+//! | `nonlinear_ball_position.svg/.png` | yes     |       | the nonlinear section: ball position       |
 //! | `report.html`                      | yes     |       | all of the above with the run parameters   |
 //!
 //! `summary.json` holds no wall-clock time, so it is as reproducible as the CSVs.
@@ -113,6 +115,21 @@ pub fn outcome_json(o: &Outcome) -> Value {
     })
 }
 
+/// One run of the nonlinear section in `summary.json`: its [`outcome_json`] entry with
+/// the true plant's problem (`plant`) and the section's facts (`nonlinear`, see
+/// [`crate::nonlinear::Facts`]).
+pub fn nonlinear_json(o: &Outcome) -> Value {
+    let mut doc = outcome_json(o);
+    if let Value::Object(map) = &mut doc {
+        map.insert("plant".into(), o.prepared.plant.name.clone().into());
+        map.insert(
+            "nonlinear".into(),
+            serde_json::to_value(crate::nonlinear::facts(o)).unwrap_or(Value::Null),
+        );
+    }
+    doc
+}
+
 /// `summary.json` of `harness paper`: run parameters and every metric.
 pub fn paper_summary(result: &PaperResult) -> Value {
     let paper: Vec<_> = PAPER_TABLE1
@@ -135,6 +152,7 @@ pub fn paper_summary(result: &PaperResult) -> Value {
             "ended_infeasible": p.ended_infeasible,
             "max_abs_x2": p.points.iter().map(|q| q[1].abs()).fold(0.0, f64::max),
         })).collect::<Vec<_>>(),
+        "nonlinear": result.nonlinear.iter().map(nonlinear_json).collect::<Vec<_>>(),
         "paper_table1": paper,
     })
 }
@@ -155,7 +173,7 @@ pub fn run_summary(o: &Outcome) -> Value {
 pub fn write_paper(result: &PaperResult, out: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let mut dir = OutDir::create(out)?;
     let table: Vec<&Outcome> = result.scenarios.iter().collect();
-    dir.outcomes(result.all(), &table)?;
+    dir.outcomes(result.all().chain(&result.nonlinear), &table)?;
     dir.json("summary.json", &paper_summary(result))?;
     dir.figure(&crate::figures::fig5(result), "fig5")?;
     dir.figure(&crate::figures::fig6(result), "fig6_exec_times")?;
@@ -168,6 +186,16 @@ pub fn write_paper(result: &PaperResult, out: &Path) -> anyhow::Result<Vec<PathB
         &crate::figures::example_connection_loss(result),
         "example_connection_loss",
     )?;
+    if !result.nonlinear.is_empty() {
+        dir.text(
+            "nonlinear.csv",
+            &crate::output::nonlinear_csv(&result.nonlinear),
+        )?;
+        dir.figure(
+            &crate::figures::nonlinear(result),
+            "nonlinear_ball_position",
+        )?;
+    }
     dir.text("report.html", &crate::report::paper_html(result))?;
     Ok(dir.written())
 }

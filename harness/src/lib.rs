@@ -27,7 +27,8 @@
 //! # The pieces
 //!
 //! * [`scenario`]: the TOML scenario files and the built-in ones (the paper's eight,
-//!   [`scenario::PAPER_SCENARIOS`], and the section IV.E example's three).
+//!   [`scenario::PAPER_SCENARIOS`], the section IV.E example's three, and the two on
+//!   the nonlinear ball and beam, [`scenario::NONLINEAR_SCENARIOS`]).
 //! * [`sim`]: the discrete-event simulator: simulated clock, event queue, plant,
 //!   controller, and the timeline of a sample (one-sample delay, the 50 ms window).
 //! * [`node`], [`latency`]: what happens to an invocation: latency models (fixed,
@@ -43,6 +44,8 @@
 //!   by [`plots`]) and [`report`] (`report.html`); [`text`]: numbers as text.
 //! * [`progress`]: progress on stderr for `paper`, `sweep` and `probe`.
 //! * [`example`]: the section IV.E phase-plane example on `paper-example`.
+//! * [`nonlinear`]: the facts of the nonlinear section of `harness paper` (the ball off
+//!   the beam, the controller's model against the true plant), from a run.
 //! * [`sweep`], [`probe`], [`trace`]: `harness sweep`, `harness probe` and traces.
 //! * [`design_doc`]: `harness design PROBLEM --json`.
 //! * [`rng`]: one random stream per (seed, scenario, purpose).
@@ -65,6 +68,7 @@ pub mod files;
 pub mod latency;
 pub mod metrics;
 pub mod node;
+pub mod nonlinear;
 pub mod output;
 pub mod paper;
 pub mod plots;

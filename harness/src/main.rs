@@ -241,7 +241,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 cloud: s.cloud,
                 edge: s.edge,
             };
-            let progress = Progress::new(harness::paper::STEPS, "paper", quiet);
+            let progress = Progress::new(harness::paper::steps(), "paper", quiet);
             let result = harness::paper::compute(&s.problems, &options, &progress)?;
             let files = harness::files::write_paper(&result, &out)?;
             progress.finish();

@@ -1,4 +1,4 @@
-//! Files of a run: trajectory CSVs, `table1.csv`, invocation logs. Numbers are written
+//! Files of a run: trajectory CSVs, `table1.csv`, invocation logs, `nonlinear.csv`. Numbers are written
 //! with a fixed number of decimals (and `-0` as `0`, see [`num`]), so the same run gives
 //! the same bytes.
 
@@ -8,6 +8,7 @@ use std::path::Path;
 use controller_fmu::core::Node;
 
 use crate::metrics::{GROUP_COLUMNS, Metrics};
+use crate::results::Outcome;
 use crate::sim::RunResult;
 use crate::text::num;
 
@@ -103,6 +104,35 @@ pub fn table1_csv(metrics: &[&Metrics]) -> String {
     for m in metrics {
         out.push_str(&table1_line(m));
         out.push('\n');
+    }
+    out
+}
+
+/// Header of `nonlinear.csv`, the table of `harness paper`'s nonlinear section.
+pub const NONLINEAR_HEADER: &str = "scenario,problem,plant,closed_loop_pct,max_abs_x1,x1_bound,samples,samples_outside_x1,first_outside_x1_s";
+
+/// `nonlinear.csv`: one row per outcome, in the order given; `first_outside_x1_s` is
+/// empty when x1 never leaves its bounds.
+pub fn nonlinear_csv(outcomes: &[Outcome]) -> String {
+    let mut out = format!("{NONLINEAR_HEADER}\n");
+    for o in outcomes {
+        let m = &o.metrics;
+        let facts = crate::nonlinear::facts(o);
+        let _ = writeln!(
+            out,
+            "{},{},{},{},{},{},{},{},{}",
+            m.scenario,
+            o.run.problem,
+            o.prepared.plant.name,
+            num(m.closed_loop_pct, 2),
+            num(m.max_abs_x1, 6),
+            num(m.x1_bound, 6),
+            m.samples,
+            facts.samples_outside_x1,
+            facts
+                .first_outside_x1
+                .map_or(String::new(), |f| num(f.t_s, 3)),
+        );
     }
     out
 }

@@ -1,4 +1,5 @@
-//! `harness paper`: the paper's evaluation (section VI) and its section IV.E example.
+//! `harness paper`: the paper's evaluation (section VI), its section IV.E example and,
+//! beside them, the scenarios on the ball and beam's nonlinear physics.
 //! [`compute`] runs them into a [`PaperResult`]; [`crate::files::write_paper`] writes
 //! every table, CSV, figure and the HTML report from it.
 //!
@@ -15,7 +16,9 @@ use crate::backend::Backend;
 use crate::example;
 use crate::progress::Progress;
 use crate::results::{Outcome, PaperResult};
-use crate::scenario::{EXAMPLE_SCENARIOS, EXTRA_SCENARIOS, PAPER_SCENARIOS, Scenario};
+use crate::scenario::{
+    EXAMPLE_SCENARIOS, EXTRA_SCENARIOS, NONLINEAR_SCENARIOS, PAPER_SCENARIOS, Scenario,
+};
 use crate::sim::{Prepared, Problems, RunOptions};
 
 /// What `harness paper` needs besides the output directory.
@@ -31,10 +34,33 @@ pub struct PaperOptions {
     pub edge: Arc<dyn Backend>,
 }
 
-/// The steps [`compute`] reports to its [`Progress`]: one per scenario and the
-/// section IV.E example.
-pub const STEPS: u64 =
-    (PAPER_SCENARIOS.len() + EXTRA_SCENARIOS.len() + EXAMPLE_SCENARIOS.len() + 1) as u64;
+/// Every scenario `harness paper` runs, in its order: the paper's
+/// ([`PAPER_SCENARIOS`], [`EXTRA_SCENARIOS`]), the section IV.E example's
+/// ([`EXAMPLE_SCENARIOS`]), then the nonlinear section's ([`NONLINEAR_SCENARIOS`]), each
+/// followed by its run on the nominal plant when it names a plant of its own.
+pub fn scenarios() -> anyhow::Result<Vec<Scenario>> {
+    let builtin =
+        |name: &str| Scenario::builtin(name).with_context(|| format!("built-in scenario {name}"));
+    let mut out = PAPER_SCENARIOS
+        .iter()
+        .chain(EXTRA_SCENARIOS.iter())
+        .chain(EXAMPLE_SCENARIOS.iter())
+        .map(|name| builtin(name))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    for name in NONLINEAR_SCENARIOS {
+        let scenario = builtin(name)?;
+        let nominal = scenario.on_nominal_plant()?;
+        out.push(scenario);
+        out.extend(nominal);
+    }
+    Ok(out)
+}
+
+/// The steps [`compute`] reports to its [`Progress`]: one per scenario of [`scenarios`]
+/// and the section IV.E example.
+pub fn steps() -> u64 {
+    scenarios().map_or(0, |s| s.len() as u64) + 1
+}
 
 /// Runs the paper's evaluation (no files written).
 pub fn compute(
@@ -49,25 +75,18 @@ pub fn compute(
         cloud: Arc::clone(&options.cloud),
         edge: Arc::clone(&options.edge),
     };
-    let names: Vec<&str> = PAPER_SCENARIOS
-        .iter()
-        .chain(EXTRA_SCENARIOS.iter())
-        .chain(EXAMPLE_SCENARIOS.iter())
-        .copied()
-        .collect();
-    let outcomes: Vec<anyhow::Result<Outcome>> = names
+    let outcomes: Vec<anyhow::Result<Outcome>> = scenarios()?
         .par_iter()
-        .map(|name| {
+        .map(|scenario| {
             let t = Instant::now();
-            let scenario =
-                Scenario::builtin(name).with_context(|| format!("built-in scenario {name}"))?;
-            let prepared = Arc::new(Prepared::new(&scenario, problems)?);
+            let prepared = Arc::new(Prepared::new(scenario, problems)?);
             let outcome = Outcome::run(prepared, &run_options)?;
             if let Some(w) = outcome.endpoint_warning() {
                 progress.note(&w);
             }
             progress.step(&format!(
-                "{name}: closed loop {:.1}%, max |x1| {:.4} ({:.1} s)",
+                "{}: closed loop {:.1}%, max |x1| {:.4} ({:.1} s)",
+                scenario.name(),
                 outcome.metrics.closed_loop_pct,
                 outcome.metrics.max_abs_x1,
                 t.elapsed().as_secs_f64()
@@ -76,7 +95,8 @@ pub fn compute(
         })
         .collect();
     let mut outcomes = outcomes.into_iter().collect::<anyhow::Result<Vec<_>>>()?;
-    let examples = outcomes.split_off(PAPER_SCENARIOS.len() + EXTRA_SCENARIOS.len());
+    let mut examples = outcomes.split_off(PAPER_SCENARIOS.len() + EXTRA_SCENARIOS.len());
+    let nonlinear = examples.split_off(EXAMPLE_SCENARIOS.len());
     let horizons = example::horizon_figure(problems.engine())?;
     // The plan of the connection-loss runs: their controller's (first) horizon.
     let n = examples
@@ -88,6 +108,7 @@ pub fn compute(
     Ok(PaperResult {
         scenarios: outcomes,
         examples,
+        nonlinear,
         horizons,
         predicted,
         seed: options.seed,

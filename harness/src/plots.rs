@@ -141,6 +141,8 @@ pub struct Fig5<'a> {
     pub panels: Vec<TimePanel<'a>>,
     /// The constraint on x1 (0.55).
     pub bound: f64,
+    /// The y axis's half-height; `None`: 1.3 times `bound`. Lines beyond it are cut.
+    pub y_max: Option<f64>,
 }
 
 fn draw_line<DB: DrawingBackend>(
@@ -186,7 +188,7 @@ impl Figure for Fig5<'_> {
                 .iter()
                 .filter_map(|l| l.run.rows.last().map(|r| r.t_s))
                 .fold(1.0, f64::max);
-            let y = self.bound * 1.3;
+            let y = self.y_max.unwrap_or(self.bound * 1.3);
             let mut chart = ChartBuilder::on(&area)
                 .caption(&panel.title, (FONT, 18))
                 .margin(8)

@@ -1,5 +1,6 @@
 //! `report.html`: one self-describing page with Table I, the metrics, every figure and
-//! the run parameters, and a comparison with the paper's Table I. Figures are linked
+//! the run parameters, a comparison with the paper's Table I, and beside the paper a
+//! section on the nonlinear ball and beam ([`nonlinear`]). Figures are linked
 //! files next to it (PNG shown, SVG linked), so the page opens from disk in any browser.
 //!
 //! Every fact the page states is read from the results: the runs, the scenarios they
@@ -15,6 +16,8 @@ use plant_model::ProblemSpec;
 use crate::metrics::{GROUP_COLUMNS, Metrics};
 use crate::results::{Outcome, PAPER_TABLE1, PAPER_UNPRINTED_COLUMN, PaperResult};
 use crate::text::{decimal, horizons_text, interval, num, point, short};
+
+mod nonlinear;
 
 /// Escapes text for HTML.
 pub fn esc(s: &str) -> String {
@@ -390,10 +393,26 @@ fn spec_text(spec: &ProblemSpec) -> String {
     parts.join(", ")
 }
 
-/// Where the true plant differs from the controller's model: `A[0][0] = 0.95`.
+/// Where the true plant differs from the controller's model: `A[0][0] = 0.95`, `the
+/// nominal model`, or for a nonlinear plant `the nonlinear dynamics of NAME` (with `(the
+/// controller's own model)` when the controller's spec is that very nonlinear spec).
 fn model_error(o: &Outcome) -> String {
     let spec = o.prepared.spec();
-    let (pa, pb) = o.prepared.plant.plant_model();
+    let plant = &o.prepared.plant;
+    if plant.plant_dynamics().is_some() {
+        let whose = if plant.plant.is_some() {
+            format!("the plant section of {}", plant.name)
+        } else {
+            plant.name.clone()
+        };
+        let own = if plant.name == spec.name && spec.dynamics.is_some() {
+            " (the controller's own model)"
+        } else {
+            ""
+        };
+        return format!("the nonlinear dynamics of {whose}{own}");
+    }
+    let (pa, pb) = plant.plant_model();
     let mut diffs = Vec::new();
     for (label, model, plant) in [("A", &spec.a, pa), ("B", &spec.b, pb)] {
         for i in 0..model.nrows() {
@@ -632,6 +651,7 @@ pub fn paper_html(result: &PaperResult) -> String {
         <a href=\"summary.json\">summary.json</a>.</p>\n");
     let all: Vec<&Outcome> = result.all().collect();
     metrics_table(&mut out, &all);
+    nonlinear::section(&mut out, result);
     out.push_str("<h2>Files</h2><ul>\n");
     for o in &all {
         let _ = writeln!(
@@ -679,6 +699,7 @@ mod tests {
         PaperResult {
             scenarios,
             examples: Vec::new(),
+            nonlinear: Vec::new(),
             horizons: HorizonFigure {
                 bounds: ([0.0; 2], [0.0; 2]),
                 terminal: Vec::new(),
@@ -759,5 +780,20 @@ mod tests {
         assert_eq!(model_error(&o), "A[0][0] = 0.95");
         let nominal = outcome("example-continuous", &[("problem", "\"paper-example\"")]);
         assert_eq!(model_error(&nominal), "the nominal model");
+        let linear_mpc = outcome("nonlinear-assisted-linear-mpc", &[]);
+        assert_eq!(
+            model_error(&linear_mpc),
+            "the nonlinear dynamics of ball-and-beam-nonlinear"
+        );
+        let own = outcome("nonlinear-lqr-limited", &[]);
+        assert_eq!(
+            model_error(&own),
+            "the nonlinear dynamics of ball-and-beam-nonlinear (the controller's own model)"
+        );
+        let linear_plant = outcome(
+            "nonlinear-assisted-linear-mpc",
+            &[("plant.problem", "\"ball-and-beam\"")],
+        );
+        assert_eq!(model_error(&linear_plant), "the nominal model");
     }
 }

@@ -63,6 +63,11 @@ pub struct PaperResult {
     /// The three connection-loss runs, in
     /// [`EXAMPLE_SCENARIOS`](crate::scenario::EXAMPLE_SCENARIOS) order.
     pub examples: Vec<Outcome>,
+    /// The nonlinear section's runs: each of
+    /// [`NONLINEAR_SCENARIOS`](crate::scenario::NONLINEAR_SCENARIOS), followed by its
+    /// run on the nominal plant when it names a plant of its own
+    /// ([`Scenario::on_nominal_plant`](crate::scenario::Scenario::on_nominal_plant)).
+    pub nonlinear: Vec<Outcome>,
     /// The horizon figure's data.
     pub horizons: HorizonFigure,
     /// The nominal prediction of the first plan of the connection-loss runs.
@@ -82,14 +87,25 @@ pub struct PaperResult {
 }
 
 impl PaperResult {
-    /// A scenario's outcome by name.
+    /// A scenario's outcome by name (the nonlinear section's included).
     pub fn get(&self, name: &str) -> Option<&Outcome> {
-        self.all().find(|o| o.run.name == name)
+        self.all()
+            .chain(&self.nonlinear)
+            .find(|o| o.run.name == name)
     }
 
-    /// Every outcome: the scenarios, then the examples.
+    /// Every outcome of the paper's evaluation: the scenarios, then the examples (not
+    /// the nonlinear section's).
     pub fn all(&self) -> impl Iterator<Item = &Outcome> {
         self.scenarios.iter().chain(&self.examples)
+    }
+
+    /// The run a run of the nonlinear section is compared with: its run on the nominal
+    /// plant (`NAME-nominal`), else the paper's scenario it carries over to the
+    /// nonlinear plant (`NAME` without its `nonlinear-` prefix).
+    pub fn counterpart(&self, name: &str) -> Option<&Outcome> {
+        self.get(&format!("{name}-nominal"))
+            .or_else(|| self.get(name.strip_prefix("nonlinear-")?))
     }
 
     /// The horizon of the connection-loss example (its scenarios' first horizon).

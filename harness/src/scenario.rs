@@ -70,11 +70,16 @@ pub const PAPER_SCENARIOS: [&str; 8] = [
 /// row of its own in the report: a wrong cloud ([`crate::wrong`]).
 pub const EXTRA_SCENARIOS: [&str; 1] = ["assisted-wrong-cloud"];
 
+/// Scenarios on the ball and beam's nonlinear physics (`ball-and-beam-nonlinear`), which
+/// `harness paper` runs in a section of their own beside the paper's.
+pub const NONLINEAR_SCENARIOS: [&str; 2] =
+    ["nonlinear-lqr-limited", "nonlinear-assisted-linear-mpc"];
+
 /// The section IV.E connection-loss scenarios (Fig. openloop and finale).
 pub const EXAMPLE_SCENARIOS: [&str; 3] =
     ["example-continuous", "example-gradual", "example-open-loop"];
 
-const BUILTIN: [(&str, &str); 12] = [
+const BUILTIN: [(&str, &str); 14] = [
     ("lqr-full", include_str!("../scenarios/lqr-full.toml")),
     ("lqr-limited", include_str!("../scenarios/lqr-limited.toml")),
     (
@@ -116,6 +121,14 @@ const BUILTIN: [(&str, &str); 12] = [
     (
         "example-open-loop",
         include_str!("../scenarios/example-open-loop.toml"),
+    ),
+    (
+        "nonlinear-lqr-limited",
+        include_str!("../scenarios/nonlinear-lqr-limited.toml"),
+    ),
+    (
+        "nonlinear-assisted-linear-mpc",
+        include_str!("../scenarios/nonlinear-assisted-linear-mpc.toml"),
     ),
 ];
 
@@ -495,6 +508,27 @@ impl Scenario {
         } else {
             self.base_dir.join(p).display().to_string()
         }
+    }
+
+    /// The same scenario on the nominal plant: its `[plant] problem` replaced by the
+    /// controller's problem and its name by `<name>-nominal`. `None` when the scenario
+    /// names no plant of its own.
+    pub fn on_nominal_plant(&self) -> Result<Option<Scenario>, ScenarioError> {
+        let f = &self.file;
+        if f.plant.problem.as_ref().is_none_or(|p| *p == f.problem) {
+            return Ok(None);
+        }
+        let text = |s: String| toml::Value::String(s);
+        self.with_override("plant.problem", text(f.problem.clone()))?
+            .with_override("name", text(format!("{}-nominal", f.name)))?
+            .with_override(
+                "description",
+                text(format!(
+                    "{} on the nominal plant: the controller's own model {} as the true plant",
+                    f.name, f.problem
+                )),
+            )
+            .map(Some)
     }
 
     /// A copy with the value at a dotted path (e.g. `cloud.latency.offset_ms`) replaced,

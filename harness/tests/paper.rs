@@ -194,6 +194,101 @@ fn table1_and_trajectories_have_the_documented_shape() {
     );
 }
 
+#[test]
+fn the_report_has_a_nonlinear_section_with_both_scenarios() {
+    let dir = paper_dir();
+    let html = std::fs::read_to_string(dir.join("report.html")).unwrap();
+    let start = html
+        .find("<h2>Beyond the paper: the nonlinear ball and beam</h2>")
+        .expect("report.html has the nonlinear section");
+    let section = &html[start..start + html[start..].find("<h2>Files</h2>").unwrap()];
+    let scenarios = harness::scenario::NONLINEAR_SCENARIOS;
+    for name in scenarios {
+        assert!(
+            section.contains(&format!("<tr><td>{name}</td>")),
+            "no table row for {name}"
+        );
+        assert!(
+            section.contains(&format!("<li>{name}: ")),
+            "no text for {name}"
+        );
+        assert!(
+            section.contains(&format!("href=\"{name}.csv\"")),
+            "no file for {name}"
+        );
+    }
+    assert!(section.contains("nonlinear_ball_position.png"));
+    assert!(section.contains("+-0.55 m ends of the beam"));
+    // The true plant is named, not as matrix entries.
+    assert!(section.contains("<td>the nonlinear dynamics of ball-and-beam-nonlinear</td>"));
+    for ext in ["svg", "png"] {
+        let len = std::fs::metadata(dir.join(format!("nonlinear_ball_position.{ext}")))
+            .map_or(0, |m| m.len());
+        assert!(len > 5_000, "nonlinear_ball_position.{ext} is {len} bytes");
+    }
+
+    // The text's numbers are the run's: max |x1| and the samples off the beam of the
+    // assisted linear MPC, counted here from its trajectory.
+    let s = summary();
+    let entry = |name: &str| -> Value {
+        s["nonlinear"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|e| e["name"] == name)
+            .unwrap_or_else(|| panic!("{name} not under nonlinear in summary.json"))
+            .clone()
+    };
+    let assisted = entry("nonlinear-assisted-linear-mpc");
+    assert_eq!(assisted["problem"], "ball-and-beam");
+    assert_eq!(assisted["plant"], "ball-and-beam-nonlinear");
+    let csv = std::fs::read_to_string(dir.join("nonlinear-assisted-linear-mpc.csv")).unwrap();
+    let off = csv
+        .lines()
+        .skip(1)
+        .filter(|l| l.split(',').nth(2).unwrap().parse::<f64>().unwrap().abs() > 0.55 + 1e-6)
+        .count();
+    assert!(
+        off > 0,
+        "the assisted linear MPC keeps the ball on the beam"
+    );
+    assert_eq!(assisted["nonlinear"]["samples_outside_x1"], off);
+    let max = f(&assisted["metrics"], "max_abs_x1");
+    let text = section
+        .lines()
+        .find(|l| l.starts_with("<li>nonlinear-assisted-linear-mpc: "))
+        .unwrap();
+    let max_text = format!("{max:.4}");
+    assert!(
+        text.contains(&format!("max |x1| = {}", max_text.trim_end_matches('0'))),
+        "{text}"
+    );
+    assert!(
+        text.contains(&format!("off the beam in {off} of 241 samples")),
+        "{text}"
+    );
+    let nominal = entry("nonlinear-assisted-linear-mpc-nominal");
+    assert_eq!(nominal["plant"], "ball-and-beam");
+    assert_eq!(nominal["nonlinear"]["samples_outside_x1"], 0);
+    assert!(text.contains("nonlinear-assisted-linear-mpc-nominal, the same on ball-and-beam"));
+
+    let table = std::fs::read_to_string(dir.join("nonlinear.csv")).unwrap();
+    let mut lines = table.lines();
+    assert_eq!(lines.next(), Some(harness::output::NONLINEAR_HEADER));
+    let rows: Vec<&str> = lines.map(|l| l.split(',').next().unwrap()).collect();
+    assert_eq!(
+        rows,
+        [
+            scenarios[0],
+            scenarios[1],
+            "nonlinear-assisted-linear-mpc-nominal"
+        ]
+    );
+    // Table I is the paper's alone.
+    let table1 = std::fs::read_to_string(dir.join("table1.csv")).unwrap();
+    assert!(!table1.contains("nonlinear"));
+}
+
 fn chromium() -> PathBuf {
     let candidates = [
         std::env::var("CHROMIUM").unwrap_or_default(),
@@ -293,6 +388,7 @@ fn harness_run_writes_the_same_bytes_as_the_papers_run() {
         "assisted-badnet-b",
         "assisted-lambda-a",
         "assisted-wrong-cloud",
+        "nonlinear-assisted-linear-mpc",
     ] {
         let dir =
             std::env::temp_dir().join(format!("harness-paper-run-{name}-{}", std::process::id()));

@@ -381,6 +381,7 @@ fn the_documented_csv_columns_are_the_ones_written() {
     // The other headers, as the README spells them.
     let paper = section("### `harness paper --out DIR`");
     assert!(paper.contains(&format!("`{}`", harness::output::TABLE1_HEADER)));
+    assert!(paper.contains(&format!("`{}`", harness::output::NONLINEAR_HEADER)));
     let sweep = section("### `harness sweep SCENARIO --out DIR`");
     let sweep_header = format!(
         "`parameter,value,seed,{}`",
@@ -449,7 +450,8 @@ fn the_documented_summary_json_keys_are_the_ones_written() {
         .unwrap();
     let engine = mpc_function::Engine::with_catalog(Default::default()).unwrap();
     let options = RunOptions::in_process(&engine, 1);
-    let prepared = Arc::new(sim::Prepared::new(&everything, &Problems::new(engine)).unwrap());
+    let prepared =
+        Arc::new(sim::Prepared::new(&everything, &Problems::new(engine.clone())).unwrap());
     let outcome = harness::results::Outcome::run(prepared, &options).unwrap();
 
     let row = |heading: &str, file: &str| -> String {
@@ -463,6 +465,22 @@ fn the_documented_summary_json_keys_are_the_ones_written() {
     let entry = harness::files::outcome_json(&outcome);
     let mut wanted = keys(&entry);
     wanted.extend(keys(&entry["controller_stats"]));
+    for key in &wanted {
+        assert!(
+            paper_row.contains(&format!("`{key}`")),
+            "the paper's summary.json row does not name {key}"
+        );
+    }
+    // The nonlinear section's entries: `plant` and the facts, with the keys of the
+    // facts' objects (from a run whose ball leaves the beam, so that none is null).
+    let nonlinear = harness::scenario::Scenario::builtin("nonlinear-assisted-linear-mpc").unwrap();
+    let prepared = Arc::new(sim::Prepared::new(&nonlinear, &Problems::new(engine)).unwrap());
+    let run = harness::results::Outcome::run(prepared, &options).unwrap();
+    let entry = harness::files::nonlinear_json(&run);
+    let mut wanted = keys(&entry);
+    wanted.extend(keys(&entry["nonlinear"]));
+    wanted.extend(keys(&entry["nonlinear"]["first_outside_x1"]));
+    wanted.extend(keys(&entry["nonlinear"]["worst_prediction"]));
     for key in &wanted {
         assert!(
             paper_row.contains(&format!("`{key}`")),
