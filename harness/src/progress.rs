@@ -3,7 +3,7 @@
 //! done, so that a run of any length prints about ten lines.
 
 use std::io::IsTerminal;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Mutex;
 
 /// Progress of `total` steps.
 #[derive(Debug)]
@@ -12,7 +12,9 @@ pub struct Progress {
     quiet: bool,
     what: String,
     total: u64,
-    done: AtomicU64,
+    /// Steps done; the count and its line are taken under one lock, so that lines
+    /// from parallel runs come out in count order.
+    done: Mutex<u64>,
 }
 
 impl Progress {
@@ -34,20 +36,24 @@ impl Progress {
             quiet,
             what: what.to_string(),
             total,
-            done: AtomicU64::new(0),
+            done: Mutex::new(0),
         }
     }
 
     /// One step done; `message` says which. Safe to call from many threads.
     pub fn step(&self, message: &str) {
-        let done = self.done.fetch_add(1, Ordering::Relaxed) + 1;
+        let mut done = self
+            .done
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        *done += 1;
         match &self.bar {
             Some(bar) => {
                 bar.set_message(message.to_string());
                 bar.inc(1);
             }
             None if !self.quiet => {
-                if let Some(line) = self.line(done, message) {
+                if let Some(line) = self.line(*done, message) {
                     eprintln!("{line}");
                 }
             }
@@ -96,7 +102,7 @@ mod tests {
             quiet: false,
             what: "t".into(),
             total,
-            done: AtomicU64::new(0),
+            done: Mutex::new(0),
         };
         (1..=total).filter(|&d| p.line(d, "m").is_some()).collect()
     }
@@ -121,7 +127,7 @@ mod tests {
             quiet: false,
             what: "sweep".into(),
             total: 20,
-            done: AtomicU64::new(0),
+            done: Mutex::new(0),
         };
         assert_eq!(
             p.line(2, "seed 2").as_deref(),
