@@ -85,19 +85,21 @@ fn the_prediction_is_one_sample_of_the_nonlinear_model() {
 #[test]
 fn nonlinear_plans_are_certified_and_linear_predictions_of_them_are_not() {
     let d = design();
-    // A state the LQR brings back from well inside the bounds.
-    let y = [0.3, 0.3];
+    // Near rest, inside the (robust) terminal set: the LQR's plan is certified.
     let mut c = controller(&d);
-    let out = c.begin_step(&y, 0.0).unwrap();
+    let out = c.begin_step(&[0.02, 0.01], 0.0).unwrap();
     let x_req = out[0].request.state.clone();
     let inputs = lqr_inputs(&d, &x_req, 12);
     let honest = test_support::rollout(&d, &x_req, &inputs);
     assert_eq!(c.finish_step(respond(&out[0], honest)).mode, Mode::Assisted);
 
-    // The same inputs with the states a linear model predicts: a plan for another
-    // model, discarded, whatever its fingerprint says.
+    // From a tilted beam, the LQR's inputs with the states a linear model predicts: a
+    // plan for another model, discarded, whatever its fingerprint says.
+    let y = [0.3, 0.3];
     let mut c = controller(&d);
     let out = c.begin_step(&y, 0.0).unwrap();
+    let x_req = out[0].request.state.clone();
+    let inputs = lqr_inputs(&d, &x_req, 12);
     let linear = Design::new(catalog::get("ball-and-beam").unwrap()).unwrap();
     let linear_plan = test_support::rollout(&linear, &x_req, &inputs);
     assert_eq!(

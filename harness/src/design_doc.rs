@@ -71,7 +71,7 @@ pub fn design_json(design: &Design) -> Result<Value, DesignDocError> {
             "h": vector(&set.h_vec),
         })
     });
-    Ok(json!({
+    let mut doc = json!({
         "problem": design.spec.name,
         "dt": design.spec.dt_s,
         "A": matrix_rows(&design.spec.a),
@@ -81,7 +81,21 @@ pub fn design_json(design: &Design) -> Result<Value, DesignDocError> {
         "terminal_set": terminal,
         "spec": serde_json::to_value(design.spec.to_raw()).unwrap_or(Value::Null),
         "fingerprint": design.spec.fingerprint(),
-    }))
+    });
+    // A nonlinear spec's terminal set is robust to its linearization error
+    // (plant_model::robust); linear specs' documents stay as they were.
+    if let (Some(robust), Some(map)) = (&design.robust, doc.as_object_mut()) {
+        map.insert(
+            "robust".into(),
+            json!({
+                "setpoint_limit": robust.setpoint_limit,
+                "setpoint_range": [robust.setpoint_range.0, robust.setpoint_range.1],
+                "bound_scales": robust.scales,
+                "error_bound": robust.error_bound,
+            }),
+        );
+    }
+    Ok(doc)
 }
 
 fn write_matrix(out: &mut String, name: &str, m: &DMatrix<f64>) {
@@ -119,6 +133,30 @@ pub fn design_text(design: &Design) -> Result<String, DesignDocError> {
             hh.column_mut(set.dim()).copy_from(&set.h_vec);
             write_matrix(&mut out, "[H | h]", &hh);
         }
+    }
+    if let Some(robust) = &design.robust {
+        let list = |v: &[f64]| {
+            v.iter()
+                .map(|x| format!("{x:.4e}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        out.push_str(&format!(
+            "robust to the linearization error (nonlinear dynamics): bounds scaled by [{}], \
+             error bound per sample [{}]\n\
+             safe set-point range {:.4} .. {:.4}; safe set-point limit {:.4} \
+             (the FMU's default setpoint_limit)\n",
+            robust
+                .scales
+                .iter()
+                .map(|s| format!("{s:.3}"))
+                .collect::<Vec<_>>()
+                .join(", "),
+            list(&robust.error_bound),
+            robust.setpoint_range.0,
+            robust.setpoint_range.1,
+            robust.setpoint_limit,
+        ));
     }
     Ok(out)
 }

@@ -53,6 +53,30 @@ fn paper_example_json_has_the_documented_shape() {
 }
 
 #[test]
+fn a_nonlinear_spec_prints_its_safe_setpoint_limit() {
+    let out = harness(&["design", "ball-and-beam-nonlinear", "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let limit = doc["robust"]["setpoint_limit"].as_f64().unwrap();
+    let range: Vec<f64> = serde_json::from_value(doc["robust"]["setpoint_range"].clone()).unwrap();
+    assert!(
+        limit > 0.0 && limit < range[1] - range[0],
+        "{limit} {range:?}"
+    );
+    assert!(range[0] < -0.45 && range[1] > 0.45, "{range:?}");
+    let text = harness(&["design", "ball-and-beam-nonlinear"]);
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(
+        text.contains(&format!("safe set-point limit {limit:.4}")),
+        "{text}"
+    );
+    // Linear specs have no such key.
+    let linear = harness(&["design", "ball-and-beam", "--json"]);
+    let linear: serde_json::Value = serde_json::from_slice(&linear.stdout).unwrap();
+    assert!(linear.get("robust").is_none());
+}
+
+#[test]
 fn ball_and_beam_is_discretized() {
     let out = harness(&["design", "ball-and-beam", "--json"]);
     assert!(out.status.success(), "{}", stderr(&out));

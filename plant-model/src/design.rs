@@ -28,6 +28,7 @@ use nalgebra::{DMatrix, DVector};
 
 use crate::linalg::{self, DareError};
 use crate::polytope::{self, LpOutcome, LpSolver, Polytope};
+use crate::robust::{self, RobustSet};
 use crate::spec::{ProblemSpec, SpecError, TerminalKind};
 
 /// Fraction of each bound's half-range that an admissible steady state keeps free.
@@ -161,6 +162,63 @@ pub struct Design {
     pub m_u: DMatrix<f64>,
     /// Terminal set; `None` when the spec says `terminal = "none"`.
     pub terminal: Option<TerminalSet>,
+    /// For a spec with nonlinear dynamics: how the terminal set was made robust to the
+    /// linearization error, the safe set-point range and limit ([`crate::robust`]).
+    pub robust: Option<RobustSet>,
+}
+
+/// Box bounds on states and inputs (deviations).
+#[derive(Debug, Clone)]
+struct Bounds {
+    /// The steady-state margin, a fraction of each half-range.
+    margin: f64,
+    x_min: DVector<f64>,
+    x_max: DVector<f64>,
+    u_min: DVector<f64>,
+    u_max: DVector<f64>,
+}
+
+impl Bounds {
+    fn of(spec: &ProblemSpec) -> Self {
+        Bounds {
+            margin: STEADY_STATE_MARGIN,
+            x_min: spec.x_min.clone(),
+            x_max: spec.x_max.clone(),
+            u_min: spec.u_min.clone(),
+            u_max: spec.u_max.clone(),
+        }
+    }
+
+    /// Each bound moved toward 0 by its factor: `scales` has one per state, then
+    /// one per input.
+    fn scaled_each(&self, scales: &[f64]) -> Self {
+        let n = self.x_min.len();
+        Bounds {
+            margin: robust::STEADY_STATE_MARGIN,
+            x_min: DVector::from_fn(n, |i, _| self.x_min[i] * scales[i]),
+            x_max: DVector::from_fn(n, |i, _| self.x_max[i] * scales[i]),
+            u_min: DVector::from_fn(self.u_min.len(), |i, _| self.u_min[i] * scales[n + i]),
+            u_max: DVector::from_fn(self.u_max.len(), |i, _| self.u_max[i] * scales[n + i]),
+        }
+    }
+}
+
+/// The set-points `r1` of the first state with `c_i r1 <= d_i` for every row:
+/// `Some((lo, hi))`, or `None` when there are none.
+fn interval_of(rows: impl Iterator<Item = (f64, f64)>) -> Option<(f64, f64)> {
+    let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+    for (c, d) in rows {
+        if c.abs() < 1e-12 {
+            if d < -1e-9 {
+                return None;
+            }
+        } else if c > 0.0 {
+            hi = hi.min(d / c);
+        } else {
+            lo = lo.max(d / c);
+        }
+    }
+    (lo <= hi).then_some((lo, hi))
 }
 
 impl Design {
@@ -188,11 +246,214 @@ impl Design {
             m_x,
             m_u,
             terminal: None,
+            robust: None,
         };
         if design.spec.terminal == TerminalKind::Invariant {
-            design.terminal = Some(design.maximal_invariant_set()?);
+            if design.spec.dynamics.is_some() {
+                let (set, robust) = design.robust_invariant_set()?;
+                design.terminal = Some(set);
+                design.robust = Some(robust);
+            } else {
+                design.terminal = Some(design.invariant_set(&Bounds::of(&design.spec), None)?);
+            }
         }
         Ok(design)
+    }
+
+    /// `θ` per unit of the first state's set-point (the direction of
+    /// [`Design::equilibrium_for_first_state`]); `None` when the first state cannot be
+    /// set at an equilibrium.
+    fn first_state_direction(&self) -> Option<DVector<f64>> {
+        let row = self.m_x.row(0).transpose();
+        let norm2 = row.norm_squared();
+        (norm2 >= 1e-20).then(|| row / norm2)
+    }
+
+    /// The first-state set-points `r1` whose terminal set contains the state `x`:
+    /// `(x - x_r(r1), θ(r1))` in the set, an interval because membership is linear in
+    /// `r1`. With `with_steady_rows` false the rows that bound only `θ` (the admissible
+    /// references) are left out. `None` without a terminal set, when the first state
+    /// cannot be set, or when no set-point's set contains `x`.
+    fn setpoint_interval_in(
+        &self,
+        set: &TerminalSet,
+        x: &DVector<f64>,
+        with_steady_rows: bool,
+    ) -> Option<(f64, f64)> {
+        let g = self.first_state_direction()?;
+        let x_dir = &self.m_x * &g;
+        let hx = &set.h_e * x;
+        let hm = &set.h_e * &x_dir;
+        let gg = &set.g * &g;
+        interval_of((0..set.rows()).filter_map(|i| {
+            let steady = set.h_e.row(i).amax() < 1e-12;
+            (with_steady_rows || !steady).then(|| (gg[i] - hm[i], set.h[i] - hx[i]))
+        }))
+    }
+
+    /// The first-state set-points whose terminal set contains `x` (the reference
+    /// governor's choice for a robust set, [`crate::robust`]).
+    #[must_use]
+    pub fn setpoint_interval(&self, x: &DVector<f64>) -> Option<(f64, f64)> {
+        self.setpoint_interval_in(self.terminal.as_ref()?, x, true)
+    }
+
+    /// The reference governor of a robust set ([`crate::robust`]): the set-point
+    /// nearest `target` whose terminal set contains `x`; when none does (noise or a
+    /// disturbance beyond the set's margin pushed the state out), the set-point of the
+    /// safe range whose set `x` violates least (largest row violation, each row scaled
+    /// by its norm), so that the LQR pulls the state back instead of chasing `target`.
+    /// `None` without a robust set.
+    #[must_use]
+    pub fn governed_setpoint(&self, x: &DVector<f64>, target: f64) -> Option<f64> {
+        let robust = self.robust.as_ref()?;
+        if let Some((lo, hi)) = self.setpoint_interval(x) {
+            return Some(target.clamp(lo, hi));
+        }
+        let set = self.terminal.as_ref()?;
+        let g = self.first_state_direction()?;
+        let x_dir = &self.m_x * &g;
+        let hx = &set.h_e * x;
+        let hm = &set.h_e * &x_dir;
+        let gg = &set.g * &g;
+        let norms: Vec<f64> = (0..set.rows())
+            .map(|i| set.h_e.row(i).norm().max(1e-12))
+            .collect();
+        let worst = |r1: f64| {
+            (0..set.rows())
+                .map(|i| ((gg[i] - hm[i]) * r1 - (set.h[i] - hx[i])) / norms[i])
+                .fold(f64::NEG_INFINITY, f64::max)
+        };
+        // A maximum of affine functions is convex: golden-section search.
+        let (mut a, mut b) = robust.setpoint_range;
+        let phi = 0.5 * (5f64.sqrt() - 1.0);
+        for _ in 0..80 {
+            let c = b - phi * (b - a);
+            let d = a + phi * (b - a);
+            if worst(c) <= worst(d) {
+                b = d;
+            } else {
+                a = c;
+            }
+        }
+        Some(0.5 * (a + b))
+    }
+
+    /// The robust terminal set of a nonlinear spec: the best of the scaled boxes of
+    /// [`crate::robust`], with what it allows.
+    fn robust_invariant_set(&self) -> Result<(TerminalSet, RobustSet), DesignError> {
+        let Some(d) = self.spec.dynamics.clone() else {
+            return Err(field_error("dynamics", "no nonlinear dynamics"));
+        };
+        let base = Bounds::of(&self.spec);
+        let finite = |v: &DVector<f64>| v.iter().all(|x| x.is_finite());
+        if !(finite(&base.x_min)
+            && finite(&base.x_max)
+            && finite(&base.u_min)
+            && finite(&base.u_max))
+        {
+            return Err(field_error(
+                "terminal",
+                "a nonlinear spec's terminal set bounds its linearization error over the \
+                 state and input bounds: give finite x_min, x_max, u_min, u_max, or \
+                 \"terminal\": \"none\"",
+            ));
+        }
+        let contains_zero = |lo: &DVector<f64>, hi: &DVector<f64>| {
+            lo.iter()
+                .zip(hi.iter())
+                .all(|(l, h)| *l <= 0.0 && *h >= 0.0)
+        };
+        if !(contains_zero(&base.x_min, &base.x_max) && contains_zero(&base.u_min, &base.u_max)) {
+            return Err(field_error(
+                "terminal",
+                "the operating point is outside the state or input bounds",
+            ));
+        }
+        let half: Vec<f64> = (0..self.spec.states())
+            .map(|i| 0.5 * (base.x_max[i] - base.x_min[i]))
+            .collect();
+        let pairs = |lo: &DVector<f64>, hi: &DVector<f64>| -> Vec<(f64, f64)> {
+            lo.iter().zip(hi.iter()).map(|(l, h)| (*l, *h)).collect()
+        };
+        let n = self.spec.states();
+        let m = self.spec.inputs();
+        let g = self.first_state_direction().ok_or_else(|| {
+            field_error(
+                "terminal",
+                "the first state cannot be set at an equilibrium",
+            )
+        })?;
+        let error_at = |scales: &[f64]| {
+            let bounds = base.scaled_each(scales);
+            robust::linearization_error_bound(
+                &d,
+                &self.spec.a,
+                &self.spec.b,
+                &pairs(&bounds.x_min, &bounds.x_max),
+                &pairs(&bounds.u_min, &bounds.u_max),
+                &half,
+            )
+            .map(|w| {
+                (
+                    w.iter().zip(&half).map(|(w, h)| w / h).sum::<f64>(),
+                    w,
+                    bounds,
+                )
+            })
+        };
+        let mut scales = vec![1.0; n + m];
+        let mut best: Option<(f64, TerminalSet, RobustSet)> = None;
+        for _ in 0..robust::MAX_SHRINKS {
+            if let Some((_, w, bounds)) = error_at(&scales) {
+                if let Ok(set) = self.invariant_set(&bounds, Some(&w)) {
+                    let gg = &set.g * &g;
+                    if let Some((lo, hi)) = interval_of((0..set.rows()).map(|i| (gg[i], set.h[i])))
+                    {
+                        let x_dir = &self.m_x * &g;
+                        let mut limit = f64::INFINITY;
+                        for r0 in [lo, hi] {
+                            match self.setpoint_interval_in(&set, &(&x_dir * r0), false) {
+                                Some((a, b)) => limit = limit.min(b - r0).min(r0 - a),
+                                None => limit = 0.0,
+                            }
+                        }
+                        let robust = RobustSet {
+                            scales: scales.clone(),
+                            error_bound: w,
+                            setpoint_range: (lo, hi),
+                            setpoint_limit: limit.clamp(0.0, hi - lo),
+                        };
+                        best = Some((hi - lo, set, robust));
+                        break;
+                    }
+                }
+            }
+            // Shrink the bound whose shrinking lowers the error bound (relative to the
+            // state ranges) the most; the first state's last, since it bounds the
+            // set-points.
+            let mut choice: Option<(f64, usize)> = None;
+            for j in 0..n + m {
+                let mut trial = scales.clone();
+                trial[j] *= robust::SHRINK;
+                let Some((err, ..)) = error_at(&trial) else {
+                    continue;
+                };
+                let err = if j == 0 { err * 1.5 } else { err };
+                if choice.is_none_or(|(e, _)| err < e) {
+                    choice = Some((err, j));
+                }
+            }
+            let Some((_, j)) = choice else { break };
+            scales[j] *= robust::SHRINK;
+        }
+        best.map(|(_, set, robust)| (set, robust)).ok_or_else(|| {
+            field_error(
+                "terminal",
+                "no terminal set is robust to the linearization error of the dynamics \
+                 within the bounds, also after shrinking them; use \"terminal\": \"none\"",
+            )
+        })
     }
 
     /// Dimension p of the equilibrium parameter.
@@ -294,7 +555,10 @@ impl Design {
 
     /// The output constraints of the augmented system `z = (e, θ)`: `F z <= f`, the
     /// state and input bounds written in `z`, and the steady-state rows on `θ`.
-    fn augmented_constraints(&self) -> (DMatrix<f64>, DVector<f64>, DMatrix<f64>, DVector<f64>) {
+    fn augmented_constraints(
+        &self,
+        bounds: &Bounds,
+    ) -> (DMatrix<f64>, DVector<f64>, DMatrix<f64>, DVector<f64>) {
         let n = self.spec.states();
         let m = self.spec.inputs();
         let p = self.reference_dim();
@@ -304,10 +568,10 @@ impl Design {
         let mut ss_rhs: Vec<f64> = Vec::new();
         let mut add = |coef_e: Vec<f64>, coef_theta: Vec<f64>, lo: f64, hi: f64| {
             let tighten = if lo.is_finite() && hi.is_finite() {
-                STEADY_STATE_MARGIN * 0.5 * (hi - lo)
+                bounds.margin * 0.5 * (hi - lo)
             } else {
                 let finite = if hi.is_finite() { hi.abs() } else { lo.abs() };
-                STEADY_STATE_MARGIN * finite.max(1.0)
+                bounds.margin * finite.max(1.0)
             };
             let mut up: Vec<f64> = coef_e.clone();
             up.extend(&coef_theta);
@@ -332,12 +596,12 @@ impl Design {
             let mut e = vec![0.0; n];
             e[i] = 1.0;
             let th: Vec<f64> = (0..p).map(|j| self.m_x[(i, j)]).collect();
-            add(e, th, self.spec.x_min[i], self.spec.x_max[i]);
+            add(e, th, bounds.x_min[i], bounds.x_max[i]);
         }
         for i in 0..m {
             let e: Vec<f64> = (0..n).map(|j| -self.k[(i, j)]).collect();
             let th: Vec<f64> = (0..p).map(|j| self.m_u[(i, j)]).collect();
-            add(e, th, self.spec.u_min[i], self.spec.u_max[i]);
+            add(e, th, bounds.u_min[i], bounds.u_max[i]);
         }
         let dim = n + p;
         let to_mat = |rows: &[Vec<f64>]| DMatrix::from_fn(rows.len(), dim, |r, c| rows[r][c]);
@@ -352,11 +616,22 @@ impl Design {
     /// Gilbert and Tan (1991): stack `F A_z^k z <= f` for k = 0, 1, ... until the
     /// constraints of the next step are all redundant (checked by LP), then drop the
     /// redundant rows.
-    fn maximal_invariant_set(&self) -> Result<TerminalSet, DesignError> {
+    ///
+    /// With `w_bar`, the set is robust against a disturbance `|w_i| <= w_bar_i` added
+    /// to `e+` every step: the rows of step `k` are tightened by
+    /// `Σ_{j<k} |F A_z^j|_e w_bar` ([`crate::robust`]).
+    fn invariant_set(
+        &self,
+        bounds: &Bounds,
+        w_bar: Option<&[f64]>,
+    ) -> Result<TerminalSet, DesignError> {
         let n = self.spec.states();
         let p = self.reference_dim();
         let dim = n + p;
-        let (f, f_rhs, ss, ss_rhs) = self.augmented_constraints();
+        let (f, f_rhs, ss, ss_rhs) = self.augmented_constraints(bounds);
+        // The accumulated tightening of each row of F, and F A_z^{k-1}.
+        let mut tightening = DVector::<f64>::zeros(f.nrows());
+        let mut previous = f.clone();
         let mut a_z = DMatrix::<f64>::identity(dim, dim);
         a_z.view_mut((0, 0), (n, n)).copy_from(&self.closed_loop());
         let mut h_rows: Vec<DVector<f64>> = Vec::new();
@@ -364,6 +639,27 @@ impl Design {
         for i in 0..f.nrows() {
             h_rows.push(f.row(i).transpose());
             h_rhs.push(f_rhs[i]);
+        }
+        // Under the disturbance the state does not come to rest at the steady state but
+        // within `Σ_j A_cl^j E W` of it: the admissible steady states keep that much
+        // more room (then the rows of late steps are redundant, as without it).
+        let mut ss_rhs = ss_rhs;
+        if let Some(w) = w_bar {
+            let f_e = f.columns(0, n).into_owned();
+            let a_cl = self.closed_loop();
+            let mut term = f_e.clone();
+            for _ in 0..10 * MAX_DETERMINEDNESS_INDEX {
+                let step: Vec<f64> = (0..f.nrows())
+                    .map(|i| (0..n).map(|j| term[(i, j)].abs() * w[j]).sum())
+                    .collect();
+                for (r, v) in ss_rhs.iter_mut().zip(&step) {
+                    *r -= v;
+                }
+                if step.iter().all(|v| *v < 1e-15) {
+                    break;
+                }
+                term = &term * &a_cl;
+            }
         }
         for i in 0..ss.nrows() {
             h_rows.push(ss.row(i).transpose());
@@ -398,11 +694,22 @@ impl Design {
             // ones that are not redundant.
             let (hm, hv) = build(&h_rows, &h_rhs);
             let mut lp = LpSolver::new(&hm, &hv);
+            if w_bar.is_some() && !matches!(lp.maximize(&vec![0.0; dim]), LpOutcome::Max(_)) {
+                return Err(field_error(
+                    "terminal",
+                    "the robust invariant set is empty: the linearization error is too large for these bounds",
+                ));
+            }
+            if let Some(w) = w_bar {
+                for i in 0..f.nrows() {
+                    tightening[i] += (0..n).map(|j| previous[(i, j)].abs() * w[j]).sum::<f64>();
+                }
+            }
             let cand = &f * &power;
             let mut new_rows = Vec::new();
             for i in 0..cand.nrows() {
                 let row = cand.row(i).transpose();
-                let bound = f_rhs[i];
+                let bound = f_rhs[i] - tightening[i];
                 let tol = REDUNDANCY_TOL * (1.0 + bound.abs());
                 if let Some(bmax) = polytope::box_max(&bbox, row.as_slice()) {
                     if bmax <= bound + tol {
@@ -426,6 +733,7 @@ impl Design {
                 determined = Some(k - 1);
                 break;
             }
+            previous = cand;
             power = &power * &a_z;
         }
         let Some(determinedness_index) = determined else {

@@ -39,9 +39,11 @@ pub mod design;
 pub mod dynamics;
 pub mod expr;
 pub mod fingerprint;
+pub mod interval;
 pub mod linalg;
 pub mod plant;
 pub mod polytope;
+pub mod robust;
 pub mod spec;
 
 pub use design::{Design, DesignError, Equilibrium, ReferenceError, TerminalSet};

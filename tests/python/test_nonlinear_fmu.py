@@ -136,3 +136,30 @@ def test_the_nonlinear_observer_tracks_the_real_physics_better(packaged):
     # misses the sine and the centripetal term by tenths of a m/s.
     assert error["nonlinear"] < 1e-5, error
     assert error["linear"] > 0.05, error
+
+
+@pytest.mark.parametrize("amplitude", [0.52, 0.45])
+def test_local_mode_keeps_the_ball_on_the_beam_on_the_real_physics(packaged, amplitude):
+    # The FMU's default set-point limit; its reference governor (the robust terminal
+    # set of plant_model::robust) keeps the governed LQR safe on the nonlinear model.
+    path, md, unzipped = packaged["ball-and-beam-nonlinear"]
+    fmu = Fmu(md, unzipped, name="local", logger=callbacks())
+    try:
+        fmu.init()
+        plant = NonlinearBallAndBeam()
+        schedule = square_wave(amplitude)
+        positions, inputs = [], []
+        for _ in range(int(round(12.0 / DT))):
+            u = fmu.real("u[1]")
+            fmu.step(plant.measure(), schedule(fmu.t))
+            plant.step(u)
+            positions.append(plant.x[0])
+            inputs.append(u)
+            assert fmu.integer("mode") == 0
+    finally:
+        fmu.free()
+    positions = np.abs(np.array(positions))
+    assert np.all(positions <= X_MAX[0]), f"largest |r| {positions.max():.4f}"
+    assert np.all(np.abs(inputs) <= U_MAX)
+    # It does track: the ball reaches most of the way to each set-point.
+    assert positions.max() > 0.8 * amplitude

@@ -44,7 +44,11 @@
 //!
 //! The LQR part (local and transition) tracks the set-point limited to
 //! `|r - x̂_{k+1,1}| <= setpoint_limit` (0 = no limit); the cloud always gets the full
-//! set-point. The output is saturated to the input bounds and always finite.
+//! set-point. For a spec with nonlinear dynamics the limited set-point then passes the
+//! reference governor of its robust terminal set (`plant_model::Design::governed_setpoint`):
+//! the nearest set-point whose set holds `x̂_{k+1}`, so that the LQR keeps every bound
+//! of the nonlinear model (the argument is in `plant_model::robust`). The output is
+//! saturated to the input bounds and always finite.
 //!
 //! # Requests
 //!
@@ -387,7 +391,12 @@ impl Controller {
             return Err(StepError::Overflow("the state estimate"));
         }
         let eq_cloud = self.equilibrium(r)?;
-        let r_local = limit_setpoint(r, x_pred[0], self.config.setpoint_limit);
+        let mut r_local = limit_setpoint(r, x_pred[0], self.config.setpoint_limit);
+        // A nonlinear spec's robust set: the reference governor of `plant_model::robust`
+        // moves the local set-point only to one whose set holds the predicted state.
+        if let Some(governed) = self.design.governed_setpoint(&x_pred, r_local) {
+            r_local = governed;
+        }
         let eq_local = if r_local == r {
             eq_cloud.clone()
         } else {
