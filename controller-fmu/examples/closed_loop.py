@@ -4,7 +4,10 @@
     python closed_loop.py AssistedController.fmu my-plant.toml [--function-url URL]
 
 Steps the controller FMU with fmpy against a numpy simulation of the spec's plant (the
-zero-order hold of its model), with a square-wave set-point for the first state, and
+zero-order hold of its model; for a spec with nonlinear `dynamics`, its expressions
+integrated by RK4 at ten times the spec's sub-steps, in deviations from the operating
+point as the spec's bounds and the FMU's signals are), with a square-wave set-point for
+the first state, and
 plots the first state, the inputs and the mode to a PNG. Without --function-url the FMU
 runs its local LQR alone; with the URL of an MPC function (`mpc-function --listen
 127.0.0.1:8080`) it is assisted. The FMU is made for the spec with
@@ -57,12 +60,57 @@ def matrix(value):
     return np.atleast_2d(np.array(value, dtype=float))
 
 
+FUNCTIONS = {
+    "sin": np.sin, "cos": np.cos, "tan": np.tan, "asin": np.arcsin, "acos": np.arccos,
+    "atan": np.arctan, "sinh": np.sinh, "cosh": np.cosh, "tanh": np.tanh, "exp": np.exp,
+    "ln": np.log, "log10": np.log10, "sqrt": np.sqrt, "abs": np.abs, "pi": math.pi,
+}
+
+
+class Dynamics:
+    """A spec's nonlinear `dynamics`: x' = f(x, u) from its expressions (the spec's
+    grammar is Python's with `^` for powers), in physical variables."""
+
+    def __init__(self, section):
+        self.states = list(section["states"])
+        self.inputs = list(section["inputs"])
+        self.parameters = dict(section.get("parameters", {}))
+        self.code = [compile(e.replace("^", "**"), f"f[{i}]", "eval")
+                     for i, e in enumerate(section["f"])]
+        self.x_op = np.array(section.get("x_op", [0.0] * len(self.states)), dtype=float)
+        self.u_op = np.array(section.get("u_op", [0.0] * len(self.inputs)), dtype=float)
+        self.substeps = int(section["integrator"].get("substeps", 1))
+
+    def f(self, x, u):
+        names = {**FUNCTIONS, **self.parameters, **dict(zip(self.states, x)),
+                 **dict(zip(self.inputs, u))}
+        return np.array([eval(c, {"__builtins__": {}}, names) for c in self.code], dtype=float)
+
+    def step(self, x, u, dt, refinement=10):
+        """One sample of RK4 with the input held, in deviations."""
+        z, v = x + self.x_op, u + self.u_op
+        h = dt / (self.substeps * refinement)
+        for _ in range(self.substeps * refinement):
+            k1 = self.f(z, v)
+            k2 = self.f(z + h / 2 * k1, v)
+            k3 = self.f(z + h / 2 * k2, v)
+            k4 = self.f(z + h * k3, v)
+            z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return z - self.x_op
+
+
 class Plant:
-    """The spec's model as the plant: x+ = A x + B sat(u), y = C x."""
+    """The spec's model as the plant: x+ = A x + B sat(u), y = C x (or one sample of its
+    nonlinear dynamics)."""
 
     def __init__(self, spec, x0=None):
         dt = float(spec["dt"])
-        if "A" in spec:
+        self.dynamics = None
+        if "dynamics" in spec:
+            self.dynamics = Dynamics(spec["dynamics"])
+            n, m = len(self.dynamics.states), len(self.dynamics.inputs)
+            self.A, self.B = None, np.zeros((n, m))
+        elif "A" in spec:
             self.A, self.B = matrix(spec["A"]), matrix(spec["B"])
         else:
             ac, bc = matrix(spec["Ac"]), matrix(spec["Bc"])
@@ -85,7 +133,11 @@ class Plant:
         return self.C @ self.x
 
     def step(self, u):
-        self.x = self.A @ self.x + self.B @ np.clip(u, self.u_min, self.u_max)
+        u = np.clip(u, self.u_min, self.u_max)
+        if self.dynamics is not None:
+            self.x = self.dynamics.step(self.x, u, self.dt)
+        else:
+            self.x = self.A @ self.x + self.B @ u
 
 
 def square_wave(amplitude, period_s, start_s=0.5):

@@ -163,3 +163,31 @@ def test_local_mode_keeps_the_ball_on_the_beam_on_the_real_physics(packaged, amp
     assert np.all(np.abs(inputs) <= U_MAX)
     # It does track: the ball reaches most of the way to each set-point.
     assert positions.max() > 0.8 * amplitude
+
+
+def test_the_example_simulates_the_nonlinear_plant(packaged, tmp_path):
+    # controller-fmu/examples/closed_loop.py with the nonlinear FMU and its own spec:
+    # its plant is the spec's nonlinear dynamics (the same one-sample map as this
+    # test's independent plant), and its closed loop keeps every bound.
+    import importlib.util
+
+    from conftest import REPO_ROOT
+
+    spec_loader = importlib.util.spec_from_file_location(
+        "closed_loop", REPO_ROOT / "controller-fmu/examples/closed_loop.py")
+    example = importlib.util.module_from_spec(spec_loader)
+    spec_loader.loader.exec_module(example)
+    path = packaged["ball-and-beam-nonlinear"][0]
+    spec_file = tmp_path / "problem.json"
+    with zipfile.ZipFile(path) as z:
+        spec_file.write_bytes(z.read("resources/problem.json"))
+    plant = example.Plant(example.load_spec(spec_file))
+    ours = NonlinearBallAndBeam()
+    plant.x = ours.x = np.array([0.3, -0.2, 0.4])
+    for u in [3.0, -10.0, 7.5, 0.0, 12.0]:
+        plant.step(np.array([u]))
+        ours.step(u)
+        assert np.max(np.abs(plant.x - ours.x)) < 1e-9, (plant.x, ours.x)
+    trace, _, _, _ = example.run(path, str(spec_file), duration_s=8.0, amplitude=0.45)
+    assert np.max(np.abs(trace["x"][:, 0])) <= X_MAX[0]
+    assert np.all(np.abs(trace["u"]) <= U_MAX)
