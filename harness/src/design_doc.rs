@@ -145,7 +145,7 @@ pub fn design_text(design: &Design) -> Result<String, DesignDocError> {
             "robust to the linearization error (nonlinear dynamics): bounds scaled by [{}], \
              error bound per sample [{}]\n\
              safe set-point range {:.4} .. {:.4}; safe set-point limit {:.4} \
-             (the FMU's default setpoint_limit)\n",
+             (the governor keeps every bound with any setpoint_limit)\n",
             robust
                 .scales
                 .iter()

@@ -214,3 +214,43 @@ fn the_nonlinear_section_leaves_the_papers_outputs_unchanged() {
     let _ = std::fs::remove_dir_all(&a);
     let _ = std::fs::remove_dir_all(&b);
 }
+
+#[test]
+fn the_governed_lqr_keeps_the_ball_on_the_beam_over_100_noisy_seeds() {
+    // nonlinear-lqr-limited with the README's sensor noise and input disturbance.
+    let dir = temp_dir("sweep");
+    std::fs::create_dir_all(&dir).unwrap();
+    let scenarios = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios");
+    let mut text = std::fs::read_to_string(scenarios.join("nonlinear-lqr-limited.toml")).unwrap();
+    text = text.replace(
+        "name = \"nonlinear-lqr-limited\"",
+        "name = \"nonlinear-lqr-limited-noisy\"",
+    );
+    text.push_str("\n[plant]\nnoise_std = [0.001, 0.0005]\ninput_disturbance = [0.05]\ninput_noise_std = [0.01]\n");
+    let file = dir.join("noisy.toml");
+    std::fs::write(&file, text).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_harness"))
+        .args(["sweep"])
+        .arg(&file)
+        .args(["--seeds", "100", "--out"])
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let csv = std::fs::read_to_string(dir.join("out/sweep.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = header.iter().position(|h| *h == "max_abs_x1").unwrap();
+    let maxima: Vec<f64> = lines
+        .map(|l| l.split(',').nth(col).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(maxima.len(), 100);
+    let worst = maxima.iter().copied().fold(0.0, f64::max);
+    assert!(worst <= 0.55, "a seed leaves the beam: max |x1| {worst}");
+    // The noise does move the ball: the seeds differ.
+    assert!(maxima.iter().any(|m| (m - maxima[0]).abs() > 1e-6));
+}

@@ -61,8 +61,12 @@
 //! ([`RobustSet::setpoint_limit`]) is the largest step between two set-points of that
 //! range that the governor accepts at once from rest (the step allowed from rest at
 //! `r0` is a minimum of affine functions of `r0`, concave, so its smallest value over
-//! the range is at one of its ends, where it is computed). It is what `harness design`
-//! prints and what the FMU of a nonlinear spec uses as its default `setpoint_limit`.
+//! the range is at one of its ends, where it is computed). `harness design` prints it.
+//! Safety does not depend on it: the governor keeps every bound whatever
+//! `setpoint_limit` is (0, no limit, included), so the FMU keeps its default of 0; the
+//! limit only says how far the governor is sure to move the set-point in one sample
+//! from rest (0.028 m for `ball-and-beam-nonlinear`: as a `setpoint_limit` it slows
+//! the ball to 0.18 m in a 3 s half-period, measured through fmpy).
 //!
 //! The design takes about 0.1 s for `ball-and-beam-nonlinear`
 //! (`cargo bench -p plant-model --bench terminal_set`).
