@@ -518,21 +518,12 @@ mod tests {
     use super::*;
 
     fn ball_and_beam(substeps: u32, method: &str) -> Arc<Dynamics> {
-        let raw = RawDynamics {
-            states: vec!["r".into(), "v".into(), "a".into()],
-            inputs: vec!["V".into()],
-            parameters: [("g".to_string(), 9.80665)].into_iter().collect(),
-            f: vec![
-                "v".into(),
-                "5/7*(r*(0.44*V)^2 - g*sin(a))".into(),
-                "0.44*V".into(),
-            ],
-            x_op: None,
-            u_op: None,
-            integrator: RawIntegrator {
-                method: method.into(),
-                substeps: Some(substeps),
-            },
+        let mut raw = crate::catalog::raw("ball-and-beam-nonlinear")
+            .and_then(|r| r.dynamics)
+            .unwrap();
+        raw.integrator = RawIntegrator {
+            method: method.into(),
+            substeps: Some(substeps),
         };
         Dynamics::from_raw(&raw, 0.05, "dynamics").unwrap()
     }

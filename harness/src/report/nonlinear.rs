@@ -130,11 +130,35 @@ fn nonlinear_text(o: &Outcome, result: &PaperResult) -> Option<String> {
         let _ = write!(
             text,
             "the controller predicts with the plant's own nonlinear dynamics ({}; its one-sample \
-             prediction is off the plant by at most {}, the plant integrating finer), while its LQR \
-             gain and terminal set are designed on their linearization. ",
+             prediction is off the plant by at most {}, the plant integrating finer), and its LQR \
+             gain is designed on their linearization. ",
             esc(&plant.name),
             esc(&largest_error(spec, &facts.model_error))
         );
+        if let Some(robust) = &o.prepared.design.robust {
+            let _ = write!(
+                text,
+                "Its terminal set is robust to the linearization error (at most {} per sample \
+                 over the bounds scaled by {}), and in local mode a reference governor moves the \
+                 LQR's set-point only to set-points whose set holds the predicted state (safe \
+                 range {} to {}). ",
+                esc(&robust
+                    .error_bound
+                    .iter()
+                    .enumerate()
+                    .map(|(i, e)| state_value(spec, i, *e))
+                    .collect::<Vec<_>>()
+                    .join(", ")),
+                esc(&robust
+                    .scales
+                    .iter()
+                    .map(|v| value_text(*v))
+                    .collect::<Vec<_>>()
+                    .join(", ")),
+                value_text(robust.setpoint_range.0),
+                value_text(robust.setpoint_range.1),
+            );
+        }
     } else {
         let linearization =
             (&spec.a - &plant.a).amax() < 1e-9 && (&spec.b - &plant.b).amax() < 1e-9;
@@ -312,7 +336,7 @@ pub(super) fn section(out: &mut String, result: &PaperResult) {
             x1_bounds(&result.nonlinear, |_| true)
         ),
     );
-    out.push_str("<h3>Why the ball leaves the beam</h3><ul>\n");
+    out.push_str("<h3>Why the ball leaves the beam, or stays on it</h3><ul>\n");
     for o in &result.nonlinear {
         if let Some(text) = nonlinear_text(o, result) {
             let _ = writeln!(out, "<li>{text}</li>");
