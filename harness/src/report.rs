@@ -654,15 +654,20 @@ pub fn paper_html(result: &PaperResult) -> String {
     nonlinear::section(&mut out, result);
     out.push_str("<h2>Files</h2><ul>\n");
     for o in &all {
-        let _ = writeln!(
-            out,
-            "<li><a href=\"{0}.csv\">{0}.csv</a> (trajectory), <a href=\"invocations/{0}.csv\">invocations/{0}.csv</a>: {1}</li>",
-            esc(&o.run.name),
-            esc(&o.run.description)
-        );
+        file_item(&mut out, o);
     }
     out.push_str("</ul>\n</body></html>\n");
     out
+}
+
+/// One run's line of a file list: its trajectory and invocation CSVs.
+fn file_item(out: &mut String, o: &Outcome) {
+    let _ = writeln!(
+        out,
+        "<li><a href=\"{0}.csv\">{0}.csv</a> (trajectory), <a href=\"invocations/{0}.csv\">invocations/{0}.csv</a>: {1}</li>",
+        esc(&o.run.name),
+        esc(&o.run.description)
+    );
 }
 
 #[cfg(test)]

@@ -26,6 +26,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use crate::dynamics::Dynamics;
 use crate::linalg::{self, DareError};
 use crate::polytope::{self, LpOutcome, LpSolver, Polytope};
 use crate::robust::{self, RobustSet};
@@ -249,8 +250,8 @@ impl Design {
             robust: None,
         };
         if design.spec.terminal == TerminalKind::Invariant {
-            if design.spec.dynamics.is_some() {
-                let (set, robust) = design.robust_invariant_set()?;
+            if let Some(dynamics) = design.spec.dynamics.clone() {
+                let (set, robust) = design.robust_invariant_set(&dynamics)?;
                 design.terminal = Some(set);
                 design.robust = Some(robust);
             } else {
@@ -269,26 +270,45 @@ impl Design {
         (norm2 >= 1e-20).then(|| row / norm2)
     }
 
-    /// The first-state set-points `r1` whose terminal set contains the state `x`:
-    /// `(x - x_r(r1), θ(r1))` in the set, an interval because membership is linear in
-    /// `r1`. With `with_steady_rows` false the rows that bound only `θ` (the admissible
-    /// references) are left out. `None` without a terminal set, when the first state
-    /// cannot be set, or when no set-point's set contains `x`.
+    /// Each row of `set` as a condition on the first-state set-point `r1` for the state
+    /// `x`: `(x - x_r(r1), θ(r1))` meets row `i` when `c_i r1 <= d_i` (membership is
+    /// linear in `r1`); also whether the row bounds only `θ` (an admissible-reference
+    /// row). `None` when the first state cannot be set.
+    fn setpoint_rows(&self, set: &TerminalSet, x: &DVector<f64>) -> Option<Vec<(f64, f64, bool)>> {
+        let g = self.first_state_direction()?;
+        let x_dir = &self.m_x * &g;
+        let hx = &set.h_e * x;
+        let hm = &set.h_e * &x_dir;
+        let gg = &set.g * &g;
+        Some(
+            (0..set.rows())
+                .map(|i| {
+                    (
+                        gg[i] - hm[i],
+                        set.h[i] - hx[i],
+                        set.h_e.row(i).amax() < 1e-12,
+                    )
+                })
+                .collect(),
+        )
+    }
+
+    /// The first-state set-points `r1` whose terminal set contains the state `x`, an
+    /// interval ([`Design::setpoint_rows`]). With `with_steady_rows` false the rows
+    /// that bound only `θ` (the admissible references) are left out. `None` when the
+    /// first state cannot be set, or when no set-point's set contains `x`.
     fn setpoint_interval_in(
         &self,
         set: &TerminalSet,
         x: &DVector<f64>,
         with_steady_rows: bool,
     ) -> Option<(f64, f64)> {
-        let g = self.first_state_direction()?;
-        let x_dir = &self.m_x * &g;
-        let hx = &set.h_e * x;
-        let hm = &set.h_e * &x_dir;
-        let gg = &set.g * &g;
-        interval_of((0..set.rows()).filter_map(|i| {
-            let steady = set.h_e.row(i).amax() < 1e-12;
-            (with_steady_rows || !steady).then(|| (gg[i] - hm[i], set.h[i] - hx[i]))
-        }))
+        let rows = self.setpoint_rows(set, x)?;
+        interval_of(
+            rows.into_iter()
+                .filter(|&(_, _, steady)| with_steady_rows || !steady)
+                .map(|(c, d, _)| (c, d)),
+        )
     }
 
     /// The first-state set-points whose terminal set contains `x` (the reference
@@ -311,17 +331,14 @@ impl Design {
             return Some(target.clamp(lo, hi));
         }
         let set = self.terminal.as_ref()?;
-        let g = self.first_state_direction()?;
-        let x_dir = &self.m_x * &g;
-        let hx = &set.h_e * x;
-        let hm = &set.h_e * &x_dir;
-        let gg = &set.g * &g;
+        let rows = self.setpoint_rows(set, x)?;
         let norms: Vec<f64> = (0..set.rows())
             .map(|i| set.h_e.row(i).norm().max(1e-12))
             .collect();
         let worst = |r1: f64| {
-            (0..set.rows())
-                .map(|i| ((gg[i] - hm[i]) * r1 - (set.h[i] - hx[i])) / norms[i])
+            rows.iter()
+                .zip(&norms)
+                .map(|(&(c, d, _), norm)| (c * r1 - d) / norm)
                 .fold(f64::NEG_INFINITY, f64::max)
         };
         // A maximum of affine functions is convex: golden-section search.
@@ -339,12 +356,9 @@ impl Design {
         Some(0.5 * (a + b))
     }
 
-    /// The robust terminal set of a nonlinear spec: the best of the scaled boxes of
-    /// [`crate::robust`], with what it allows.
-    fn robust_invariant_set(&self) -> Result<(TerminalSet, RobustSet), DesignError> {
-        let Some(d) = self.spec.dynamics.clone() else {
-            return Err(field_error("dynamics", "no nonlinear dynamics"));
-        };
+    /// The robust terminal set of a nonlinear spec: the set of the first box, in the
+    /// shrinking of [`crate::robust`], whose set is not empty, with what it allows.
+    fn robust_invariant_set(&self, d: &Dynamics) -> Result<(TerminalSet, RobustSet), DesignError> {
         let base = Bounds::of(&self.spec);
         let finite = |v: &DVector<f64>| v.iter().all(|x| x.is_finite());
         if !(finite(&base.x_min)
@@ -387,7 +401,7 @@ impl Design {
         let error_at = |scales: &[f64]| {
             let bounds = base.scaled_each(scales);
             robust::linearization_error_bound(
-                &d,
+                d,
                 &self.spec.a,
                 &self.spec.b,
                 &pairs(&bounds.x_min, &bounds.x_max),
@@ -403,7 +417,6 @@ impl Design {
             })
         };
         let mut scales = vec![1.0; n + m];
-        let mut best: Option<(f64, TerminalSet, RobustSet)> = None;
         for _ in 0..robust::MAX_SHRINKS {
             if let Some((_, w, bounds)) = error_at(&scales) {
                 if let Ok(set) = self.invariant_set(&bounds, Some(&w)) {
@@ -424,8 +437,7 @@ impl Design {
                             setpoint_range: (lo, hi),
                             setpoint_limit: limit.clamp(0.0, hi - lo),
                         };
-                        best = Some((hi - lo, set, robust));
-                        break;
+                        return Ok((set, robust));
                     }
                 }
             }
@@ -447,13 +459,11 @@ impl Design {
             let Some((_, j)) = choice else { break };
             scales[j] *= robust::SHRINK;
         }
-        best.map(|(_, set, robust)| (set, robust)).ok_or_else(|| {
-            field_error(
-                "terminal",
-                "no terminal set is robust to the linearization error of the dynamics \
-                 within the bounds, also after shrinking them; use \"terminal\": \"none\"",
-            )
-        })
+        Err(field_error(
+            "terminal",
+            "no terminal set is robust to the linearization error of the dynamics \
+             within the bounds, also after shrinking them; use \"terminal\": \"none\"",
+        ))
     }
 
     /// Dimension p of the equilibrium parameter.

@@ -402,27 +402,13 @@ impl Dynamics {
     /// `f(x, u)` and its Jacobians `df/dx`, `df/du` at physical `(x, u)`, exact (dual
     /// numbers, one direction per pass).
     pub fn rhs_jacobian(&self, x: &[f64], u: &[f64]) -> (Vec<f64>, DMatrix<f64>, DMatrix<f64>) {
-        let n = self.states();
-        let m = self.inputs();
-        let mut vars: Vec<Dual64> = x.iter().chain(u).map(|&v| Dual64::from_re(v)).collect();
-        let mut out = vec![Dual64::from_re(0.0); n];
-        let mut value = vec![0.0; n];
-        let mut jx = DMatrix::zeros(n, n);
-        let mut ju = DMatrix::zeros(n, m);
-        for k in 0..n + m {
-            vars[k].eps = 1.0;
-            self.rhs(&vars, &mut out);
-            vars[k].eps = 0.0;
-            for i in 0..n {
-                value[i] = out[i].re;
-                if k < n {
-                    jx[(i, k)] = out[i].eps;
-                } else {
-                    ju[(i, k - n)] = out[i].eps;
-                }
-            }
-        }
-        (value, jx, ju)
+        let mut vars = Vec::with_capacity(x.len() + u.len());
+        jacobian(x, u, self.states(), |xs, us, out| {
+            vars.clear();
+            vars.extend_from_slice(xs);
+            vars.extend_from_slice(us);
+            self.rhs(&vars, out);
+        })
     }
 
     /// Integrates `x` (deviation) over `duration` seconds with `u` (deviation) held, in
@@ -481,36 +467,42 @@ impl Dynamics {
 
     /// `F(x, u)` and its exact Jacobians `A = dF/dx`, `B = dF/du` (deviations).
     pub fn step_jacobian(&self, x: &[f64], u: &[f64]) -> (Vec<f64>, DMatrix<f64>, DMatrix<f64>) {
-        let n = self.states();
-        let m = self.inputs();
-        let mut xs: Vec<Dual64> = x.iter().map(|&v| Dual64::from_re(v)).collect();
-        let mut us: Vec<Dual64> = u.iter().map(|&v| Dual64::from_re(v)).collect();
-        let mut a = DMatrix::zeros(n, n);
-        let mut b = DMatrix::zeros(n, m);
-        let mut value = vec![0.0; n];
-        for k in 0..n + m {
+        jacobian(x, u, self.states(), |xs, us, out| {
+            out.copy_from_slice(&self.step(xs, us));
+        })
+    }
+}
+
+/// `g(x, u)` (`outputs` values) and its Jacobians `dg/dx`, `dg/du` for a map `g`
+/// evaluated over dual numbers into its last argument: one pass per variable, with that
+/// variable's derivative seeded to 1.
+fn jacobian(
+    x: &[f64],
+    u: &[f64],
+    outputs: usize,
+    mut g: impl FnMut(&[Dual64], &[Dual64], &mut [Dual64]),
+) -> (Vec<f64>, DMatrix<f64>, DMatrix<f64>) {
+    let (n, m) = (x.len(), u.len());
+    let mut xs: Vec<Dual64> = x.iter().map(|&v| Dual64::from_re(v)).collect();
+    let mut us: Vec<Dual64> = u.iter().map(|&v| Dual64::from_re(v)).collect();
+    let mut out = vec![Dual64::from_re(0.0); outputs];
+    let mut jx = DMatrix::zeros(outputs, n);
+    let mut ju = DMatrix::zeros(outputs, m);
+    for k in 0..n + m {
+        let seed = if k < n { &mut xs[k] } else { &mut us[k - n] };
+        seed.eps = 1.0;
+        g(&xs, &us, &mut out);
+        let seed = if k < n { &mut xs[k] } else { &mut us[k - n] };
+        seed.eps = 0.0;
+        for (i, d) in out.iter().enumerate() {
             if k < n {
-                xs[k].eps = 1.0;
+                jx[(i, k)] = d.eps;
             } else {
-                us[k - n].eps = 1.0;
-            }
-            let next = self.step(&xs, &us);
-            if k < n {
-                xs[k].eps = 0.0;
-            } else {
-                us[k - n].eps = 0.0;
-            }
-            for i in 0..n {
-                value[i] = next[i].re;
-                if k < n {
-                    a[(i, k)] = next[i].eps;
-                } else {
-                    b[(i, k - n)] = next[i].eps;
-                }
+                ju[(i, k - n)] = d.eps;
             }
         }
-        (value, a, b)
     }
+    (out.iter().map(|d| d.re).collect(), jx, ju)
 }
 
 #[cfg(test)]

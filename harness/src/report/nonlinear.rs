@@ -7,7 +7,7 @@ use std::fmt::Write as _;
 
 use plant_model::ProblemSpec;
 
-use super::{discards, esc, figure, model_error, x1_bounds};
+use super::{discards, esc, figure, file_item, model_error, x1_bounds};
 use crate::results::{Outcome, PaperResult};
 use crate::text::num;
 
@@ -344,12 +344,7 @@ pub(super) fn section(out: &mut String, result: &PaperResult) {
     }
     out.push_str("</ul>\n<ul>\n");
     for o in &result.nonlinear {
-        let _ = writeln!(
-            out,
-            "<li><a href=\"{0}.csv\">{0}.csv</a> (trajectory), <a href=\"invocations/{0}.csv\">invocations/{0}.csv</a>: {1}</li>",
-            esc(&o.run.name),
-            esc(&o.run.description)
-        );
+        file_item(out, o);
     }
     out.push_str("</ul>\n");
 }
