@@ -7,12 +7,12 @@
 use std::sync::{Arc, OnceLock};
 
 use controller_fmu::core::{
-    Arrived, Config, Controller, DiscardReason, FIRST_STATE_TOL, GradualConfig, INPUT_BOUND_TOL,
-    MODEL_TOL, Mode, Node, Outgoing, STATE_BOUND_TOL, Selection, TERMINAL_TOL,
+    Arrived, Config, Controller, DiscardReason, GradualConfig, Mode, Node, Outgoing, Selection,
 };
 use mpc_protocol::{HorizonResult, Rows, SolveResponse, Status};
 use nalgebra::DVector;
-use plant_model::{Design, catalog};
+use plant_model::tolerance::{self, BOUND_TOL, MODEL_TOL, TERMINAL_TOL};
+use plant_model::{Design, TerminalKind, catalog};
 use proptest::prelude::*;
 
 fn paper() -> Arc<Design> {
@@ -25,6 +25,19 @@ fn ball() -> Arc<Design> {
     static D: OnceLock<Arc<Design>> = OnceLock::new();
     D.get_or_init(|| Arc::new(Design::new(catalog::get("ball-and-beam").unwrap()).unwrap()))
         .clone()
+}
+
+/// The paper's example with `terminal: "none"`: no terminal set, `x_N` unbounded.
+fn paper_without_terminal() -> Arc<Design> {
+    static D: OnceLock<Arc<Design>> = OnceLock::new();
+    D.get_or_init(|| {
+        let mut spec = catalog::get("paper-example").unwrap();
+        spec.terminal = TerminalKind::None;
+        let design = Design::new(spec).unwrap();
+        assert!(design.terminal.is_none());
+        Arc::new(design)
+    })
+    .clone()
 }
 
 /// The real MPC function, in process: its optimal plans are certified.
@@ -293,7 +306,10 @@ proptest! {
     #[test]
     fn gradual_shift_is_a_monotone_blend_of_lqr_and_plan_unless_the_guard_keeps_the_bounds(
         tau in prop_oneof![Just(0.0), 0.1..20.0f64, Just(f64::INFINITY)],
-        y0 in prop::collection::vec(-2.0..2.0f64, 2..=2),
+        // Where the MPC of horizon 10 is feasible: the angle well inside its +-0.2 (every
+        // draw of 400 is; a second state beyond its bound would make nine in ten
+        // requests infeasible and test nothing).
+        y0 in (-2.0..2.0f64, -0.15..0.15f64).prop_map(|(a, b)| vec![a, b]),
         r in -1.0..1.0f64,
         ys in prop::collection::vec(prop::collection::vec(-4.0..4.0f64, 2..=2), 12),
     ) {
@@ -308,7 +324,7 @@ proptest! {
         ).unwrap();
         let out = c.begin_step(&y0, r).unwrap();
         let response = engine().solve(&out[0].request).unwrap();
-        prop_assume!(response.results[0].status == Status::Optimal);
+        prop_assert_eq!(response.results[0].status, Status::Optimal, "y0 {:?}, r {}", y0, r);
         let inputs = response.results[0].inputs.clone().unwrap();
         let arrived = Arrived { node: Node::Cloud, response };
         let o = c.finish_step(vec![arrived]).clone();
@@ -350,14 +366,19 @@ proptest! {
 
     #[test]
     fn a_plan_is_used_exactly_when_an_independent_check_certifies_it(
-        paper_example in any::<bool>(),
+        which in 0..3usize,
         y in prop::collection::vec(-0.6..0.6f64, 3..=3),
         r in -0.5..0.5f64,
         horizon in 1..12u32,
         draw in prop::collection::vec(0.0..=1.0f64, 1..12),
         lie in prop_oneof![3 => Just(None), 1 => (0..40usize, -1e-3..1e-3f64).prop_map(Some)],
     ) {
-        let (design, name) = if paper_example { (paper(), "paper-example") } else { (ball(), "ball-and-beam") };
+        let (design, name) = match which {
+            0 => (paper(), "paper-example"),
+            1 => (paper_without_terminal(), "paper-example"),
+            _ => (ball(), "ball-and-beam"),
+        };
+        let paper_example = which < 2;
         let y: Vec<f64> = y[..design.spec.outputs()].iter().map(|v| v * if paper_example { 5.0 } else { 1.0 }).collect();
         let mut c = Controller::new(
             Arc::clone(&design),
@@ -386,6 +407,53 @@ proptest! {
         let got = c.step_discards().first().map(|d| d.reason);
         prop_assert_eq!(got, want);
         prop_assert_eq!(o.mode == Mode::Assisted, want.is_none());
+    }
+
+    #[test]
+    fn the_function_accepts_exactly_the_states_the_controller_snaps_onto_a_bound(
+        ball_and_beam in any::<bool>(),
+        // Per state: where in its range, or how many allowances beyond which bound.
+        draws in prop::collection::vec(
+            prop_oneof![
+                2 => (0.0..=1.0f64).prop_map(|t| (0, t)),
+                1 => (0.0..=1.0f64).prop_map(|t| (1, t)),
+                1 => (0.0..=1.0f64).prop_map(|t| (-1, t)),
+                1 => (1.0001..3.0f64).prop_map(|t| (1, t)),
+                1 => (1.0001..3.0f64).prop_map(|t| (-1, t)),
+            ],
+            4..=4,
+        ),
+    ) {
+        let (design, name) = if ball_and_beam { (ball(), "ball-and-beam") } else { (paper(), "paper-example") };
+        let spec = &design.spec;
+        let n = spec.states();
+        let mut real_violation = false;
+        let state: Vec<f64> = (0..n)
+            .map(|i| {
+                let (lo, hi) = (spec.x_min[i], spec.x_max[i]);
+                let (side, t) = draws[i];
+                let v = match side {
+                    0 => lo + t * (hi - lo),
+                    1 => hi + t * tolerance::allowance(BOUND_TOL, hi),
+                    _ => lo - t * tolerance::allowance(BOUND_TOL, lo),
+                };
+                real_violation |= side != 0 && t > 1.0;
+                // What the controller sends for a predicted state `v`.
+                tolerance::snap(v, lo, hi)
+            })
+            .collect();
+        let request = mpc_protocol::SolveRequest {
+            problem: Some(name.into()),
+            spec: None,
+            state: state.clone(),
+            reference: None,
+            horizons: vec![1],
+            ..Default::default()
+        };
+        let result = &engine().solve(&request).unwrap().results[0];
+        let rejected = result.status == Status::Infeasible
+            && result.message.as_deref().is_some_and(|m| m.contains("outside its bounds"));
+        prop_assert_eq!(rejected, real_violation, "state {:?}: {:?}", state, result);
     }
 
     #[test]
@@ -465,8 +533,10 @@ proptest! {
     }
 }
 
-/// The certification rules, written out again independently of the controller: which
-/// rule (in the documented order) the result breaks, or `None`.
+/// The certification rules of `controller_fmu::core::certify`'s docs, written out again
+/// from the docs alone: each rule over the whole plan before the next, in the documented
+/// order, and the first that fails names the verdict (`None`: certified). Linear
+/// models only.
 #[allow(clippy::needless_range_loop)] // index form, as the rules are written
 fn reference_verdict(
     design: &Design,
@@ -477,8 +547,14 @@ fn reference_verdict(
     let spec = &design.spec;
     let (n, m) = (spec.states(), spec.inputs());
     let h = result.horizon as usize;
-    let inputs = result.inputs.as_ref()?;
-    let states = result.states.as_ref()?;
+    let on = |v: f64, lo: f64, hi: f64| {
+        v >= lo - BOUND_TOL * (1.0 + lo.abs()) && v <= hi + BOUND_TOL * (1.0 + hi.abs())
+    };
+    let same = |theirs: f64, ours: f64| (theirs - ours).abs() <= MODEL_TOL * (1.0 + ours.abs());
+    // 1. Well formed.
+    let (Some(inputs), Some(states)) = (result.inputs.as_ref(), result.states.as_ref()) else {
+        return Some(DiscardReason::Malformed);
+    };
     let finite = |rows: &Rows, len| {
         rows.iter()
             .all(|r: &[f64]| r.len() == len && r.iter().all(|v| v.is_finite()))
@@ -486,39 +562,39 @@ fn reference_verdict(
     if inputs.len() != h || states.len() != h + 1 || !finite(inputs, m) || !finite(states, n) {
         return Some(DiscardReason::Malformed);
     }
-    let tol = |tol: f64, b: f64| tol * (1.0 + b.abs());
-    for u in inputs {
-        for (i, &ui) in u.iter().enumerate().take(m) {
-            if ui < spec.u_min[i] - tol(INPUT_BOUND_TOL, spec.u_min[i])
-                || ui > spec.u_max[i] + tol(INPUT_BOUND_TOL, spec.u_max[i])
-            {
-                return Some(DiscardReason::InputBound);
-            }
-        }
+    // 2. Input bounds.
+    if (0..h).any(|k| (0..m).any(|i| !on(inputs[k][i], spec.u_min[i], spec.u_max[i]))) {
+        return Some(DiscardReason::InputBound);
     }
-    for i in 0..n {
-        if (states[0][i] - x_req[i]).abs() > tol(FIRST_STATE_TOL, x_req[i]) {
-            return Some(DiscardReason::FirstState);
-        }
+    // 3. The requested state.
+    if (0..n).any(|i| !same(states[0][i], x_req[i])) {
+        return Some(DiscardReason::FirstState);
     }
-    let mut x = DVector::from_column_slice(x_req);
+    // 4. This model: the controller's own roll-out x̄.
+    let mut rollout = vec![DVector::from_column_slice(x_req)];
     for k in 0..h {
-        x = &spec.a * &x + &spec.b * DVector::from_column_slice(&inputs[k]);
-        for i in 0..n {
-            if (states[k + 1][i] - x[i]).abs() > tol(MODEL_TOL, x[i]) {
-                return Some(DiscardReason::Model);
-            }
-            if x[i] < spec.x_min[i] - tol(STATE_BOUND_TOL, spec.x_min[i])
-                || x[i] > spec.x_max[i] + tol(STATE_BOUND_TOL, spec.x_max[i])
-            {
-                return Some(DiscardReason::StateBound);
-            }
-        }
+        let next = &spec.a * &rollout[k] + &spec.b * DVector::from_column_slice(&inputs[k]);
+        rollout.push(next);
+    }
+    if (1..=h).any(|k| (0..n).any(|i| !same(states[k][i], rollout[k][i]))) {
+        return Some(DiscardReason::Model);
+    }
+    // 5. State bounds of x̄_1 .. x̄_N (.. x̄_{N-1} without a terminal set).
+    let last = match spec.terminal {
+        TerminalKind::Invariant => h,
+        TerminalKind::None => h - 1,
+    };
+    if (1..=last).any(|k| (0..n).any(|i| !on(rollout[k][i], spec.x_min[i], spec.x_max[i]))) {
+        return Some(DiscardReason::StateBound);
+    }
+    // 6. The terminal set of the request's reference.
+    if spec.terminal == TerminalKind::None {
+        return None;
     }
     let eq = design.equilibrium_for_first_state(r).unwrap();
     let set = design.terminal.as_ref().unwrap();
     let rhs = set.rhs(&eq.theta);
-    let lhs = &set.h_e * (x - &eq.x);
+    let lhs = &set.h_e * (&rollout[h] - &eq.x);
     (0..rhs.len())
         .any(|i| lhs[i] - rhs[i] > TERMINAL_TOL * (1.0 + rhs[i].abs()))
         .then_some(DiscardReason::Terminal)

@@ -38,25 +38,14 @@ use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
 use mpc_protocol::{Rows, Status};
+use plant_model::tolerance::{BOUND_TOL, SET_TOL, ZERO_ROW, within};
 use plant_model::{Design, Equilibrium};
-
-/// Rows of `H` whose largest entry is below this do not involve `e` (same threshold as
-/// [`plant_model::TerminalSet::slice`]).
-const THETA_ONLY_ROW: f64 = 1e-12;
 
 /// Slack (distance, the rows having unit norm) by which every terminal row must hold at
 /// the optimum for the terminal constraint to count as inactive. Far above the solver's
 /// accuracy (inputs and states within about 1e-5), so an inactive verdict is never an
 /// artefact of tolerance.
 pub const INACTIVE_SLACK: f64 = 1e-4;
-
-/// A terminal row is dropped for a reference only if the others keep it satisfied to
-/// within this (rows are scaled to unit norm); keeping a row is always safe.
-const REDUNDANCY_TOL: f64 = 1e-9;
-
-/// How far a reference-only terminal row may be violated before the reference counts
-/// as inadmissible (same tolerance as [`plant_model::TerminalSet::slice`]).
-const ADMISSIBILITY_TOL: f64 = 1e-9;
 
 /// Interior-point settings of every MPC solve.
 ///
@@ -312,7 +301,7 @@ impl QpShape {
         if let Some(terminal) = &design.terminal {
             for i in 0..terminal.rows() {
                 let g_row = (0..theta_dim).map(|j| terminal.g[(i, j)]);
-                if terminal.h_e.row(i).amax() < THETA_ONLY_ROW {
+                if terminal.h_e.row(i).amax() < ZERO_ROW {
                     shape.theta_h.push(terminal.h[i]);
                     shape.theta_g.extend(g_row);
                 } else {
@@ -344,7 +333,7 @@ impl QpShape {
             // Keep the θ-only rows: they make the target inadmissible.
             return shape;
         };
-        let pruned = slice.remove_redundant(REDUNDANCY_TOL);
+        let pruned = slice.remove_redundant(SET_TOL);
         let n = shape.n;
         shape.terminal_h_e = row_major(&pruned.h_mat);
         shape.terminal_h = pruned.h_vec.iter().copied().collect();
@@ -409,7 +398,7 @@ impl QpShape {
         let terminal_rhs = rhs(&self.terminal_h, &self.terminal_g);
         let admissible = rhs(&self.theta_h, &self.theta_g)
             .iter()
-            .all(|&v| v >= -ADMISSIBILITY_TOL);
+            .all(|&v| v >= -SET_TOL);
         Target {
             x_r,
             u_r,
@@ -506,13 +495,6 @@ impl Outcome {
     }
 }
 
-/// How far (relative to the bound's magnitude, plus an absolute part) a request state
-/// may lie outside a state bound and still count as on it. A client that sends the
-/// prediction of a plan this function returned sees the bounds met only to solver
-/// tolerance (e.g. -0.20000000002 for a bound of -0.2); `x_0` is data, not a variable,
-/// so accepting it changes no constraint of the QP.
-pub const STATE_BOUND_TOL: f64 = 1e-6;
-
 /// The outcome decided without a solver, if any: `infeasible` when the reference is not
 /// admissible or `x0` violates the state bounds (the bound at k = 0 of eq. 1, which the
 /// QP does not carry because `e_0` is data).
@@ -529,11 +511,10 @@ pub fn precheck(shape: &QpShape, x0: &[f64], target: &Target) -> Option<Outcome>
             ),
         ));
     }
-    let outside = |i: usize| {
-        let tol =
-            STATE_BOUND_TOL * (1.0 + shape.x_min[i].abs().max(shape.x_max[i].abs()).min(1e12));
-        !(x0[i] >= shape.x_min[i] - tol && x0[i] <= shape.x_max[i] + tol)
-    };
+    // A client that sends the prediction of a plan this function returned sees the
+    // bounds met only to solver tolerance (e.g. -0.20000000002 for a bound of -0.2);
+    // `x_0` is data, not a variable, so accepting it changes no constraint of the QP.
+    let outside = |i: usize| !within(x0[i], shape.x_min[i], shape.x_max[i], BOUND_TOL);
     let i = (0..shape.n).find(|&i| outside(i))?;
     Some(Outcome::without_plan(
         Status::Infeasible,

@@ -116,7 +116,7 @@
 //! - **optimal** when `‖r_p‖∞ <= tol (1 + ‖g‖∞)`, `‖r‖∞ <= tol (1 + scale)` and
 //!   `s'λ <= tol_gap`, and the returned plan (inputs clamped to their bounds, states rolled
 //!   out by the model from `x_0`) meets every state bound and terminal row to within
-//!   [`PLAN_TOL`]` (1 + |rhs|)`. A converged solve whose plan fails that check is
+//!   [`PLAN_TOL`]` (1 + |rhs|)` ([`plant_model::tolerance`]). A converged solve whose plan fails that check is
 //!   `failed`, never `optimal`.
 //! - **infeasible** only with a certificate: for `λ ≥ 0` on the state and terminal rows
 //!   (the current multipliers, which grow along a Farkas direction when the QP is
@@ -139,11 +139,9 @@
 
 use mpc_protocol::{Rows, Status};
 
-use crate::mpc::{Outcome, QpShape, Target, plan_outcome, precheck};
+use plant_model::tolerance::{PLAN_TOL, allowance};
 
-/// How far (relative to `1 + |rhs|`) the returned plan may exceed a state bound or a
-/// terminal row and still be `optimal`.
-pub const PLAN_TOL: f64 = 1e-7;
+use crate::mpc::{Outcome, QpShape, Target, plan_outcome, precheck};
 
 /// The infeasibility certificate is tested after a step shorter than this (and at the
 /// start): a long step makes progress towards feasibility, and on an infeasible QP the
@@ -1373,7 +1371,7 @@ impl RiccatiSolver {
 fn plan_violation(shape: &QpShape, target: &Target, states: &Rows) -> Option<String> {
     let n = shape.n;
     let horizon = states.len().checked_sub(1)?;
-    let tol = |rhs: f64| PLAN_TOL * (1.0 + rhs.abs());
+    let tol = |rhs: f64| allowance(PLAN_TOL, rhs);
     for (k, x) in states.iter().enumerate().take(horizon).skip(1) {
         for i in 0..n {
             let (lo, hi) = (shape.x_min[i], shape.x_max[i]);

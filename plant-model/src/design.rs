@@ -31,6 +31,7 @@ use crate::linalg::{self, DareError};
 use crate::polytope::{self, LpOutcome, LpSolver, Polytope};
 use crate::robust::{self, RobustSet};
 use crate::spec::{ProblemSpec, SpecError, TerminalKind};
+use crate::tolerance::{SET_TOL, ZERO_ROW};
 
 /// Fraction of each bound's half-range that an admissible steady state keeps free.
 pub const STEADY_STATE_MARGIN: f64 = 0.01;
@@ -130,8 +131,8 @@ impl TerminalSet {
         let rhs = self.rhs(theta);
         let mut keep = Vec::new();
         for i in 0..self.rows() {
-            if self.h_e.row(i).amax() < 1e-12 {
-                if rhs[i] < -1e-9 {
+            if self.h_e.row(i).amax() < ZERO_ROW {
+                if rhs[i] < -SET_TOL {
                     return None;
                 }
             } else {
@@ -209,8 +210,8 @@ impl Bounds {
 fn interval_of(rows: impl Iterator<Item = (f64, f64)>) -> Option<(f64, f64)> {
     let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
     for (c, d) in rows {
-        if c.abs() < 1e-12 {
-            if d < -1e-9 {
+        if c.abs() < ZERO_ROW {
+            if d < -SET_TOL {
                 return None;
             }
         } else if c > 0.0 {
@@ -286,7 +287,7 @@ impl Design {
                     (
                         gg[i] - hm[i],
                         set.h[i] - hx[i],
-                        set.h_e.row(i).amax() < 1e-12,
+                        set.h_e.row(i).amax() < ZERO_ROW,
                     )
                 })
                 .collect(),

@@ -45,6 +45,7 @@ pub mod plant;
 pub mod polytope;
 pub mod robust;
 pub mod spec;
+pub mod tolerance;
 
 pub use design::{Design, DesignError, Equilibrium, ReferenceError, TerminalSet};
 pub use dynamics::{Dynamics, RawDynamics};

@@ -9,9 +9,9 @@
 //! 1. **Well formed** ([`DiscardReason::Malformed`]): `N` finite input rows of length
 //!    `m`, `N + 1` finite state rows of length `n`, a finite cost if any.
 //! 2. **Input bounds** ([`DiscardReason::InputBound`]): every `u_k` within
-//!    `[u_min, u_max]` to [`INPUT_BOUND_TOL`].
+//!    `[u_min, u_max]` to [`BOUND_TOL`].
 //! 3. **Requested state** ([`DiscardReason::FirstState`]): `x_0` equals the state asked
-//!    about to [`FIRST_STATE_TOL`].
+//!    about to [`MODEL_TOL`].
 //! 4. **This model** ([`DiscardReason::Model`]): the controller rolls the inputs out
 //!    itself, `x̄_0 = x_req`, `x̄_{k+1} = A x̄_k + B u_k` (for a spec with nonlinear
 //!    `dynamics`, `x̄_{k+1} = F(x̄_k, u_k)`, one sample of the spec's integrator,
@@ -20,7 +20,7 @@
 //!    another model (a skewed actuator gain, a version skew between controller and
 //!    function) or invented is not a plan for this model.
 //! 5. **State bounds** ([`DiscardReason::StateBound`]): the controller's own `x̄_1 ..
-//!    x̄_N` (not the result's) within `[x_min, x_max]` to [`STATE_BOUND_TOL`]. With
+//!    x̄_N` (not the result's) within `[x_min, x_max]` to [`BOUND_TOL`]. With
 //!    `terminal: "none"` the MPC does not bound `x_N`, so only `x̄_1 .. x̄_{N-1}` are
 //!    checked.
 //! 6. **Terminal set** ([`DiscardReason::Terminal`]): with `terminal: "invariant"`,
@@ -42,38 +42,17 @@
 //! mode's one-step guard ([`super::guard`]) still keeps each next state inside the
 //! bounds where an input can.
 //!
+//! The tolerances are the workspace's ([`plant_model::tolerance`], which says why they
+//! have their values): the function accepts a request's state, and its solvers call a
+//! plan `optimal`, by the same definitions.
+//!
 //! Every check is on the controller's own arithmetic: nothing a function sends can
 //! make it panic, and a result that passes carries only finite numbers.
 
 use mpc_protocol::{HorizonResult, ProblemDims, Rows, Status};
 use nalgebra::DVector;
+use plant_model::tolerance::{BOUND_TOL, MODEL_TOL, TERMINAL_TOL, allowance, within};
 use plant_model::{Design, TerminalKind};
-
-/// Relative tolerance on the input bounds: `u_min - tol <= u <= u_max + tol` with
-/// `tol = INPUT_BOUND_TOL · (1 + |bound|)`. A QP solver meets its bounds to about its
-/// own tolerance (1e-8); anything beyond 1e-6 is not a rounding artefact.
-pub const INPUT_BOUND_TOL: f64 = 1e-6;
-
-/// Relative tolerance on the first predicted state: `|x_0 - x_req| <= tol · (1 + |x_req|)`
-/// per entry. The function echoes the requested state as its `x_0`; a larger difference
-/// means the plan was made for another state.
-pub const FIRST_STATE_TOL: f64 = 1e-6;
-
-/// Relative tolerance between the result's states and the controller's own roll-out of
-/// its inputs: `|x_k - x̄_k| <= MODEL_TOL · (1 + |x̄_k|)` per entry. The function rolls
-/// its plan out with the same model, so honest plans agree to rounding (1e-15 or so);
-/// a 1% error in one entry of `B` shows up at 1e-4 and more after one step of an input
-/// at its bound.
-pub const MODEL_TOL: f64 = 1e-6;
-
-/// Relative tolerance on the state bounds of the controller's roll-out:
-/// `x_min - tol <= x̄_k <= x_max + tol` with `tol = STATE_BOUND_TOL · (1 + |bound|)`,
-/// the solver's feasibility tolerance with two orders of margin.
-pub const STATE_BOUND_TOL: f64 = 1e-6;
-
-/// Tolerance on each row of the terminal set: `H_i e_N + G_i θ - h_i <= TERMINAL_TOL ·
-/// (1 + |h_i - G_i θ|)`.
-pub const TERMINAL_TOL: f64 = 1e-6;
 
 /// Why a result (or a whole response) was not used.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -235,7 +214,7 @@ pub(crate) struct Claim<'a> {
     pub x_ref: &'a DVector<f64>,
     /// `h - G θ` of the reference (empty without a terminal set).
     pub terminal_rhs: &'a DVector<f64>,
-    /// `terminal_rhs` widened by [`TERMINAL_TOL`]: `rhs + TERMINAL_TOL · (1 + |rhs|)`.
+    /// `terminal_rhs` widened by [`TERMINAL_TOL`]: `rhs + allowance(TERMINAL_TOL, rhs)`.
     pub terminal_limit: &'a [f64],
 }
 
@@ -277,7 +256,7 @@ pub(crate) struct Scratch {
     b: Vec<f64>,
     /// `H` of the terminal set, rows x n, row-major (empty without one).
     h_e: Vec<f64>,
-    /// The state bounds widened by [`STATE_BOUND_TOL`] (infinite where unbounded).
+    /// The state bounds widened by [`BOUND_TOL`] (infinite where unbounded).
     x_lo: Vec<f64>,
     x_hi: Vec<f64>,
     x: Vec<f64>,
@@ -296,13 +275,7 @@ impl Scratch {
                 .collect()
         };
         let n = spec.states();
-        let widen = |b: f64, sign: f64| {
-            if b.is_finite() {
-                b + sign * STATE_BOUND_TOL * (1.0 + b.abs())
-            } else {
-                b
-            }
-        };
+        let widen = |b: f64, sign: f64| b + sign * allowance(BOUND_TOL, b);
         Self {
             n,
             m: spec.inputs(),
@@ -346,7 +319,7 @@ pub(crate) fn certify(
     let spec = &design.spec;
     for (row, u) in inputs.iter().enumerate() {
         for (i, &value) in u.iter().enumerate() {
-            if outside(value, spec.u_min[i], spec.u_max[i], INPUT_BOUND_TOL) {
+            if !within(value, spec.u_min[i], spec.u_max[i], BOUND_TOL) {
                 return Err((
                     DiscardReason::InputBound,
                     format!(
@@ -358,7 +331,7 @@ pub(crate) fn certify(
         }
     }
     for (i, (&got, &want)) in states[0].iter().zip(claim.x_req.iter()).enumerate() {
-        if (got - want).abs() > FIRST_STATE_TOL * (1.0 + want.abs()) {
+        if (got - want).abs() > allowance(MODEL_TOL, want) {
             return Err((
                 DiscardReason::FirstState,
                 format!("horizon {h}: states[0][{i}] = {got} is not the requested state {want}"),
@@ -383,6 +356,7 @@ pub(crate) fn certify(
     } = scratch;
     let (n, m) = (*n, *m);
     x.copy_from_slice(claim.x_req.as_slice());
+    let mut out_of_bounds: Option<(usize, usize, f64)> = None;
     for (k, u) in inputs.iter().enumerate() {
         if let Some(d) = dynamics {
             // x̄_{k+1} = F(x̄_k, u_k)
@@ -404,7 +378,7 @@ pub(crate) fn certify(
         let claimed = &states[k + 1];
         for i in 0..n {
             let (ours, theirs) = (x[i], claimed[i]);
-            if !ours.is_finite() || (theirs - ours).abs() > MODEL_TOL * (1.0 + ours.abs()) {
+            if !ours.is_finite() || (theirs - ours).abs() > allowance(MODEL_TOL, ours) {
                 return Err((
                     DiscardReason::Model,
                     format!(
@@ -414,19 +388,21 @@ pub(crate) fn certify(
                     ),
                 ));
             }
-            // `ours` is finite here (checked just above).
-            if k < last_bounded && (ours < x_lo[i] || ours > x_hi[i]) {
-                return Err((
-                    DiscardReason::StateBound,
-                    format!(
-                        "horizon {h}: state x[{i}] = {ours} at step {} is outside [{}, {}]",
-                        k + 1,
-                        spec.x_min[i],
-                        spec.x_max[i]
-                    ),
-                ));
+            // `ours` is finite here (checked just above). Rule 5 comes after rule 4 for
+            // the whole plan, so the first violation is kept while the model is checked.
+            if out_of_bounds.is_none() && k < last_bounded && (ours < x_lo[i] || ours > x_hi[i]) {
+                out_of_bounds = Some((k + 1, i, ours));
             }
         }
+    }
+    if let Some((step, i, value)) = out_of_bounds {
+        return Err((
+            DiscardReason::StateBound,
+            format!(
+                "horizon {h}: state x[{i}] = {value} at step {step} is outside [{}, {}]",
+                spec.x_min[i], spec.x_max[i]
+            ),
+        ));
     }
     if spec.terminal == TerminalKind::Invariant {
         if design.terminal.is_none() {
@@ -464,7 +440,7 @@ pub(crate) fn certify(
 }
 
 /// The terminal rows of a claim for the reference parameter `theta`: `h - G θ`, and it
-/// widened by [`TERMINAL_TOL`] (`rhs + TERMINAL_TOL · (1 + |rhs|)`, what [`certify`]
+/// widened by [`TERMINAL_TOL`] (`rhs + allowance(TERMINAL_TOL, rhs)`, what [`certify`]
 /// compares each row with). Both empty without a terminal set.
 pub(crate) fn terminal_rows(design: &Design, theta: &DVector<f64>) -> (DVector<f64>, Vec<f64>) {
     let rhs = match &design.terminal {
@@ -473,16 +449,9 @@ pub(crate) fn terminal_rows(design: &Design, theta: &DVector<f64>) -> (DVector<f
     };
     let limit = rhs
         .iter()
-        .map(|&r| r + TERMINAL_TOL * (1.0 + r.abs()))
+        .map(|&r| r + allowance(TERMINAL_TOL, r))
         .collect();
     (rhs, limit)
-}
-
-/// `value` outside `[lo, hi]` by more than `tol · (1 + |bound|)` (infinite bounds never
-/// bind).
-fn outside(value: f64, lo: f64, hi: f64, tol: f64) -> bool {
-    (lo.is_finite() && value < lo - tol * (1.0 + lo.abs()))
-        || (hi.is_finite() && value > hi + tol * (1.0 + hi.abs()))
 }
 
 /// What [`HorizonResult::validate_plan`] checks, without building error messages:

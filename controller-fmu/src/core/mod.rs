@@ -70,7 +70,8 @@
 //! asked about, its states the model's roll-out of its inputs, that roll-out within
 //! the state bounds and ending in the terminal set of the request's reference. The
 //! state asked about is the prediction, with violations of a state bound smaller than
-//! [`STATE_SNAP_TOL`] (solver rounding in the previous plan) snapped to the bound.
+//! [`plant_model::tolerance::BOUND_TOL`] (solver rounding in the previous plan) snapped to the bound
+//! ([`plant_model::tolerance::snap`]).
 //! Everything else is discarded and counted by reason ([`Stats::discarded`]); the
 //! discards of the last sample are in [`Controller::step_discards`]. The certificate's
 //! guarantee, and what it does not cover, is in [`certify`]'s docs.
@@ -96,10 +97,7 @@ use mpc_protocol::{ProblemDims, SolveRequest, SolveResponse, Status};
 use nalgebra::DVector;
 use plant_model::{Design, Equilibrium, ReferenceError};
 
-pub use certify::{
-    Discard, DiscardCounts, DiscardReason, FIRST_STATE_TOL, INPUT_BOUND_TOL, MODEL_TOL,
-    STATE_BOUND_TOL, TERMINAL_TOL,
-};
+pub use certify::{Discard, DiscardCounts, DiscardReason};
 pub use config::{
     Config, ConfigError, Fanout, GradualConfig, MAX_HORIZON, MAX_HORIZONS, Mode, Node,
     ObserverConfig, Selection, Settings, SettingsError, parse_horizons,
@@ -215,7 +213,7 @@ struct Pending {
     /// `x̂_{k+1}`, the state predicted.
     x_pred: DVector<f64>,
     /// The state asked about: `x_pred` with rounding-size bound violations snapped
-    /// ([`STATE_SNAP_TOL`]).
+    /// ([`plant_model::tolerance::snap`]).
     x_req: DVector<f64>,
     /// The set-point for the cloud and after limiting, for the LQR.
     r: f64,
@@ -227,7 +225,7 @@ struct Pending {
     x_ref: DVector<f64>,
     /// `h - G θ` of the cloud's set-point (empty without a terminal set).
     terminal_rhs: DVector<f64>,
-    /// `terminal_rhs` widened by [`TERMINAL_TOL`].
+    /// `terminal_rhs` widened by [`plant_model::tolerance::TERMINAL_TOL`].
     terminal_limit: Vec<f64>,
 }
 
@@ -722,25 +720,15 @@ impl Controller {
     }
 }
 
-/// How far outside a state bound a request's state may be and still be sent as the
-/// bound itself: `STATE_SNAP_TOL · (1 + |bound|)`. A plan's predicted states meet the
-/// bounds only to the solver's tolerance, so in assisted mode the next prediction can
-/// be outside by 1e-11 or so; an MPC that checks `x_0` exactly would call that
-/// infeasible and break recursive feasibility. A real violation (larger) is sent as is.
-pub const STATE_SNAP_TOL: f64 = 1e-6;
-
-/// `x` with entries outside their bounds by at most [`STATE_SNAP_TOL`] set to the bound.
+/// `x` with entries outside their bounds by rounding snapped to the bound
+/// ([`plant_model::tolerance::snap`]). A plan's predicted states meet the bounds only to
+/// the solver's tolerance, so in assisted mode the next prediction can be outside by
+/// 1e-11 or so; an MPC that checks `x_0` exactly would call that infeasible and break
+/// recursive feasibility. A real violation (larger) is sent as is.
 fn snap_to_bounds(design: &Design, x: &DVector<f64>) -> DVector<f64> {
     let spec = &design.spec;
     DVector::from_fn(x.len(), |i, _| {
-        let (v, lo, hi) = (x[i], spec.x_min[i], spec.x_max[i]);
-        if v > hi && v <= hi + STATE_SNAP_TOL * (1.0 + hi.abs()) {
-            hi
-        } else if v < lo && v >= lo - STATE_SNAP_TOL * (1.0 + lo.abs()) {
-            lo
-        } else {
-            v
-        }
+        plant_model::tolerance::snap(x[i], spec.x_min[i], spec.x_max[i])
     })
 }
 
