@@ -19,16 +19,14 @@ use controller_fmu::fmi::abi::*;
 
 const DT: f64 = 0.05;
 
-/// Resident set size in KiB (Linux `/proc/self/status`).
+/// Resident set size in KiB (`VmRSS` of `/proc/self/status`). Panics when it cannot be
+/// read: a reading of 0 would let the leak check below pass without measuring anything.
 fn rss_kib() -> u64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find_map(|l| l.strip_prefix("VmRSS:"))
-                .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
-        })
-        .unwrap_or(0)
+    procfs::process::Process::myself()
+        .and_then(|p| p.status())
+        .map(|status| status.vmrss)
+        .unwrap_or_else(|e| panic!("cannot read the RSS from /proc/self/status: {e}"))
+        .expect("/proc/self/status has no VmRSS line")
 }
 
 fn main() -> ExitCode {
