@@ -35,7 +35,7 @@ fn scenarios(c: &mut Criterion) {
 
 fn samplers(c: &mut Criterion) {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-    let mut b = LatencyModel::lognormal(Lognormal::PAPER_B)
+    let mut b = LatencyModel::Lognormal(Lognormal::PAPER_B)
         .sampler(Path::new("."))
         .unwrap();
     c.bench_function("latency/lognormal-b", |bench| {

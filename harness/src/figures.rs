@@ -48,7 +48,7 @@ fn panel<'a>(
 fn cloud<'a>(result: &'a PaperResult, name: &str) -> Option<&'a NodeConfig> {
     result
         .get(name)
-        .and_then(|o| o.prepared.scenario.file.cloud.as_ref())
+        .and_then(|o| o.run.prepared.scenario.file.cloud.as_ref())
 }
 
 /// `3.2-5.0 s`: connection-loss windows.
@@ -70,7 +70,7 @@ pub fn fig5(result: &PaperResult) -> Fig5<'_> {
         .unwrap_or_default();
     let limit = result
         .get("lqr-limited")
-        .map_or(f64::NAN, |o| o.prepared.config.setpoint_limit);
+        .map_or(f64::NAN, |o| o.run.prepared.config.setpoint_limit);
     let unsafe_pct = cloud(result, "assisted-wrong-cloud")
         .and_then(|c| c.wrong_answers)
         .map_or(0.0, |w| 100.0 * w.total());
@@ -141,7 +141,7 @@ pub fn fig5(result: &PaperResult) -> Fig5<'_> {
 /// A line of `o` whose legend says what it ran on: `model M, plant P`, or `model and
 /// plant M`.
 fn labelled(o: &Outcome, c: RGBColor, dashed: bool) -> TimeLine<'_> {
-    let (model, plant) = (&o.run.problem, &o.prepared.plant.name);
+    let (model, plant) = (&o.run.prepared.problem, &o.run.prepared.plant.name);
     TimeLine {
         run: &o.run,
         label: if model == plant {
@@ -163,11 +163,11 @@ pub fn nonlinear(result: &PaperResult) -> Fig5<'_> {
         .iter()
         .filter_map(|name| result.get(name))
         .map(|o| {
-            let other = result.counterpart(&o.run.name);
+            let other = result.counterpart(o.run.name());
             TimePanel {
                 title: match other {
-                    Some(c) => format!("{} (red), {} (dashed)", o.run.name, c.run.name),
-                    None => format!("{} (red)", o.run.name),
+                    Some(c) => format!("{} (red), {} (dashed)", o.run.name(), c.run.name()),
+                    None => format!("{} (red)", o.run.name()),
                 },
                 lines: std::iter::once(labelled(o, color::RED, false))
                     .chain(other.map(|c| labelled(c, plotters::style::BLACK, true)))
@@ -246,14 +246,14 @@ pub fn fig7(result: &PaperResult) -> anyhow::Result<Fig7> {
     // The lower Lambda mode is not simulated (distribution A is the upper mode alone,
     // as in the paper); it is drawn for context from the bimodal default's component,
     // as many draws as A has, on a stream of its own.
-    let mut low_sampler = LatencyModel::lognormal(Lognormal::LAMBDA_LOW).sampler(Path::new("."))?;
+    let mut low_sampler = LatencyModel::Lognormal(Lognormal::LAMBDA_LOW).sampler(Path::new("."))?;
     let mut rng = crate::rng::stream(
         result.scenarios.first().map_or(1, |o| o.run.seed),
         "fig7",
         "lambda-low",
     );
     let low: Vec<f64> = (0..a.len()).map(|_| low_sampler.sample(&mut rng)).collect();
-    let period_ms = |name: &str| result.get(name).map(|o| o.run.dt_s * 1000.0);
+    let period_ms = |name: &str| result.get(name).map(|o| o.run.spec().dt_s * 1000.0);
     Ok(Fig7 {
         panels: vec![
             Histogram {
@@ -388,15 +388,22 @@ pub fn example_connection_loss(result: &PaperResult) -> PhasePlane {
 /// The figure of `harness run`: x1 of one run against time, with its bound and its
 /// cloud's connection-loss windows.
 pub fn run_figure(outcome: &Outcome) -> Fig5<'_> {
-    let name = &outcome.run.name;
+    let name = outcome.run.name();
     Fig5 {
-        bound: outcome.run.x_max.first().copied().unwrap_or(1.0),
+        bound: outcome
+            .run
+            .spec()
+            .x_max
+            .as_slice()
+            .first()
+            .copied()
+            .unwrap_or(1.0),
         y_max: None,
         panels: vec![TimePanel {
             title: format!("{name}: x1 against time"),
             lines: vec![TimeLine {
                 run: &outcome.run,
-                label: name.clone(),
+                label: name.to_string(),
                 color: color::RED,
                 dashed: false,
             }],

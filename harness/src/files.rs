@@ -74,7 +74,7 @@ impl OutDir {
         table1: &[&Outcome],
     ) -> anyhow::Result<()> {
         for o in outcomes {
-            let name = &o.run.name;
+            let name = o.run.name();
             self.text(
                 &format!("{name}.csv"),
                 &crate::output::trajectory_csv(&o.run),
@@ -97,12 +97,12 @@ impl OutDir {
 /// One scenario in `summary.json`.
 pub fn outcome_json(o: &Outcome) -> Value {
     json!({
-        "name": o.run.name,
-        "description": o.run.description,
-        "problem": o.run.problem,
+        "name": o.run.name(),
+        "description": o.run.prepared.scenario.file.description,
+        "problem": o.run.prepared.problem,
         "transport": o.run.transport,
         "reproducible": o.run.reproducible,
-        "accept_ms": o.run.accept_ms,
+        "accept_ms": o.run.prepared.accept_ms,
         "metrics": o.metrics,
         "controller_stats": {
             "steps": o.run.controller_stats.steps,
@@ -121,7 +121,7 @@ pub fn outcome_json(o: &Outcome) -> Value {
 pub fn nonlinear_json(o: &Outcome) -> Value {
     let mut doc = outcome_json(o);
     if let Value::Object(map) = &mut doc {
-        map.insert("plant".into(), o.prepared.plant.name.clone().into());
+        map.insert("plant".into(), o.run.prepared.plant.name.clone().into());
         map.insert(
             "nonlinear".into(),
             serde_json::to_value(crate::nonlinear::facts(o)).unwrap_or(Value::Null),
@@ -164,7 +164,7 @@ pub fn run_summary(o: &Outcome) -> Value {
     if let Value::Object(map) = &mut doc {
         map.insert("harness_version".into(), env!("CARGO_PKG_VERSION").into());
         map.insert("seed".into(), o.run.seed.into());
-        map.insert("scenario".into(), o.run.name.clone().into());
+        map.insert("scenario".into(), o.run.name().into());
     }
     doc
 }
@@ -205,6 +205,6 @@ pub fn write_run(outcome: &Outcome, out: &Path) -> anyhow::Result<Vec<PathBuf>> 
     let mut dir = OutDir::create(out)?;
     dir.outcomes([outcome], &[outcome])?;
     dir.json("summary.json", &run_summary(outcome))?;
-    dir.figure(&crate::figures::run_figure(outcome), &outcome.run.name)?;
+    dir.figure(&crate::figures::run_figure(outcome), outcome.run.name())?;
     Ok(dir.written())
 }

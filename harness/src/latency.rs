@@ -24,6 +24,7 @@ use std::path::{Path, PathBuf};
 use rand::Rng;
 use rand_distr::{Distribution, LogNormal};
 use serde::{Deserialize, Serialize};
+use statrs::distribution::{ContinuousCDF, Normal};
 
 /// One `offset_ms + exp(N(mu, sigma^2))` component.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -110,12 +111,12 @@ impl Lognormal {
         if self.sigma == 0.0 {
             return if x.ln() >= self.mu { 1.0 } else { 0.0 };
         }
-        normal_cdf((x.ln() - self.mu) / self.sigma)
+        Normal::standard().cdf((x.ln() - self.mu) / self.sigma)
     }
 
     /// The `q` quantile.
     pub fn quantile(&self, q: f64) -> f64 {
-        self.offset_ms + (self.mu + self.sigma * normal_quantile(q)).exp()
+        self.offset_ms + (self.mu + self.sigma * Normal::standard().inverse_cdf(q)).exp()
     }
 
     fn sample<R: Rng + ?Sized>(&self, rng: &mut R) -> f64 {
@@ -151,14 +152,7 @@ pub enum LatencyModel {
         ms: f64,
     },
     /// `offset_ms + exp(N(mu, sigma^2))`.
-    Lognormal {
-        /// Constant part, ms.
-        offset_ms: f64,
-        /// Mean of ln(ms - offset).
-        mu: f64,
-        /// Standard deviation of ln(ms - offset).
-        sigma: f64,
-    },
+    Lognormal(Lognormal),
     /// A mixture of two lognormal components (Lambda-like: warm and fast paths).
     Bimodal {
         /// Probability of the `low` component.
@@ -202,16 +196,7 @@ impl LatencyModel {
         use crate::text::short;
         match self {
             LatencyModel::Fixed { ms } => format!("{} ms", short(*ms)),
-            LatencyModel::Lognormal {
-                offset_ms,
-                mu,
-                sigma,
-            } => Lognormal {
-                offset_ms: *offset_ms,
-                mu: *mu,
-                sigma: *sigma,
-            }
-            .describe(),
+            LatencyModel::Lognormal(c) => c.describe(),
             LatencyModel::Bimodal {
                 weight_low,
                 low,
@@ -227,15 +212,6 @@ impl LatencyModel {
         }
     }
 
-    /// A lognormal model from a component.
-    pub fn lognormal(c: Lognormal) -> LatencyModel {
-        LatencyModel::Lognormal {
-            offset_ms: c.offset_ms,
-            mu: c.mu,
-            sigma: c.sigma,
-        }
-    }
-
     /// Checks the parameters and loads a trace (relative to `base_dir`).
     pub fn sampler(&self, base_dir: &Path) -> Result<LatencySampler, LatencyError> {
         let kind = match self {
@@ -247,18 +223,9 @@ impl LatencyModel {
                 }
                 SamplerKind::Fixed(*ms)
             }
-            LatencyModel::Lognormal {
-                offset_ms,
-                mu,
-                sigma,
-            } => {
-                let c = Lognormal {
-                    offset_ms: *offset_ms,
-                    mu: *mu,
-                    sigma: *sigma,
-                };
+            LatencyModel::Lognormal(c) => {
                 c.check("lognormal ")?;
-                SamplerKind::Lognormal(c)
+                SamplerKind::Lognormal(*c)
             }
             LatencyModel::Bimodal {
                 weight_low,
@@ -406,122 +373,6 @@ impl LatencySampler {
     }
 }
 
-/// Standard normal CDF, through [`erfc`].
-pub fn normal_cdf(z: f64) -> f64 {
-    0.5 * erfc(-z / std::f64::consts::SQRT_2)
-}
-
-/// Complementary error function: the Chebyshev fit of Numerical Recipes (3rd ed.,
-/// `Erf::erfccheb`), relative error about 1.2e-16.
-pub fn erfc(x: f64) -> f64 {
-    if x >= 0.0 {
-        erfc_cheb(x)
-    } else {
-        2.0 - erfc_cheb(-x)
-    }
-}
-
-fn erfc_cheb(z: f64) -> f64 {
-    const COF: [f64; 28] = [
-        -1.3026537197817094,
-        6.419_697_923_564_902e-1,
-        1.9476473204185836e-2,
-        -9.561_514_786_808_63e-3,
-        -9.46595344482036e-4,
-        3.66839497852761e-4,
-        4.2523324806907e-5,
-        -2.0278578112534e-5,
-        -1.624290004647e-6,
-        1.303655835580e-6,
-        1.5626441722e-8,
-        -8.5238095915e-8,
-        6.529054439e-9,
-        5.059343495e-9,
-        -9.91364156e-10,
-        -2.27365122e-10,
-        9.6467911e-11,
-        2.394038e-12,
-        -6.886027e-12,
-        8.94487e-13,
-        3.13092e-13,
-        -1.12708e-13,
-        3.81e-16,
-        7.106e-15,
-        -1.523e-15,
-        -9.4e-17,
-        1.21e-16,
-        -2.8e-17,
-    ];
-    let t = 2.0 / (2.0 + z);
-    let ty = 4.0 * t - 2.0;
-    let (mut d, mut dd) = (0.0_f64, 0.0_f64);
-    for &c in COF[1..].iter().rev() {
-        let tmp = d;
-        d = ty * d - dd + c;
-        dd = tmp;
-    }
-    t * (-z * z + 0.5 * (COF[0] + ty * d) - dd).exp()
-}
-
-/// Inverse of [`normal_cdf`] for `p` in (0, 1): Acklam's rational approximation
-/// refined by one Halley step on the exact CDF (error below 1e-12).
-pub fn normal_quantile(p: f64) -> f64 {
-    if p <= 0.0 {
-        return f64::NEG_INFINITY;
-    }
-    if p >= 1.0 {
-        return f64::INFINITY;
-    }
-    const A: [f64; 6] = [
-        -3.969683028665376e1,
-        2.209460984245205e2,
-        -2.759285104469687e2,
-        1.38357751867269e2,
-        -3.066479806614716e1,
-        2.506628277459239,
-    ];
-    const B: [f64; 5] = [
-        -5.447609879822406e1,
-        1.615858368580409e2,
-        -1.556989798598866e2,
-        6.680131188771972e1,
-        -1.328068155288572e1,
-    ];
-    const C: [f64; 6] = [
-        -7.784894002430293e-3,
-        -3.223964580411365e-1,
-        -2.400758277161838,
-        -2.549732539343734,
-        4.374664141464968,
-        2.938163982698783,
-    ];
-    const D: [f64; 4] = [
-        7.784695709041462e-3,
-        3.224671290700398e-1,
-        2.445134137142996,
-        3.754408661907416,
-    ];
-    let p_low = 0.02425;
-    let x = if p < p_low {
-        let q = (-2.0 * p.ln()).sqrt();
-        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
-            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
-    } else if p <= 1.0 - p_low {
-        let q = p - 0.5;
-        let r = q * q;
-        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
-            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
-    } else {
-        let q = (-2.0 * (1.0 - p).ln()).sqrt();
-        -(((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
-            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
-    };
-    // One Halley step against the accurate CDF.
-    let e = normal_cdf(x) - p;
-    let u = e * (2.0 * std::f64::consts::PI).sqrt() * (x * x / 2.0).exp();
-    x - u / (1.0 + x * u / 2.0)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -564,12 +415,12 @@ mod tests {
 
     #[test]
     fn paper_a_matches_its_distribution() {
-        check_quantiles(&LatencyModel::lognormal(Lognormal::PAPER_A), 11);
+        check_quantiles(&LatencyModel::Lognormal(Lognormal::PAPER_A), 11);
     }
 
     #[test]
     fn paper_b_matches_its_distribution() {
-        check_quantiles(&LatencyModel::lognormal(Lognormal::PAPER_B), 12);
+        check_quantiles(&LatencyModel::Lognormal(Lognormal::PAPER_B), 12);
     }
 
     #[test]
@@ -588,27 +439,17 @@ mod tests {
     #[test]
     fn paper_b_loses_most_invocations_before_execution() {
         // The paper: "all delays above 50 ms (more than 76 percent in this set)".
-        let s = LatencyModel::lognormal(Lognormal::PAPER_B)
+        let s = LatencyModel::Lognormal(Lognormal::PAPER_B)
             .sampler(Path::new("."))
             .unwrap();
         let above = 1.0 - s.cdf(50.0);
         assert!(above > 0.76 && above < 0.85, "{above}");
         // And A arrives within the period but for its tail (about 1.8%).
-        let a = LatencyModel::lognormal(Lognormal::PAPER_A)
+        let a = LatencyModel::Lognormal(Lognormal::PAPER_A)
             .sampler(Path::new("."))
             .unwrap();
         let late = 1.0 - a.cdf(50.0);
         assert!(late > 0.01 && late < 0.03, "{late}");
-    }
-
-    #[test]
-    fn known_normal_values() {
-        assert!((normal_cdf(0.0) - 0.5).abs() < 1e-15);
-        assert!((normal_cdf(1.959963984540054) - 0.975).abs() < 1e-12);
-        assert!((normal_cdf(-3.0) - 0.0013498980316301).abs() < 1e-13);
-        for p in [1e-6, 0.001, 0.02, 0.3, 0.5, 0.8, 0.99, 0.999999] {
-            assert!((normal_cdf(normal_quantile(p)) - p).abs() < 1e-12 * p.max(1e-3) * 1e3);
-        }
     }
 
     #[test]
@@ -621,11 +462,11 @@ mod tests {
         for bad in [
             LatencyModel::Fixed { ms: -1.0 },
             LatencyModel::Fixed { ms: f64::NAN },
-            LatencyModel::Lognormal {
+            LatencyModel::Lognormal(Lognormal {
                 offset_ms: 1.0,
                 mu: 0.0,
                 sigma: -0.5,
-            },
+            }),
             LatencyModel::Bimodal {
                 weight_low: 1.5,
                 low: Lognormal::PAPER_A,
@@ -642,7 +483,7 @@ mod tests {
         fn draws_are_finite_and_above_the_offset(
             offset in 0.0..100.0f64, mu in -2.0..5.0f64, sigma in 0.0..2.0f64, seed in 0u64..1000,
         ) {
-            let model = LatencyModel::Lognormal { offset_ms: offset, mu, sigma };
+            let model = LatencyModel::Lognormal(Lognormal { offset_ms: offset, mu, sigma });
             let mut s = model.sampler(Path::new(".")).unwrap();
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             for _ in 0..200 {
@@ -680,7 +521,7 @@ mod tests {
             "latency = { kind = \"lognormal\", offset_ms = 14, mu = 4, sigma = 0.5 }",
         )
         .unwrap();
-        assert_eq!(w.latency, LatencyModel::lognormal(Lognormal::PAPER_B));
+        assert_eq!(w.latency, LatencyModel::Lognormal(Lognormal::PAPER_B));
         let w: Wrap = toml::from_str(
             "[latency]\nkind = \"bimodal\"\nweight_low = 0.5\nlow = { offset_ms = 30, mu = 0.8, sigma = 0.5 }\nhigh = { offset_ms = 38, mu = 0.8, sigma = 0.8 }",
         )

@@ -22,7 +22,8 @@ use controller_fmu::core::{Mode, Node};
 use mpc_protocol::Status;
 use serde::Serialize;
 
-use crate::sim::{Fate, RunResult};
+use crate::results::RunResult;
+use crate::sim::{Fate, Invocation};
 use crate::stats::{BoxSummary, box_summary, quantile_sorted};
 
 /// Tolerance on state bounds before a sample counts as outside: the MPC meets its
@@ -190,7 +191,7 @@ pub struct Metrics {
     pub measured_rtt: Option<DelaySummary>,
 }
 
-fn count(inv: &[&crate::sim::Invocation]) -> InvocationCounts {
+fn count(inv: &[&Invocation]) -> InvocationCounts {
     let mut c = InvocationCounts::default();
     for i in inv {
         c.total += 1;
@@ -212,7 +213,7 @@ fn count(inv: &[&crate::sim::Invocation]) -> InvocationCounts {
 /// Computes every metric of a run.
 pub fn compute(run: &RunResult) -> Metrics {
     let s = run.rows.len().max(1) as f64;
-    let dt = run.dt_s;
+    let dt = run.spec().dt_s;
     let mut modes = ModeCounts::default();
     let mut per_horizon: BTreeMap<u32, u64> = BTreeMap::new();
     for row in &run.rows {
@@ -238,7 +239,13 @@ pub fn compute(run: &RunResult) -> Metrics {
         })
         .collect();
 
-    let x1_bound = run.x_max.first().copied().unwrap_or(f64::INFINITY);
+    let x1_bound = run
+        .spec()
+        .x_max
+        .as_slice()
+        .first()
+        .copied()
+        .unwrap_or(f64::INFINITY);
     let mut max_abs_x1: f64 = 0.0;
     let mut outside = 0usize;
     let mut max_violation: f64 = 0.0;
@@ -248,7 +255,7 @@ pub fn compute(run: &RunResult) -> Metrics {
         max_abs_x1 = max_abs_x1.max(x1.abs());
         let mut out = false;
         for (i, &x) in row.x.iter().enumerate() {
-            let v = (x - run.x_max[i]).max(run.x_min[i] - x);
+            let v = (x - run.spec().x_max[i]).max(run.spec().x_min[i] - x);
             if v > BOUND_TOL {
                 out = true;
                 max_violation = max_violation.max(v);
@@ -270,8 +277,8 @@ pub fn compute(run: &RunResult) -> Metrics {
         })
         .collect();
 
-    let all: Vec<&crate::sim::Invocation> = run.invocations.iter().collect();
-    let edge: Vec<&crate::sim::Invocation> = run
+    let all: Vec<&Invocation> = run.invocations.iter().collect();
+    let edge: Vec<&Invocation> = run
         .invocations
         .iter()
         .filter(|i| i.node == Node::Edge)
@@ -297,7 +304,7 @@ pub fn compute(run: &RunResult) -> Metrics {
         .collect();
     let rtts: Vec<f64> = run.invocations.iter().filter_map(|i| i.rtt_ms).collect();
     Metrics {
-        scenario: run.name.clone(),
+        scenario: run.name().to_string(),
         samples: run.rows.len(),
         closed_loop_pct: 100.0 * modes.assisted as f64 / s,
         horizon_groups,
@@ -390,17 +397,38 @@ mod tests {
     use super::*;
     use crate::sim::Row;
 
+    /// A one-state problem with `dt = 0.1` s and `-1 <= x <= 1`, prepared once.
+    fn prepared() -> std::sync::Arc<crate::sim::Prepared> {
+        static PREPARED: std::sync::OnceLock<std::sync::Arc<crate::sim::Prepared>> =
+            std::sync::OnceLock::new();
+        PREPARED
+            .get_or_init(|| {
+                let dir = std::env::temp_dir();
+                let spec = dir.join(format!("harness-metrics-{}.toml", std::process::id()));
+                std::fs::write(
+                    &spec,
+                    "name = \"metrics-unit-box\"\ndt = 0.1\na = 1.0\nb = 0.1\nq = 1.0\nr = 1.0\n\
+                     x_min = [-1.0]\nx_max = [1.0]\nu_min = [-10.0]\nu_max = [10.0]\n",
+                )
+                .unwrap();
+                let text = format!(
+                    "name = \"t\"\nproblem = {:?}\nduration_s = 0.6\n[controller]\nhorizons = \"6,7\"\n",
+                    spec.display().to_string()
+                );
+                let scenario = crate::scenario::Scenario::from_toml(&text, "t", &dir).unwrap();
+                let engine = mpc_function::Engine::empty(Default::default()).unwrap();
+                let prepared =
+                    crate::sim::Prepared::new(&scenario, &crate::sim::Problems::new(engine));
+                std::fs::remove_file(&spec).unwrap();
+                std::sync::Arc::new(prepared.unwrap())
+            })
+            .clone()
+    }
+
     fn run_with(rows: Vec<Row>) -> RunResult {
         RunResult {
-            name: "t".into(),
-            description: String::new(),
+            prepared: prepared(),
             seed: 1,
-            dt_s: 0.1,
-            accept_ms: 100.0,
-            problem: "p".into(),
-            horizons: vec![6, 7],
-            x_min: vec![-1.0],
-            x_max: vec![1.0],
             rows,
             invocations: Vec::new(),
             controller_stats: Default::default(),

@@ -379,7 +379,7 @@ mod tests {
     #[test]
     fn faults_happen_at_their_rates_and_streams_are_independent() {
         let mut cfg = NodeConfig::ideal();
-        cfg.latency = LatencyModel::lognormal(crate::latency::Lognormal::PAPER_B);
+        cfg.latency = LatencyModel::Lognormal(crate::latency::Lognormal::PAPER_B);
         let mut lossless = cfg.prepare(Path::new(".")).unwrap();
         cfg.request_loss = 0.1;
         cfg.response_loss = 0.2;

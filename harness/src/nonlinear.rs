@@ -74,9 +74,21 @@ pub fn mode_text(mode: Mode) -> &'static str {
 /// The facts of `o`.
 pub fn facts(o: &Outcome) -> Facts {
     let run = &o.run;
-    let spec = o.prepared.spec();
-    let lo = run.x_min.first().copied().unwrap_or(f64::NEG_INFINITY);
-    let hi = run.x_max.first().copied().unwrap_or(f64::INFINITY);
+    let spec = o.run.prepared.spec();
+    let lo = run
+        .spec()
+        .x_min
+        .as_slice()
+        .first()
+        .copied()
+        .unwrap_or(f64::NEG_INFINITY);
+    let hi = run
+        .spec()
+        .x_max
+        .as_slice()
+        .first()
+        .copied()
+        .unwrap_or(f64::INFINITY);
     let outside: Vec<_> = run
         .rows
         .iter()

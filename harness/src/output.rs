@@ -9,7 +9,7 @@ use controller_fmu::core::Node;
 
 use crate::metrics::{GROUP_COLUMNS, Metrics};
 use crate::results::Outcome;
-use crate::sim::RunResult;
+use crate::results::RunResult;
 use crate::text::num;
 
 /// Header of `table1.csv`: the scenario, its closed-loop share and the six horizon-group
@@ -122,8 +122,8 @@ pub fn nonlinear_csv(outcomes: &[Outcome]) -> String {
             out,
             "{},{},{},{},{},{},{},{},{}",
             m.scenario,
-            o.run.problem,
-            o.prepared.plant.name,
+            o.run.prepared.problem,
+            o.run.prepared.plant.name,
             num(m.closed_loop_pct, 2),
             num(m.max_abs_x1, 6),
             num(m.x1_bound, 6),

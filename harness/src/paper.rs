@@ -101,7 +101,7 @@ pub fn compute(
     // The plan of the connection-loss runs: their controller's (first) horizon.
     let n = examples
         .first()
-        .and_then(|o| o.run.horizons.first().copied())
+        .and_then(|o| o.run.prepared.config.horizons.first().copied())
         .context("the connection-loss example has no horizon")?;
     let predicted = example::predicted_path(problems.engine(), n)?;
     progress.step("section IV.E example");

@@ -171,7 +171,7 @@ fn comparison(out: &mut String, result: &PaperResult) {
             full.leaves_x1_bounds && !lim.leaves_x1_bounds,
             format!(
                 "the LQR with full set-point steps leaves {} (max |x1| = {}) and the limited one does not ({})",
-                x1_bounds(&result.scenarios, |o| o.run.name == "lqr-full"),
+                x1_bounds(&result.scenarios, |o| o.run.name() == "lqr-full"),
                 num(full.max_abs_x1, 4),
                 num(lim.max_abs_x1, 4)
             ),
@@ -180,7 +180,7 @@ fn comparison(out: &mut String, result: &PaperResult) {
     let assisted: Vec<&Outcome> = result
         .scenarios
         .iter()
-        .filter(|o| o.run.name.starts_with("assisted"))
+        .filter(|o| o.run.name().starts_with("assisted"))
         .collect();
     let worst = assisted
         .iter()
@@ -190,7 +190,7 @@ fn comparison(out: &mut String, result: &PaperResult) {
         assisted.iter().all(|o| !o.metrics.leaves_x1_bounds),
         format!(
             "no assisted scenario leaves {} (largest max |x1| = {})",
-            x1_bounds(&result.scenarios, |o| o.run.name.starts_with("assisted")),
+            x1_bounds(&result.scenarios, |o| o.run.name().starts_with("assisted")),
             num(worst, 6)
         ),
     ));
@@ -306,8 +306,8 @@ fn comparison(out: &mut String, result: &PaperResult) {
         num(100.0 * PAPER_TABLE1[0].3[0], 1),
         papers = PAPER_TABLE1.len(),
         first_group = group_label(GROUP_COLUMNS[0]),
-        problem = esc(shortest.map_or("-", |o| o.run.problem.as_str())),
-        spec = esc(&shortest.map_or_else(|| "-".into(), |o| spec_text(o.prepared.spec()))),
+        problem = esc(shortest.map_or("-", |o| o.run.prepared.problem.as_str())),
+        spec = esc(&shortest.map_or_else(|| "-".into(), |o| spec_text(o.run.prepared.spec()))),
         solver = result.solver,
         samples = m("assisted-shortest").map_or(0, |m| m.samples),
         unprinted = num(PAPER_UNPRINTED_COLUMN[5], 2),
@@ -332,8 +332,22 @@ fn group_label(column: &str) -> String {
 fn x1_bounds(outcomes: &[Outcome], select: impl Fn(&Outcome) -> bool) -> String {
     let mut seen: Vec<String> = Vec::new();
     for o in outcomes.iter().filter(|o| select(o)) {
-        let lo = o.run.x_min.first().copied().unwrap_or(f64::NEG_INFINITY);
-        let hi = o.run.x_max.first().copied().unwrap_or(f64::INFINITY);
+        let lo = o
+            .run
+            .spec()
+            .x_min
+            .as_slice()
+            .first()
+            .copied()
+            .unwrap_or(f64::NEG_INFINITY);
+        let hi = o
+            .run
+            .spec()
+            .x_max
+            .as_slice()
+            .first()
+            .copied()
+            .unwrap_or(f64::INFINITY);
         let text = interval(lo, hi);
         if !seen.contains(&text) {
             seen.push(text);
@@ -397,8 +411,8 @@ fn spec_text(spec: &ProblemSpec) -> String {
 /// nominal model`, or for a nonlinear plant `the nonlinear dynamics of NAME` (with `(the
 /// controller's own model)` when the controller's spec is that very nonlinear spec).
 fn model_error(o: &Outcome) -> String {
-    let spec = o.prepared.spec();
-    let plant = &o.prepared.plant;
+    let spec = o.run.prepared.spec();
+    let plant = &o.run.prepared.plant;
     if plant.plant_dynamics().is_some() {
         let whose = if plant.plant.is_some() {
             format!("the plant section of {}", plant.name)
@@ -435,7 +449,7 @@ fn model_error(o: &Outcome) -> String {
 fn shared(outcomes: &[Outcome], text: impl Fn(&Outcome) -> Option<String>) -> String {
     let texts: Vec<(&str, String)> = outcomes
         .iter()
-        .filter_map(|o| text(o).map(|t| (o.run.name.as_str(), t)))
+        .filter_map(|o| text(o).map(|t| (o.run.name(), t)))
         .collect();
     let mut common: Option<(&String, usize)> = None;
     for (_, t) in &texts {
@@ -461,7 +475,7 @@ fn shared(outcomes: &[Outcome], text: impl Fn(&Outcome) -> Option<String>) -> St
 
 /// The reference schedule: `0 -> +0.52 at 0.5 s, -0.52 at 4.0 s, end 12 s`.
 fn reference_text(o: &Outcome) -> String {
-    let file = &o.prepared.scenario.file;
+    let file = &o.run.prepared.scenario.file;
     let signed = |v: f64| {
         if v > 0.0 {
             format!("+{}", short(v))
@@ -491,20 +505,25 @@ fn run_parameters(result: &PaperResult) -> Vec<(&'static str, String)> {
         "simulated"
     };
     let controller = [
-        shared(all, |o| Some(esc(&o.run.problem))),
-        format!("{} Hz", shared(all, |o| Some(short(1.0 / o.run.dt_s)))),
+        shared(all, |o| Some(esc(&o.run.prepared.problem))),
+        format!(
+            "{} Hz",
+            shared(all, |o| Some(short(1.0 / o.run.spec().dt_s)))
+        ),
         format!(
             "horizons {}",
-            shared(all, |o| Some(horizons_text(&o.run.horizons)))
+            shared(all, |o| Some(horizons_text(
+                &o.run.prepared.config.horizons
+            )))
         ),
         format!(
             "{} fan-out",
-            shared(all, |o| Some(o.prepared.config.fanout.as_str().into()))
+            shared(all, |o| Some(o.run.prepared.config.fanout.as_str().into()))
         ),
         format!(
             "set-point limit {}",
             shared(all, |o| {
-                let limit = o.prepared.config.setpoint_limit;
+                let limit = o.run.prepared.config.setpoint_limit;
                 Some(if limit > 0.0 {
                     format!("{} in local mode", short(limit))
                 } else {
@@ -514,14 +533,14 @@ fn run_parameters(result: &PaperResult) -> Vec<(&'static str, String)> {
         ),
         format!(
             "requests' deadline_ms {}",
-            shared(all, |o| Some(short(o.prepared.config.deadline_ms)))
+            shared(all, |o| Some(short(o.run.prepared.config.deadline_ms)))
         ),
     ];
     let acceptance = shared(all, |o| {
-        let period = (o.run.dt_s * 1000.0 - o.run.accept_ms).abs() < 1e-9;
+        let period = (o.run.spec().dt_s * 1000.0 - o.run.prepared.accept_ms).abs() < 1e-9;
         Some(format!(
             "{} ms{}",
-            short(o.run.accept_ms),
+            short(o.run.prepared.accept_ms),
             if period { " (the period)" } else { "" }
         ))
     });
@@ -533,7 +552,7 @@ fn run_parameters(result: &PaperResult) -> Vec<(&'static str, String)> {
         mpc_function::SolverKind::Clarabel => format!("{} (in process)", result.solver),
     };
     let exec = shared(all, |o| {
-        let cloud = o.prepared.scenario.file.cloud.as_ref()?;
+        let cloud = o.run.prepared.scenario.file.cloud.as_ref()?;
         Some(match cloud.exec {
             crate::node::ExecModel::Paper { ms_at_n20 } => format!(
                 "{} ms x iterations x N / 20 (eq. exectime), iterations of that solver",
@@ -615,7 +634,7 @@ pub fn paper_html(result: &PaperResult) -> String {
             "Fig. 7: network delays drawn in assisted-lambda-a (A) and assisted-badnet-b (B); the dashed line is the {} ms period",
             result
                 .get("assisted-lambda-a")
-                .map_or_else(|| "-".into(), |o| short(o.run.dt_s * 1000.0))
+                .map_or_else(|| "-".into(), |o| short(o.run.spec().dt_s * 1000.0))
         ),
     );
     let horizons: Vec<String> = crate::example::HORIZONS
@@ -665,8 +684,8 @@ fn file_item(out: &mut String, o: &Outcome) {
     let _ = writeln!(
         out,
         "<li><a href=\"{0}.csv\">{0}.csv</a> (trajectory), <a href=\"invocations/{0}.csv\">invocations/{0}.csv</a>: {1}</li>",
-        esc(&o.run.name),
-        esc(&o.run.description)
+        esc(o.run.name()),
+        esc(&o.run.prepared.scenario.file.description)
     );
 }
 
@@ -761,7 +780,7 @@ mod tests {
     #[test]
     fn the_spec_facts_are_read_from_the_spec() {
         let o = outcome("assisted-shortest", &[]);
-        let mut spec = o.prepared.spec().clone();
+        let mut spec = o.run.prepared.spec().clone();
         assert_eq!(
             spec_text(&spec),
             "Q = diag(400, 5, 0), R = 0.25, |x1| <= 0.55, |u| <= 10"

@@ -1,20 +1,58 @@
-//! What the evaluation computed: a finished scenario ([`Outcome`], with what it was run
-//! from), everything of `harness paper` ([`PaperResult`]) and the paper's own Table I.
-//! The files, the figures and the report are written from these.
+//! What the evaluation computed: a run ([`RunResult`], with what it was run from), a
+//! finished scenario ([`Outcome`]: the run and its metrics), everything of `harness
+//! paper` ([`PaperResult`]) and the paper's own Table I. The files, the figures and the
+//! report are written from these.
 
 use std::sync::Arc;
 
+use controller_fmu::core::Stats;
+use plant_model::ProblemSpec;
+
 use crate::example::HorizonFigure;
 use crate::metrics::{self, Metrics};
-use crate::sim::{Fate, Prepared, RunOptions, RunResult, SimError};
+use crate::sim::{Fate, Invocation, Prepared, Row, RunOptions, SimError};
+
+/// Everything a run produced, and what it was run from.
+#[derive(Debug, Clone)]
+pub struct RunResult {
+    /// What was run: the scenario, its problem as the function knows it (name, spec and
+    /// design: the sample period and the state bounds), the controller's configuration
+    /// (its horizons), the true plant and the acceptance window.
+    pub prepared: Arc<Prepared>,
+    /// Seed used.
+    pub seed: u64,
+    /// One row per sample.
+    pub rows: Vec<Row>,
+    /// Every invocation, in departure order.
+    pub invocations: Vec<Invocation>,
+    /// The controller's counters at the end.
+    pub controller_stats: Stats,
+    /// Reference steps `(t_s, from, to)`.
+    pub steps: Vec<(f64, f64, f64)>,
+    /// Cloud connection-loss windows `(start_s, end_s)`.
+    pub outages: Vec<(f64, f64)>,
+    /// Backends used, e.g. `cloud=in-process`.
+    pub transport: String,
+    /// True when nothing read the wall clock (same seed, same bytes).
+    pub reproducible: bool,
+}
+
+impl RunResult {
+    /// The scenario's name.
+    pub fn name(&self) -> &str {
+        self.prepared.name()
+    }
+
+    /// The controller's problem spec (sample period, bounds).
+    pub fn spec(&self) -> &ProblemSpec {
+        self.prepared.spec()
+    }
+}
 
 /// A finished scenario.
 #[derive(Debug, Clone)]
 pub struct Outcome {
-    /// What was run: the scenario, its problem's spec and design, the controller's
-    /// configuration and the true plant.
-    pub prepared: Arc<Prepared>,
-    /// The run.
+    /// The run, with what it was run from.
     pub run: RunResult,
     /// Its metrics.
     pub metrics: Metrics,
@@ -25,11 +63,7 @@ impl Outcome {
     pub fn run(prepared: Arc<Prepared>, options: &RunOptions) -> Result<Outcome, SimError> {
         let run = prepared.run(options)?;
         let metrics = metrics::compute(&run);
-        Ok(Outcome {
-            prepared,
-            run,
-            metrics,
-        })
+        Ok(Outcome { run, metrics })
     }
 
     /// A one-line warning when invocations were rejected by, or could not reach, a real
@@ -47,7 +81,7 @@ impl Outcome {
         first.map(|why| {
             format!(
                 "warning: {}: {count} of {} invocations got no answer from the function, first: {why}",
-                run.name,
+                run.name(),
                 run.invocations.len()
             )
         })
@@ -91,7 +125,7 @@ impl PaperResult {
     pub fn get(&self, name: &str) -> Option<&Outcome> {
         self.all()
             .chain(&self.nonlinear)
-            .find(|o| o.run.name == name)
+            .find(|o| o.run.name() == name)
     }
 
     /// Every outcome of the paper's evaluation: the scenarios, then the examples (not
@@ -112,7 +146,7 @@ impl PaperResult {
     pub fn example_horizon(&self) -> Option<u32> {
         self.examples
             .first()
-            .and_then(|o| o.run.horizons.first().copied())
+            .and_then(|o| o.run.prepared.config.horizons.first().copied())
     }
 }
 

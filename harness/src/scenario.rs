@@ -198,58 +198,6 @@ impl ReferenceSection {
     }
 }
 
-/// The `[controller]` table: the controller's [`Settings`], the same the FMU's
-/// parameters stand for; a key left out takes [`Settings::default`].
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ControllerSection {
-    /// Horizon list, e.g. `"6-22"`.
-    pub horizons: String,
-    /// `shortest` or `longest`.
-    pub selection: String,
-    /// `per-horizon` or `batch`.
-    pub fanout: String,
-    /// Local-mode limit on |r - x1|; 0 = none.
-    pub setpoint_limit: f64,
-    /// Copied into the requests' `deadline_ms`.
-    pub deadline_ms: f64,
-    /// Time constant of the gradual shift, samples (`inf`: open loop).
-    pub gradual_tau_samples: f64,
-}
-
-impl ControllerSection {
-    /// The settings of this table.
-    pub fn settings(&self) -> Settings {
-        Settings {
-            horizons: self.horizons.clone(),
-            selection: self.selection.clone(),
-            fanout: self.fanout.clone(),
-            setpoint_limit: self.setpoint_limit,
-            deadline_ms: self.deadline_ms,
-            gradual_tau_samples: self.gradual_tau_samples,
-        }
-    }
-}
-
-impl From<Settings> for ControllerSection {
-    fn from(s: Settings) -> Self {
-        ControllerSection {
-            horizons: s.horizons,
-            selection: s.selection,
-            fanout: s.fanout,
-            setpoint_limit: s.setpoint_limit,
-            deadline_ms: s.deadline_ms,
-            gradual_tau_samples: s.gradual_tau_samples,
-        }
-    }
-}
-
-impl Default for ControllerSection {
-    fn default() -> Self {
-        Settings::default().into()
-    }
-}
-
 /// The `[timing]` table.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -281,9 +229,10 @@ pub struct ScenarioFile {
     /// The set-point schedule.
     #[serde(default)]
     pub reference: ReferenceSection,
-    /// The controller.
+    /// The `[controller]` table: the controller's [`Settings`], the same the FMU's
+    /// parameters stand for; a key left out takes [`Settings::default`].
     #[serde(default)]
-    pub controller: ControllerSection,
+    pub controller: Settings,
     /// Response acceptance.
     #[serde(default)]
     pub timing: TimingSection,
@@ -482,7 +431,6 @@ impl Scenario {
     pub fn controller_config(&self, problem_name: &str) -> Result<Config, ScenarioError> {
         self.file
             .controller
-            .settings()
             .to_config(
                 problem_name,
                 self.file.cloud.is_some(),
@@ -565,12 +513,12 @@ mod tests {
 
     #[test]
     fn an_empty_controller_table_takes_the_controllers_defaults() {
-        let section: ControllerSection = toml::from_str("").unwrap();
-        assert_eq!(section.settings(), Settings::default());
-        let section: ControllerSection = toml::from_str("setpoint_limit = 0.4").unwrap();
+        let section: Settings = toml::from_str("").unwrap();
+        assert_eq!(section, Settings::default());
+        let section: Settings = toml::from_str("setpoint_limit = 0.4").unwrap();
         assert_eq!(section.setpoint_limit, 0.4);
         assert_eq!(section.horizons, Settings::default().horizons);
-        assert!(toml::from_str::<ControllerSection>("horizon = \"6-8\"").is_err());
+        assert!(toml::from_str::<Settings>("horizon = \"6-8\"").is_err());
     }
 
     #[test]
@@ -711,7 +659,7 @@ mod tests {
             .unwrap();
         let cloud = t.file.cloud.unwrap();
         assert!(
-            matches!(cloud.latency, crate::latency::LatencyModel::Lognormal { offset_ms, .. } if offset_ms == 20.0)
+            matches!(cloud.latency, crate::latency::LatencyModel::Lognormal(c) if c.offset_ms == 20.0)
         );
         let t = s
             .with_override("cloud.request_loss", toml::Value::Float(0.25))

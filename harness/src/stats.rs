@@ -1,7 +1,8 @@
 //! Small descriptive statistics: quantiles, mean, confidence intervals, box-plot
-//! summaries and histograms. Sums run in input order, so results are reproducible.
+//! summaries, histograms and their bins. Sums run in input order, so results are reproducible.
 
 use serde::Serialize;
+use statrs::distribution::{ContinuousCDF, StudentsT};
 
 /// The `q` quantile of sorted data by linear interpolation between order statistics
 /// (type 7 of Hyndman and Fan, the default of R and NumPy). `NaN` for no data.
@@ -36,24 +37,10 @@ pub fn std_dev(xs: &[f64]) -> f64 {
     (xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (xs.len() - 1) as f64).sqrt()
 }
 
-/// Two-sided 97.5% quantile of Student's t with `dof` degrees of freedom.
+/// Two-sided 97.5% quantile of Student's t with `dof` degrees of freedom (`NaN` for
+/// none).
 fn t_975(dof: usize) -> f64 {
-    const TABLE: [f64; 30] = [
-        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
-        2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056,
-        2.052, 2.048, 2.045, 2.042,
-    ];
-    match dof {
-        0 => f64::NAN,
-        d if d <= 30 => TABLE[d - 1],
-        // Cornish-Fisher expansion around the normal quantile; < 1e-3 off above 30.
-        d => {
-            let z: f64 = 1.959_963_984_540_054;
-            let d = d as f64;
-            z + (z.powi(3) + z) / (4.0 * d)
-                + (5.0 * z.powi(5) + 16.0 * z.powi(3) + 3.0 * z) / (96.0 * d * d)
-        }
-    }
+    StudentsT::new(0.0, 1.0, dof as f64).map_or(f64::NAN, |t| t.inverse_cdf(0.975))
 }
 
 /// Mean and the half-width of its 95% confidence interval (Student's t).
@@ -146,6 +133,28 @@ pub fn histogram(xs: &[f64], start: f64, width: f64, bins: usize) -> Vec<f64> {
     counts.into_iter().map(|c| c as f64 / total).collect()
 }
 
+/// Bins of a histogram of `values`: `(start, width, count)`, about the square root of
+/// their number (5 to 30), spanning them all; one bin around a constant.
+pub fn bins(values: &[f64]) -> (f64, f64, usize) {
+    let (lo, hi) = values
+        .iter()
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    if !lo.is_finite() {
+        return (0.0, 1.0, 1);
+    }
+    if hi - lo <= 1e-12 * lo.abs().max(1.0) {
+        let width = (lo.abs() * 0.1).max(1.0);
+        return (lo - width / 2.0, width, 1);
+    }
+    let count = ((values.len() as f64).sqrt().ceil() as usize).clamp(5, 30);
+    // A little wider than the span, so that the largest value falls in the last bin.
+    let width = (hi - lo) / count as f64 * (1.0 + 1e-9);
+    (lo, width, count)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -164,10 +173,12 @@ mod tests {
         let xs = [1.0, 2.0, 3.0, 4.0, 5.0];
         let m = mean_ci(&xs);
         assert_eq!(m.mean, 3.0);
-        // s = sqrt(2.5), t(4) = 2.776
-        assert!((m.ci95 - 2.776 * 2.5_f64.sqrt() / 5.0_f64.sqrt()).abs() < 1e-9);
-        assert!((t_975(31) - 2.040).abs() < 2e-3);
-        assert!((t_975(1000) - 1.962).abs() < 1e-3);
+        // s = sqrt(2.5), t(4) = 2.7764451 (to 7 decimals in the usual tables)
+        assert!((m.ci95 - 2.776_445_1 * 2.5_f64.sqrt() / 5.0_f64.sqrt()).abs() < 1e-7);
+        assert!((t_975(1) - 12.706_204_7).abs() < 1e-6);
+        assert!((t_975(31) - 2.039_513_4).abs() < 1e-6);
+        assert!((t_975(1000) - 1.962_339_1).abs() < 1e-6);
+        assert!(t_975(0).is_nan());
     }
 
     #[test]
@@ -184,5 +195,21 @@ mod tests {
     fn histogram_fractions() {
         let h = histogram(&[0.5, 1.5, 1.6, 9.0], 0.0, 1.0, 3);
         assert_eq!(h, vec![0.25, 0.5, 0.0]);
+    }
+
+    #[test]
+    fn bins_span_every_value() {
+        let values: Vec<f64> = (0..100).map(|i| f64::from(i) * 0.37 - 4.0).collect();
+        let (start, width, count) = bins(&values);
+        assert_eq!(count, 10);
+        let counts = histogram(&values, start, width, count);
+        assert!(
+            (counts.iter().sum::<f64>() - 1.0).abs() < 1e-12,
+            "{counts:?}"
+        );
+        let (start, width, count) = bins(&[3.0; 20]);
+        assert_eq!(count, 1);
+        assert_eq!(histogram(&[3.0; 20], start, width, count), [1.0]);
+        assert_eq!(bins(&[]).2, 1);
     }
 }

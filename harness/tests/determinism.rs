@@ -91,7 +91,7 @@ fn adding_a_fault_does_not_shift_the_latency_stream() {
     let a = sim::run(&s, &env.problems, &options).unwrap();
     let b = sim::run(&lossy, &env.problems, &options).unwrap();
     // The first sample's requests are identical in both runs, so are their latencies.
-    let first = |r: &sim::RunResult| -> Vec<f64> {
+    let first = |r: &harness::results::RunResult| -> Vec<f64> {
         r.invocations
             .iter()
             .filter(|i| i.seq == 1)

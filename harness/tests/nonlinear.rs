@@ -151,7 +151,7 @@ fn the_nonlinear_section_leaves_the_papers_outputs_unchanged() {
     };
     let progress = Progress::new(harness::paper::steps(), "paper", true);
     let with = harness::paper::compute(&Problems::new(engine), &options, &progress).unwrap();
-    let names: Vec<&str> = with.nonlinear.iter().map(|o| o.run.name.as_str()).collect();
+    let names: Vec<&str> = with.nonlinear.iter().map(|o| o.run.name()).collect();
     assert_eq!(
         names,
         [

@@ -9,10 +9,11 @@ use std::sync::{Arc, OnceLock};
 
 use harness::latency::{LatencyModel, Lognormal, TraceOrder};
 use harness::node::{ColdStart, ExecModel, NodeConfig, Window};
+use harness::results::RunResult;
 use harness::scenario::{
-    ControllerSection, PlantSection, ReferenceSection, Scenario, ScenarioFile, Step, TimingSection,
+    PlantSection, ReferenceSection, Scenario, ScenarioFile, Step, TimingSection,
 };
-use harness::sim::{self, Problems, RunOptions, RunResult};
+use harness::sim::{self, Problems, RunOptions};
 use harness::wrong::WrongAnswers;
 
 const README: &str = include_str!("../README.md");
@@ -115,7 +116,10 @@ fn the_full_example_uses_every_table_and_key() {
     assert_eq!(config.horizons, [6, 7, 8, 9, 10, 15], "\"6-10,15\"");
     // The smallest example takes the documented defaults.
     let small = examples.iter().find(|s| s.name() == "lqr-only").unwrap();
-    assert_eq!(small.file.controller, ControllerSection::default());
+    assert_eq!(
+        small.file.controller,
+        controller_fmu::core::Settings::default()
+    );
     assert_eq!(small.file.description, "");
     assert!(small.file.cloud.is_none() && small.file.edge.is_none());
 }
@@ -171,7 +175,7 @@ fn full_file() -> ScenarioFile {
                 value: 0.0,
             }],
         },
-        controller: ControllerSection::default(),
+        controller: controller_fmu::core::Settings::default(),
         timing: TimingSection {
             accept_ms: Some(1.0),
         },
@@ -248,7 +252,7 @@ fn the_key_tables_list_exactly_the_keys_of_a_scenario() {
 fn latency_kind(model: &LatencyModel) -> &'static str {
     match model {
         LatencyModel::Fixed { .. } => "fixed",
-        LatencyModel::Lognormal { .. } => "lognormal",
+        LatencyModel::Lognormal(_) => "lognormal",
         LatencyModel::Bimodal { .. } => "bimodal",
         LatencyModel::Trace { .. } => "trace",
     }
@@ -285,7 +289,7 @@ fn the_kind_tables_list_every_model_with_its_keys() {
     let lognormal = Lognormal::PAPER_A;
     let latency = [
         LatencyModel::Fixed { ms: 0.0 },
-        LatencyModel::lognormal(lognormal),
+        LatencyModel::Lognormal(lognormal),
         LatencyModel::Bimodal {
             weight_low: 0.5,
             low: lognormal,

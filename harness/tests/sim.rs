@@ -6,8 +6,9 @@ use std::sync::Arc;
 
 use controller_fmu::core::{Mode, Node};
 use harness::backend::{Backend, InProcess};
+use harness::results::RunResult;
 use harness::scenario::Scenario;
-use harness::sim::{self, Fate, Problems, RunOptions, RunResult};
+use harness::sim::{self, Fate, Problems, RunOptions};
 
 fn run(text: &str) -> RunResult {
     let scenario = Scenario::from_toml(text, "test", Path::new(".")).unwrap();

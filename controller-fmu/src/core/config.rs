@@ -417,10 +417,12 @@ impl Default for Config {
 }
 
 /// The controller's settings as a user writes them (the FMU's parameters, a harness
-/// scenario's `[controller]` table): text for the lists and choices, numbers for the
-/// rest. [`Settings::default`] is the one set of defaults and [`Settings::to_config`]
-/// the one translation into a [`Config`].
-#[derive(Debug, Clone, PartialEq)]
+/// scenario's `[controller]` table, read with serde under the same names): text for the
+/// lists and choices, numbers for the rest. [`Settings::default`] is the one set of
+/// defaults (of every key left out) and [`Settings::to_config`] the one translation into
+/// a [`Config`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct Settings {
     /// Horizon list, e.g. `6-22` ([`parse_horizons`]).
     pub horizons: String,
@@ -432,7 +434,7 @@ pub struct Settings {
     pub setpoint_limit: f64,
     /// Copied into the requests' `deadline_ms`.
     pub deadline_ms: f64,
-    /// Time constant of the gradual shift in samples (infinity: open loop).
+    /// Time constant of the gradual shift in samples (infinity, `inf` in TOML: open loop).
     pub gradual_tau_samples: f64,
 }
 

@@ -53,7 +53,7 @@ fn input_value(spec: &ProblemSpec, j: usize, u: f64) -> String {
 /// `r' = v, v' = 5/7*(...), a' = 0.44*V (RK4, 4 steps per sample)`: the plant's
 /// dynamics as its spec writes them.
 fn dynamics_text(o: &Outcome) -> Option<String> {
-    let d = o.prepared.plant.plant_dynamics()?;
+    let d = o.run.prepared.plant.plant_dynamics()?;
     let f: Vec<String> = d
         .state_symbols()
         .iter()
@@ -79,7 +79,7 @@ fn nonlinear_table(out: &mut String, outcomes: &[Outcome]) {
     for o in outcomes {
         let m = &o.metrics;
         let facts = crate::nonlinear::facts(o);
-        let spec = o.prepared.spec();
+        let spec = o.run.prepared.spec();
         let errors: Vec<String> = facts
             .model_error
             .iter()
@@ -95,7 +95,7 @@ fn nonlinear_table(out: &mut String, outcomes: &[Outcome]) {
             out,
             "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td{cls}>{}</td><td{cls}>{} of {}</td><td>{}</td><td>{}</td></tr>",
             esc(&m.scenario),
-            esc(&o.run.problem),
+            esc(&o.run.prepared.problem),
             esc(&model_error(o)),
             num(m.closed_loop_pct, 1),
             num(m.max_abs_x1, 4),
@@ -119,13 +119,13 @@ fn nonlinear_table(out: &mut String, outcomes: &[Outcome]) {
 /// left the beam, how far the controller's model is from the plant, and the run it is
 /// compared with. `None` for a run on a linear plant (a counterpart).
 fn nonlinear_text(o: &Outcome, result: &PaperResult) -> Option<String> {
-    let plant = &o.prepared.plant;
+    let plant = &o.run.prepared.plant;
     plant.plant_dynamics()?;
-    let spec = o.prepared.spec();
+    let spec = o.run.prepared.spec();
     let m = &o.metrics;
     let facts = crate::nonlinear::facts(o);
     let bound = x1_bounds(std::slice::from_ref(o), |_| true);
-    let mut text = format!("{}: ", o.run.name);
+    let mut text = format!("{}: ", o.run.name());
     if spec.dynamics.is_some() {
         let _ = write!(
             text,
@@ -135,7 +135,7 @@ fn nonlinear_text(o: &Outcome, result: &PaperResult) -> Option<String> {
             esc(&plant.name),
             esc(&largest_error(spec, &facts.model_error))
         );
-        if let Some(robust) = &o.prepared.design.robust {
+        if let Some(robust) = &o.run.prepared.design.robust {
             let _ = write!(
                 text,
                 "Its terminal set is robust to the linearization error (at most {} per sample \
@@ -167,7 +167,7 @@ fn nonlinear_text(o: &Outcome, result: &PaperResult) -> Option<String> {
             "the controller certifies every plan on its own linear model {}, {} of {}'s dynamics, \
              and the MPC's plans use the room that model leaves them{}. \
              On the plant its one-sample prediction is off by up to {}",
-            esc(&o.run.problem),
+            esc(&o.run.prepared.problem),
             if linearization {
                 "the linearization at the operating point"
             } else {
@@ -237,12 +237,12 @@ fn nonlinear_text(o: &Outcome, result: &PaperResult) -> Option<String> {
         );
     }
     text.push('.');
-    if let Some(c) = result.counterpart(&o.run.name) {
+    if let Some(c) = result.counterpart(o.run.name()) {
         let _ = write!(
             text,
             " {}, the same on {} as the true plant, reaches max |x1| = {}{}.",
-            esc(&c.run.name),
-            esc(&c.prepared.plant.name),
+            esc(c.run.name()),
+            esc(&c.run.prepared.plant.name),
             value_text(c.metrics.max_abs_x1),
             if c.metrics.leaves_x1_bounds {
                 " and leaves the beam too"
@@ -315,7 +315,7 @@ pub(super) fn section(out: &mut String, result: &PaperResult) {
     let plant = result
         .nonlinear
         .iter()
-        .find(|o| o.prepared.plant.plant_dynamics().is_some())
+        .find(|o| o.run.prepared.plant.plant_dynamics().is_some())
         .unwrap_or(first);
     let _ = writeln!(
         out,
@@ -324,7 +324,7 @@ pub(super) fn section(out: &mut String, result: &PaperResult) {
          and settings; a run on a linear plant beside each is what it is compared with. From \
          <a href=\"nonlinear.csv\">nonlinear.csv</a>; every number is under <code>nonlinear</code> in \
          <a href=\"summary.json\">summary.json</a>.</p>",
-        esc(&plant.prepared.plant.name),
+        esc(&plant.run.prepared.plant.name),
         esc(&dynamics_text(plant).unwrap_or_else(|| "linear".into()))
     );
     nonlinear_table(out, &result.nonlinear);

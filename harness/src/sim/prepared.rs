@@ -1,0 +1,222 @@
+//! A scenario resolved once against the function's problems ([`Prepared`]), how it is
+//! run ([`RunOptions`]) and why it cannot be ([`SimError`]). The loop that runs it is
+//! [`super::event_loop`].
+
+use std::sync::Arc;
+
+use controller_fmu::core::{Config, Node};
+use mpc_function::Engine;
+use plant_model::{Design, ProblemSpec, catalog};
+
+use super::problems::Problems;
+use crate::backend::Backend;
+use crate::node::NodeModel;
+use crate::scenario::Scenario;
+use crate::wrong::WrongFunction;
+
+/// Why a scenario could not be simulated.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The scenario is unusable.
+    #[error(transparent)]
+    Scenario(#[from] crate::scenario::ScenarioError),
+    /// The problem could not be loaded.
+    #[error("scenario {scenario:?}: problem {problem:?}: {message}")]
+    Problem {
+        /// Scenario.
+        scenario: String,
+        /// Problem reference.
+        problem: String,
+        /// Why.
+        message: String,
+    },
+    /// The plant could not be built.
+    #[error("scenario {scenario:?}: plant: {message}")]
+    Plant {
+        /// Scenario.
+        scenario: String,
+        /// Why.
+        message: String,
+    },
+    /// The controller rejected a configuration or a sample.
+    #[error("scenario {scenario:?}: controller: {message}")]
+    Controller {
+        /// Scenario.
+        scenario: String,
+        /// Why.
+        message: String,
+    },
+}
+
+/// How a scenario is run.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Seed of every random stream.
+    pub seed: u64,
+    /// Pace the loop on the wall clock.
+    pub realtime: bool,
+    /// Who answers the cloud's requests.
+    pub cloud: Arc<dyn Backend>,
+    /// Who answers the edge's requests.
+    pub edge: Arc<dyn Backend>,
+}
+
+impl RunOptions {
+    /// Both nodes answered by `engine` in process (the harness's default function), on
+    /// the simulated clock.
+    pub fn in_process(engine: &Engine, seed: u64) -> RunOptions {
+        let function: Arc<dyn Backend> = Arc::new(crate::backend::InProcess::new(engine.clone()));
+        RunOptions {
+            seed,
+            realtime: false,
+            cloud: Arc::clone(&function),
+            edge: function,
+        }
+    }
+
+    /// The same nodes and pacing with another seed.
+    #[must_use]
+    pub fn with_seed(&self, seed: u64) -> RunOptions {
+        RunOptions {
+            seed,
+            ..self.clone()
+        }
+    }
+}
+
+/// A scenario resolved once against the function's problems: the controller's problem
+/// and design, its configuration, the true plant, the node models and the acceptance
+/// window. [`Prepared::run`] simulates it for a seed; a sweep prepares each variant
+/// once and runs it for every seed.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    /// The scenario as written.
+    pub scenario: Scenario,
+    /// The controller's problem as the function knows it.
+    pub problem: String,
+    /// Its design (spec, LQR, terminal set).
+    pub design: Arc<Design>,
+    /// The controller's configuration.
+    pub config: Config,
+    /// The true plant.
+    pub plant: ProblemSpec,
+    /// Acceptance window of a response after its request, ms.
+    pub accept_ms: f64,
+    /// The configured nodes, cloud first.
+    pub(super) nodes: Vec<PreparedNode>,
+}
+
+/// A configured node, before a run.
+#[derive(Debug, Clone)]
+pub(super) struct PreparedNode {
+    pub(super) kind: Node,
+    pub(super) label: &'static str,
+    pub(super) model: NodeModel,
+    /// The node's wrong answers, when its config has `wrong_answers`.
+    pub(super) wrong: Option<WrongFunction>,
+}
+
+impl Prepared {
+    /// Resolves `scenario`: loads its problem (a spec file on first use), checks that
+    /// the true plant fits the controller's problem, the acceptance window and the nodes.
+    pub fn new(scenario: &Scenario, problems: &Problems) -> Result<Prepared, SimError> {
+        let name = scenario.name();
+        let file = &scenario.file;
+        let field = |field: &str, message: String| crate::scenario::ScenarioError::Field {
+            scenario: name.to_string(),
+            field: field.to_string(),
+            message,
+        };
+        let (problem, design) = problems
+            .design(&scenario.resolve_problem_path(&file.problem))
+            .map_err(|message| SimError::Problem {
+                scenario: name.to_string(),
+                problem: file.problem.clone(),
+                message,
+            })?;
+        let config = scenario.controller_config(&problem)?;
+        let spec = &design.spec;
+        // The true plant: the controller's spec (with its plant override) unless named.
+        let plant = match &file.plant.problem {
+            None => spec.clone(),
+            Some(p) => catalog::resolve(&scenario.resolve_problem_path(p)).map_err(|e| {
+                SimError::Plant {
+                    scenario: name.to_string(),
+                    message: e.to_string(),
+                }
+            })?,
+        };
+        if plant.states() != spec.states()
+            || plant.inputs() != spec.inputs()
+            || plant.outputs() != spec.outputs()
+        {
+            return Err(SimError::Plant {
+                scenario: name.to_string(),
+                message: format!(
+                    "plant {} has {} states, {} inputs, {} outputs; the controller's problem {} has {}, {}, {}",
+                    plant.name,
+                    plant.states(),
+                    plant.inputs(),
+                    plant.outputs(),
+                    spec.name,
+                    spec.states(),
+                    spec.inputs(),
+                    spec.outputs()
+                ),
+            });
+        }
+        let period_ms = spec.dt_s * 1000.0;
+        let accept_ms = file.timing.accept_ms.unwrap_or(period_ms);
+        if accept_ms > period_ms + 1e-9 {
+            return Err(field(
+                "timing.accept_ms",
+                format!(
+                    "{accept_ms} ms is longer than the sample period ({period_ms} ms); an answer must arrive before the next sample"
+                ),
+            )
+            .into());
+        }
+        let mut nodes = Vec::new();
+        for (kind, cfg, label) in [
+            (Node::Cloud, &file.cloud, "cloud"),
+            (Node::Edge, &file.edge, "edge"),
+        ] {
+            let Some(cfg) = cfg else { continue };
+            let model = cfg
+                .prepare(&scenario.base_dir)
+                .map_err(|e| field(label, e.to_string()))?;
+            let wrong = match &cfg.wrong_answers {
+                None => None,
+                Some(w) => Some(
+                    WrongFunction::new(spec, w)
+                        .map_err(|message| field(&format!("{label}.wrong_answers"), message))?,
+                ),
+            };
+            nodes.push(PreparedNode {
+                kind,
+                label,
+                model,
+                wrong,
+            });
+        }
+        Ok(Prepared {
+            scenario: scenario.clone(),
+            problem,
+            design,
+            config,
+            plant,
+            accept_ms,
+            nodes,
+        })
+    }
+
+    /// The scenario's name.
+    pub fn name(&self) -> &str {
+        self.scenario.name()
+    }
+
+    /// The controller's problem spec.
+    pub fn spec(&self) -> &ProblemSpec {
+        &self.design.spec
+    }
+}
