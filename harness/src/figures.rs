@@ -390,14 +390,7 @@ pub fn example_connection_loss(result: &PaperResult) -> PhasePlane {
 pub fn run_figure(outcome: &Outcome) -> Fig5<'_> {
     let name = outcome.run.name();
     Fig5 {
-        bound: outcome
-            .run
-            .spec()
-            .x_max
-            .as_slice()
-            .first()
-            .copied()
-            .unwrap_or(1.0),
+        bound: outcome.run.x1_bounds().1,
         y_max: None,
         panels: vec![TimePanel {
             title: format!("{name}: x1 against time"),

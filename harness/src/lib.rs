@@ -29,19 +29,22 @@
 //! * [`scenario`]: the TOML scenario files and the built-in ones (the paper's eight,
 //!   [`scenario::PAPER_SCENARIOS`], the section IV.E example's three, and the two on
 //!   the nonlinear ball and beam, [`scenario::NONLINEAR_SCENARIOS`]).
-//! * [`sim`]: the discrete-event simulator: simulated clock, event queue, plant,
-//!   controller, and the timeline of a sample (one-sample delay, the 50 ms window).
+//! * [`sim`]: the discrete-event simulator: problem loading, [`sim::Prepared`], the
+//!   records of a run, the event queue and the loop, with the timeline of a sample
+//!   (one-sample delay, the 50 ms window).
 //! * [`node`], [`latency`]: what happens to an invocation: latency models (fixed,
 //!   offset lognormal, Lambda-like bimodal, trace replay), cold starts, packet loss,
 //!   connection-loss windows, execution-time models; [`wrong`]: answers that are wrong
 //!   (unsafe plans, lying states, a skewed model).
 //! * [`backend`]: who answers: the in-process engine or a real function over HTTP.
 //! * [`metrics`], [`stats`]: Table I, violations, IAE/ISE, step responses, fates.
-//! * [`results`]: what a run and `harness paper` computed ([`results::Outcome`],
-//!   [`results::PaperResult`]) and the paper's Table I; [`paper`] computes it.
+//! * [`results`]: what a run and `harness paper` computed ([`results::RunResult`],
+//!   [`results::Outcome`], [`results::PaperResult`]) and the paper's Table I; [`paper`]
+//!   computes it.
 //! * [`files`]: the one writer of the files of `harness paper` and `harness run`, from
 //!   the results: [`output`] (CSVs), [`figures`] (which runs each figure draws, drawn
-//!   by [`plots`]) and [`report`] (`report.html`); [`text`]: numbers as text.
+//!   by [`plots`], the figure framework and one file per kind of figure) and
+//!   [`report`] (`report.html`); [`text`]: numbers as text.
 //! * [`progress`]: progress on stderr for `paper`, `sweep` and `probe`.
 //! * [`example`]: the section IV.E phase-plane example on `paper-example`.
 //! * [`nonlinear`]: the facts of the nonlinear section of `harness paper` (the ball off

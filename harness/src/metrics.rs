@@ -22,7 +22,7 @@ use controller_fmu::core::{Mode, Node};
 use mpc_protocol::Status;
 use serde::Serialize;
 
-use crate::results::RunResult;
+use crate::results::run::RunResult;
 use crate::sim::{Fate, Invocation};
 use crate::stats::{BoxSummary, box_summary, quantile_sorted};
 
@@ -239,13 +239,7 @@ pub fn compute(run: &RunResult) -> Metrics {
         })
         .collect();
 
-    let x1_bound = run
-        .spec()
-        .x_max
-        .as_slice()
-        .first()
-        .copied()
-        .unwrap_or(f64::INFINITY);
+    let x1_bound = run.x1_bounds().1;
     let mut max_abs_x1: f64 = 0.0;
     let mut outside = 0usize;
     let mut max_violation: f64 = 0.0;

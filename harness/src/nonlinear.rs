@@ -75,20 +75,7 @@ pub fn mode_text(mode: Mode) -> &'static str {
 pub fn facts(o: &Outcome) -> Facts {
     let run = &o.run;
     let spec = o.run.prepared.spec();
-    let lo = run
-        .spec()
-        .x_min
-        .as_slice()
-        .first()
-        .copied()
-        .unwrap_or(f64::NEG_INFINITY);
-    let hi = run
-        .spec()
-        .x_max
-        .as_slice()
-        .first()
-        .copied()
-        .unwrap_or(f64::INFINITY);
+    let (lo, hi) = run.x1_bounds();
     let outside: Vec<_> = run
         .rows
         .iter()

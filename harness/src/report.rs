@@ -332,22 +332,7 @@ fn group_label(column: &str) -> String {
 fn x1_bounds(outcomes: &[Outcome], select: impl Fn(&Outcome) -> bool) -> String {
     let mut seen: Vec<String> = Vec::new();
     for o in outcomes.iter().filter(|o| select(o)) {
-        let lo = o
-            .run
-            .spec()
-            .x_min
-            .as_slice()
-            .first()
-            .copied()
-            .unwrap_or(f64::NEG_INFINITY);
-        let hi = o
-            .run
-            .spec()
-            .x_max
-            .as_slice()
-            .first()
-            .copied()
-            .unwrap_or(f64::INFINITY);
+        let (lo, hi) = o.run.x1_bounds();
         let text = interval(lo, hi);
         if !seen.contains(&text) {
             seen.push(text);

@@ -15,7 +15,7 @@ use super::queue::{EventKind, Queue, ms_to_ns, ns};
 use super::records::{Fate, HorizonOutcome, Invocation, Row};
 use crate::backend::{Answer, Backend, Failure};
 use crate::node::{NodeModel, NodeStreams};
-use crate::results::RunResult;
+use crate::results::run::RunResult;
 use crate::scenario::Scenario;
 use crate::wrong::WrongFunction;
 
