@@ -401,7 +401,7 @@ mod tests {
                 let spec = dir.join(format!("harness-metrics-{}.toml", std::process::id()));
                 std::fs::write(
                     &spec,
-                    "name = \"metrics-unit-box\"\ndt = 0.1\na = 1.0\nb = 0.1\nq = 1.0\nr = 1.0\n\
+                    "name = \"metrics-unit-box\"\ndt = 0.1\nA = 1.0\nB = 0.1\nQ = 1.0\nR = 1.0\n\
                      x_min = [-1.0]\nx_max = [1.0]\nu_min = [-10.0]\nu_max = [10.0]\n",
                 )
                 .unwrap();
