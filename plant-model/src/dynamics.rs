@@ -40,7 +40,7 @@ use num_dual::Dual64;
 use serde::{Deserialize, Serialize};
 
 use crate::expr::{Expr, Real, Symbols};
-use crate::spec::SpecError;
+use crate::error::SpecError;
 
 /// Largest `|f_i|` (per second) at an operating point that counts as an equilibrium,
 /// relative to `1 + max(|x_op|, |u_op|)`: rounding of typed-in decimals, not a

@@ -37,6 +37,7 @@
 pub mod catalog;
 pub mod design;
 pub mod dynamics;
+pub mod error;
 pub mod expr;
 pub mod fingerprint;
 pub mod interval;
