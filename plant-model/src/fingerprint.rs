@@ -31,19 +31,61 @@
 //! for each f[i]: length, canonical form      (u64; UTF-8 bytes)
 //! ```
 //!
-//! where the canonical form of an expression is fully parenthesized, names states and
-//! inputs by slot (`x0`, `u0`) and parameters by their place in name order (`p0`), and
-//! spells numbers in their shortest round-trip form (`Dynamics::canonical_f`): two
-//! spellings of one expression share it, renaming a symbol does not change it, and
-//! any change of the mathematics does. `A` and `B` above are then the linearization.
+//! where, exactly:
 //!
-//! where every `f64` is its IEEE 754 bit pattern, little endian, with `-0.0` written as
-//! `0.0`. It covers exactly what the MPC and the controller's design depend on: the
-//! discrete model (a continuous spec enters through its zero-order-hold discretization,
-//! so a spec and its discrete form written by [`ProblemSpec::to_raw`] share one
-//! fingerprint), the costs, the bounds and the terminal kind. It leaves out the name
-//! and the description (checked separately, or free text) and the true `plant`
-//! section (a simulation setting the controller never sees).
+//! - a quoted string is its ASCII bytes, with no length and no terminator;
+//! - every `u64` and `f64` is 8 bytes, little endian; an `f64` is its IEEE 754 bit
+//!   pattern, with `-0.0` written as `0.0`; a `u8` is one byte;
+//! - `n`, `m`, `p` are the numbers of states, inputs and outputs (rows of `C`);
+//! - `A` (n x n) and `B` (n x m) are the discrete model: the spec's own, or the
+//!   zero-order-hold discretization of a continuous one (`Ac`, `Bc`), or for
+//!   nonlinear `dynamics` the Jacobians of one sample of its integrator at the
+//!   operating point (the `A` and `B` that `harness design --json` prints);
+//! - `C` (p x n) is the identity when the spec has none; `Q` is n x n, `R` m x m;
+//! - the bounds have n, n, m and m entries; a spec without a bound has `-inf` for a
+//!   lower and `+inf` for an upper one;
+//! - `substeps` is 1 when the spec gives none; `x_op` (n entries) and `u_op` (m) are
+//!   zeros when the spec gives none; "name order" is the parameters sorted by name,
+//!   byte by byte;
+//! - `length` is the number of bytes of the canonical form that follows.
+//!
+//! The canonical form of an expression is written from its tree, as the grammar of
+//! [`crate::expr`] parses it (`+ -` and `* /` left-associative; a unary minus binds
+//! tighter than `*` and looser than `^`, so `-k*x` is `((-p0)*x0)` and `-x^2` is
+//! `(-(x0^2))`; parentheses and a unary `+` leave no node), node by node:
+//!
+//! | node | canonical form |
+//! |---|---|
+//! | number (also `pi`) | its spelling, below |
+//! | state `i`, input `j` (0-based, in the order of `states`, `inputs`) | `x<i>`, `u<j>` |
+//! | parameter, the `k`-th in name order (0-based) | `p<k>` |
+//! | `-a` | `(-` a `)` |
+//! | `a + b`, `a - b`, `a * b`, `a / b` | `(` a op b `)` |
+//! | `a ^ e`, `e` without a state or input, of an integer value `k` from -64 to 64 | `(` a `^` k `)`, `k` in decimal (`-2`) |
+//! | `a ^ e`, `e` without a state or input, of another value `c` | `(` a `^` c `)`, `c` spelled as a number |
+//! | `a ^ e`, any other | `(` a `^` e `)` |
+//! | `name(a)` | name `(` a `)` |
+//!
+//! with no spaces anywhere; the value of an exponent without a state or input is its
+//! evaluation, parameters by their values (`x^g` with `g = 2` is `(x0^2)`). A number is
+//! spelled with the shortest decimal digits that read back as the same `f64`:
+//! positionally with at least one digit after the point when `1e-4 <= |v| < 1e16` or
+//! `v = 0` (`5.0`, `0.44`, `0.0001`, `3.141592653589793`), otherwise as the digits with
+//! a point after the first (none when there is one digit), `e` and the exponent in
+//! decimal without `+` or leading zeros (`1e-5`, `2.5e-10`, `1.5e16`); a negative number
+//! (only an exponent's value can be) starts with `-`. So
+//! `5/7*(r*(0.44*V)^2 - g*sin(a))` with states `r, v, a`, input `V` and parameter `g`
+//! is `((5.0/7.0)*((x0*((0.44*u0)^2))-(p0*sin(x2))))`: two spellings of one expression
+//! share it, renaming a symbol does not change it, and any change of the mathematics
+//! does (`Dynamics::canonical_f` writes it).
+//!
+//! The fingerprint covers exactly what the MPC and the controller's design depend on:
+//! the discrete model (a continuous spec enters through its discretization, so a spec
+//! and its discrete form written by [`ProblemSpec::to_raw`] share one fingerprint), the
+//! costs, the bounds and the terminal kind. It leaves out the name and the description
+//! (checked separately, or free text) and the true `plant` section (a simulation
+//! setting the controller never sees). `tests/python/test_fingerprint.py` computes it
+//! from this description alone, with hashlib and struct, for linear and nonlinear specs.
 
 use sha2::{Digest, Sha256};
 
@@ -135,12 +177,46 @@ mod tests {
     use crate::catalog;
     use crate::spec::ProblemSpec;
 
+    /// The catalog's fingerprints, pinned. `tests/python/test_fingerprint.py` computes
+    /// them (and those of spec files) from the module docs alone.
+    const PINNED: [(&str, &str); 4] = [
+        (
+            "paper-example",
+            "sha256:bd875140b3760c24cdb791099f5dfe64f76329af06ba55bfe00d7bd7fb1dd593",
+        ),
+        (
+            "paper-example-model-error",
+            "sha256:bd875140b3760c24cdb791099f5dfe64f76329af06ba55bfe00d7bd7fb1dd593",
+        ),
+        (
+            "ball-and-beam",
+            "sha256:b5b7e35c49011b7a1545a53fbcc93d0430a8a69176c992167a8dc3c907635051",
+        ),
+        (
+            "ball-and-beam-nonlinear",
+            "sha256:f91697f72d54e2d4915068eef47324296da2a3b806c02156687699f849972620",
+        ),
+    ];
+
     #[test]
-    fn catalog_problems_with_different_models_have_different_fingerprints() {
-        let fp = |name: &str| catalog::get(name).unwrap().fingerprint();
-        assert_ne!(fp("paper-example"), fp("ball-and-beam"));
-        // Parsed twice, the same spec gives the same digest.
-        assert_eq!(fp("ball-and-beam"), fp("ball-and-beam"));
+    fn the_catalog_fingerprints_are_the_pinned_ones() {
+        for name in catalog::NAMES {
+            assert!(PINNED.iter().any(|(n, _)| *n == name), "pin {name} too");
+        }
+        for (name, want) in PINNED {
+            let got = catalog::get(name).unwrap().fingerprint();
+            assert_eq!(
+                got, want,
+                "the fingerprint of catalog problem {name} changed: either its model, cost \
+                 or bounds changed (then pin the new digest), or the canonical form (the \
+                 byte layout of the module docs, or the discretization or canonical \
+                 expressions it hashes) did, and then every FMU and function built before \
+                 this change discards the plans of those built after it as made for \
+                 another spec: keep the layout, or version it (a new domain separator) \
+                 and update the docs and tests/python/test_fingerprint.py"
+            );
+        }
+        assert_ne!(PINNED[0].1, PINNED[2].1, "different models");
     }
 
     #[test]
