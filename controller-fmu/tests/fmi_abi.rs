@@ -111,10 +111,8 @@ fn instantiate_refuses_wrong_arguments_with_null() {
     assert!(instantiate("", CO_SIMULATION, &g).is_null());
     let cb = callbacks();
     let gc = CString::new(g).unwrap();
-    // SAFETY: NULL strings are allowed arguments (refused); the rest is valid.
+    // SAFETY: a NULL resources folder is an allowed argument (refused); the rest is valid.
     unsafe {
-        assert!(fmi2Instantiate(ptr::null(), 1, gc.as_ptr(), ptr::null(), &cb, 0, 0).is_null());
-        assert!(fmi2Instantiate(c"x".as_ptr(), 1, ptr::null(), ptr::null(), &cb, 0, 0).is_null());
         // No resources folder, or one without the spec: NULL.
         assert!(fmi2Instantiate(c"x".as_ptr(), 1, gc.as_ptr(), ptr::null(), &cb, 0, 0).is_null());
         assert!(
@@ -142,6 +140,53 @@ fn instantiate_refuses_wrong_arguments_with_null() {
         assert!(!c.is_null());
         fmi2FreeInstance(c);
     }
+}
+
+/// `fmi2Instantiate` with valid arguments except the one at `null` (0 the instance name,
+/// 2 the GUID), which is NULL; the valid call is accepted, so a NULL result is the
+/// refusal of that one argument.
+fn instantiate_with_null(null: usize) -> fmi2Component {
+    let gc = CString::new(guid()).unwrap();
+    let cb = callbacks();
+    let arg = |i: usize, valid: *const c_char| if i == null { ptr::null() } else { valid };
+    // SAFETY: NUL-terminated strings (or the NULL under test, which the FMI calling
+    // conventions allow the function to refuse), a valid callbacks struct and the
+    // resources folder holding the spec, all alive for the call.
+    unsafe {
+        fmi2Instantiate(
+            arg(0, c"x".as_ptr()),
+            CO_SIMULATION,
+            arg(2, gc.as_ptr()),
+            resources().as_ptr(),
+            &cb,
+            0,
+            0,
+        )
+    }
+}
+
+#[test]
+fn a_null_instance_name_alone_is_refused() {
+    let valid = instantiate_with_null(usize::MAX);
+    assert!(
+        !valid.is_null(),
+        "the same call with every argument valid is accepted"
+    );
+    // SAFETY: a live instance, freed once.
+    unsafe { fmi2FreeInstance(valid) };
+    assert!(instantiate_with_null(0).is_null());
+}
+
+#[test]
+fn a_null_guid_alone_is_refused() {
+    let valid = instantiate_with_null(usize::MAX);
+    assert!(
+        !valid.is_null(),
+        "the same call with every argument valid is accepted"
+    );
+    // SAFETY: a live instance, freed once.
+    unsafe { fmi2FreeInstance(valid) };
+    assert!(instantiate_with_null(2).is_null());
 }
 
 #[test]
