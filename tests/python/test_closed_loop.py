@@ -4,7 +4,7 @@ function on loopback."""
 
 import numpy as np
 
-from conftest import U_MAX, X_MAX, closed_loop, settle_time
+from conftest import U_MAX, X_MAX, closed_loop, reference, settle_time
 
 SECONDS = 12.0
 
@@ -20,19 +20,38 @@ def test_simulate_fmu_runs_the_default_experiment(fmu_path):
     assert np.all(result["mode"] == 0)
 
 
-def test_simulate_fmu_with_input_signals(fmu_path):
+def test_simulate_fmu_with_input_signals(fmu_path, make_fmu):
+    """fmpy's input table reaches the FMU at the sample it is given for: the measurements
+    of a closed loop on the Python ball and beam (stepped sample by sample), replayed by
+    simulate_fmu, give that loop's inputs, and the estimate is the true state."""
     from fmpy import simulate_fmu
 
-    t = np.arange(0.0, 2.0 + 1e-9, 0.05)
+    fmu = make_fmu("recorded")
+    fmu.init(reals={"setpoint_limit": 0.4})
+    trace = closed_loop(fmu, 2.0)
+    t, x = trace["t"], trace["x"]
     signals = np.array(
-        [(ti, 0.1 * np.sin(ti), 0.0, 0.3 if ti >= 0.5 else 0.0) for ti in t],
+        [(ti, xi[0], xi[2], reference(ti)) for ti, xi in zip(t, x)]
+        + [(2.0, x[-1][0], x[-1][2], reference(2.0))],
         dtype=[("time", np.float64), ("y[1]", np.float64), ("y[2]", np.float64),
                ("r", np.float64)],
     )
-    result = simulate_fmu(fmu_path, stop_time=2.0, input=signals)
+    result = simulate_fmu(fmu_path, stop_time=2.0, input=signals,
+                          start_values={"setpoint_limit": 0.4})
+    k = len(t)
+    assert np.allclose(result["time"][:k], t, rtol=0.0, atol=1e-12)
     assert np.all(np.abs(result["u[1]"]) <= U_MAX)
-    # The estimate follows the measured ball position.
-    assert abs(result["x_hat[1]"][-1] - 0.1 * np.sin(1.95)) < 0.05
+    # Tolerance 1e-9: replayed, the FMU is the same deterministic controller fed the same
+    # measurements, so its inputs agree to rounding (4e-14 measured; the margin is for
+    # fmpy interpolating the table at computed step times). Its estimate x_hat[1] at t_k
+    # (the prediction of the state at t_k from the measurements before it) starts at the
+    # true state (both 0) with the plant's model (one zero-order hold, closed form here,
+    # the project's there), so its error is rounding too (3e-16 measured). A one-sample
+    # shift of the table or of the comparison is off by up to 0.045 m (the ball's largest
+    # move in one sample here) and 10 V (the input's largest change).
+    assert np.max(np.abs(result["u[1]"][:k] - trace["u"])) <= 1e-9
+    assert np.max(np.abs(result["x_hat[1]"][:k] - x[:, 0])) <= 1e-9
+    assert np.max(np.abs(x[:, 0])) >= 0.1  # the ball does move
 
 
 def test_local_mode_keeps_the_ball_on_the_beam(make_fmu):
