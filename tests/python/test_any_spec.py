@@ -20,12 +20,19 @@ from conftest import REPO_ROOT, SPECS_DIR, LogCapture, callbacks, package_fmu
 
 EXAMPLE = REPO_ROOT / "controller-fmu/examples/closed_loop.py"
 
-# (model identifier, problem, (outputs, states, inputs))
+# (model identifier, problem, (outputs, states, inputs), spec name)
 SPECS = {
-    "motor": ("MotorPosition", SPECS_DIR / "motor-position.toml", (1, 2, 1)),
-    "ball-and-beam": ("BallAndBeam", "ball-and-beam", (2, 3, 1)),
-    "quad-tank": ("QuadTank", SPECS_DIR / "quad-tank.toml", (2, 4, 2)),
+    "motor": ("MotorPosition", SPECS_DIR / "motor-position.toml", (1, 2, 1), "motor-position"),
+    "ball-and-beam": ("BallAndBeam", "ball-and-beam", (2, 3, 1), "ball-and-beam"),
+    "quad-tank": ("QuadTank", SPECS_DIR / "quad-tank.toml", (2, 4, 2), "quad-tank"),
 }
+
+
+def assert_ran(summary, key):
+    """The closed loop ran the case `key` names: its spec, of its dimensions."""
+    _, _, (p, n, m), name = SPECS[key]
+    got = (summary["spec"], summary["outputs"], summary["states"], summary["inputs"])
+    assert got == (name, p, n, m), (key, got)
 
 
 @pytest.fixture(scope="session")
@@ -33,7 +40,7 @@ def fmus(tmp_path_factory):
     """One FMU per spec, packaged by the real fmu-package; {key: (path, spec file)}."""
     out = tmp_path_factory.mktemp("fmus")
     made = {}
-    for key, (ident, problem, _) in SPECS.items():
+    for key, (ident, problem, _, _) in SPECS.items():
         path = package_fmu(problem, out / f"{ident}.fmu", ident)
         # The spec file of the plant: the one packaged (also for a catalog problem).
         spec = out / f"{ident}.problem.json"
@@ -99,7 +106,7 @@ def test_variables_match_the_spec_dimensions(fmus, key):
     from fmpy import read_model_description
 
     path, _ = fmus[key]
-    ident, _, (p, n, m) = SPECS[key]
+    ident, _, (p, n, m), _ = SPECS[key]
     md = read_model_description(path)
     names = [v.name for v in md.modelVariables]
     indexed = [x for x in names if "[" in x]
@@ -136,6 +143,7 @@ def test_the_fmu_is_at_most_4_mb(fmus, fmu_path):
 def test_local_closed_loop_keeps_every_input_bound(fmus, example, key):
     path, spec = fmus[key]
     trace, summary, plant, _ = example.run(path, spec, duration_s=6.0)
+    assert_ran(summary, key)
     assert summary["mode_shares"]["0"] == 1.0
     assert np.all(np.isfinite(trace["u"]))
     assert np.all(trace["u"] >= plant.u_min - 1e-12) and np.all(trace["u"] <= plant.u_max + 1e-12)
@@ -148,6 +156,7 @@ def test_assisted_closed_loop_runs_in_mode_1_and_keeps_the_state_bounds(
     path, spec = fmus[key]
     trace, summary, _, _ = example.run(path, spec, function_url=function,
                                        duration_s=6.0)
+    assert_ran(summary, key)
     assert summary["mode_shares"]["1"] >= 0.8, summary
     assert summary["max_state_violation"] <= 1e-4, summary
     assert summary["max_input_violation"] == 0.0, summary
@@ -178,6 +187,7 @@ def test_the_example_script_runs_and_plots(fmus, function, key, tmp_path):
     assert done.returncode == 0, done.stderr
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     summary = json.loads(summary_file.read_text())
+    assert_ran(summary, key)
     assert summary["assisted"] and summary["mode_shares"]["1"] >= 0.8, summary
     assert summary["max_state_violation"] <= 1e-4, summary
 
