@@ -24,21 +24,21 @@ use plant_model::{Plant, PlantConfig};
 const X0: [f64; 2] = [3.0, 0.15];
 const SAMPLES: usize = 100;
 
-struct Outcome {
-    states: Vec<DVector<f64>>,
-    cost: f64,
-    violation: f64,
+pub(crate) struct Outcome {
+    pub(crate) states: Vec<DVector<f64>>,
+    pub(crate) cost: f64,
+    pub(crate) violation: f64,
 }
 
 /// Which problem, and how its true plant departs from the model.
 #[derive(Clone, Copy)]
-struct Case {
-    problem: &'static str,
-    input_disturbance: f64,
+pub(crate) struct Case {
+    pub(crate) problem: &'static str,
+    pub(crate) input_disturbance: f64,
 }
 
 /// `answered(k)`: whether the answers of sample k arrive.
-fn run(
+pub(crate) fn run(
     engine: &Engine,
     case: Case,
     horizons: &[u32],
@@ -96,7 +96,7 @@ fn run(
     }
 }
 
-fn distance(a: &[DVector<f64>], b: &[DVector<f64>]) -> f64 {
+pub(crate) fn distance(a: &[DVector<f64>], b: &[DVector<f64>]) -> f64 {
     a.iter()
         .zip(b)
         .map(|(x, y)| (x - y).norm())
