@@ -590,7 +590,9 @@ impl Expr {
     }
 
     /// The canonical form: fully parenthesized, numbers in their shortest round-trip
-    /// spelling, states and inputs by slot (`x0`, `u0`), parameters by name. Two
+    /// spelling, states and inputs by slot (`x0`, `u0`), parameters by the names given in
+    /// `parameters` (the fingerprint passes slot names `p0`, `p1`, ... in name order, see
+    /// [`crate::dynamics::Dynamics::canonical_f`]). Two
     /// spellings of the same tree (`2*x` and `2 * (x)`) have the same form.
     pub fn canonical(&self, states: usize, parameters: &[(String, f64)]) -> String {
         let mut out = String::new();

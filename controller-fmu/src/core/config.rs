@@ -188,9 +188,13 @@ impl GradualConfig {
     /// paper's example with model error (`paper-example-model-error` from (3.0, 0.15),
     /// cloud lost after the first answer, N = 10) the LQR alone leaves the state bounds by
     /// 0.18, pure open loop keeps them but drifts 0.33 from the closed-loop path, and the
-    /// gradual shift keeps them only from τ ≈ 32 on (τ = 4: 0.098 over, τ = 16: 0.022
-    /// over), where it stays within 0.08 of the closed-loop path. A short τ hands over to
-    /// the LQR while the state is still outside the region where the LQR is safe.
+    /// gradual shift keeps them from τ = 16 on (τ = 4: 0.087 over, τ = 8: 0.057 over;
+    /// τ = 16 and 32 inside by 0.0017 and 0.0020, drifting 0.030 and 0.080 from the
+    /// closed-loop path). With an input disturbance of ±0.1 instead (same bench) even the
+    /// connected loop leaves the bounds, by 0.046: τ = 32 by no more than that, τ = 16 by
+    /// 0.071. 32 is the shortest τ that holds in both cases. A short τ hands over to the
+    /// LQR while the state is still outside the region where the LQR is safe
+    /// (`controller-fmu/tests/gradual_shift.rs` pins the model-error figures).
     pub const DEFAULT_TIME_CONSTANT_SAMPLES: f64 = 32.0;
 
     /// Pure open loop: the plan is followed unchanged until it is exhausted.
