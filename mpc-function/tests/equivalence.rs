@@ -2,28 +2,17 @@
 //! costs, inputs and states (the protocol's JSON round-trips f64 exactly), for random
 //! states, references and horizon lists.
 
+mod common;
+
 use std::sync::OnceLock;
 
 use axum::body::{Body, to_bytes};
 use axum::http::{Request, StatusCode, header};
-use mpc_function::{AppOptions, AppState, Engine, EngineConfig, app};
+use common::engine;
+use mpc_function::{AppOptions, AppState, app};
 use mpc_protocol::{HorizonResult, SolveRequest, SolveResponse};
 use proptest::prelude::*;
 use tower::ServiceExt;
-
-/// Configured like the binary (longer horizons may be derived from shorter ones).
-fn engine() -> Engine {
-    static ENGINE: OnceLock<Engine> = OnceLock::new();
-    ENGINE
-        .get_or_init(|| {
-            Engine::with_catalog(EngineConfig {
-                derive_from_shorter: true,
-                ..EngineConfig::default()
-            })
-            .unwrap()
-        })
-        .clone()
-}
 
 fn runtime() -> &'static tokio::runtime::Runtime {
     static RUNTIME: OnceLock<tokio::runtime::Runtime> = OnceLock::new();

@@ -4,14 +4,16 @@
 //! lists every code of `mpc_protocol::code` with the status the router answers, and the
 //! limits are the defaults of the code.
 
+mod common;
+
 use std::collections::{BTreeMap, BTreeSet};
-use std::sync::OnceLock;
 use std::time::Duration;
 
 use axum::body::{Body, to_bytes};
 use axum::http::{Request, header};
 use mpc_function::http::parse_solve_request;
-use mpc_function::{ApiKey, AppOptions, AppState, Engine, EngineConfig, app};
+use common::engine;
+use mpc_function::{ApiKey, AppOptions, AppState, EngineConfig, app};
 use mpc_protocol::{
     ErrorBody, HorizonResult, Limits, ProblemDims, ProblemsResponse, Rows, SolveRequest,
     SolveResponse, Status,
@@ -24,20 +26,6 @@ const README: &str = include_str!("../README.md");
 const ERROR_RS: &str = include_str!("../protocol/src/error.rs");
 /// The crate docs of `mpc-protocol`, which have an error table too.
 const PROTOCOL_LIB_RS: &str = include_str!("../protocol/src/lib.rs");
-
-/// The engine as the binary configures it (longer horizons derived from shorter ones).
-fn engine() -> Engine {
-    static ENGINE: OnceLock<Engine> = OnceLock::new();
-    ENGINE
-        .get_or_init(|| {
-            Engine::with_catalog(EngineConfig {
-                derive_from_shorter: true,
-                ..EngineConfig::default()
-            })
-            .unwrap()
-        })
-        .clone()
-}
 
 /// The text of the README section that starts with the heading line `heading`, up to
 /// the next heading of the same or a higher level.

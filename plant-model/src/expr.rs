@@ -71,22 +71,7 @@ impl Real for f64 {
         self
     }
     fn call(self, func: Func) -> Self {
-        match func {
-            Func::Sin => self.sin(),
-            Func::Cos => self.cos(),
-            Func::Tan => self.tan(),
-            Func::Asin => self.asin(),
-            Func::Acos => self.acos(),
-            Func::Atan => self.atan(),
-            Func::Sinh => self.sinh(),
-            Func::Cosh => self.cosh(),
-            Func::Tanh => self.tanh(),
-            Func::Exp => self.exp(),
-            Func::Ln => self.ln(),
-            Func::Log10 => self.log10(),
-            Func::Sqrt => self.sqrt(),
-            Func::Abs => self.abs(),
-        }
+        elementary(self, func, f64::abs)
     }
     fn powi(self, k: i32) -> Self {
         f64::powi(self, k)
@@ -104,31 +89,35 @@ impl Real for Dual64 {
         self.re
     }
     fn call(self, func: Func) -> Self {
-        match func {
-            Func::Sin => self.sin(),
-            Func::Cos => self.cos(),
-            Func::Tan => self.tan(),
-            Func::Asin => self.asin(),
-            Func::Acos => self.acos(),
-            Func::Atan => self.atan(),
-            Func::Sinh => self.sinh(),
-            Func::Cosh => self.cosh(),
-            Func::Tanh => self.tanh(),
-            Func::Exp => self.exp(),
-            Func::Ln => self.ln(),
-            Func::Log10 => self.log10(),
-            Func::Sqrt => self.sqrt(),
-            Func::Abs => {
-                // d|x|/dx = sign(x); at 0 the derivative of the right side.
-                if self.re < 0.0 { -self } else { self }
-            }
-        }
+        // d|x|/dx = sign(x); at 0 the derivative of the right side.
+        elementary(self, func, |x| if x.re < 0.0 { -x } else { x })
     }
     fn powi(self, k: i32) -> Self {
         DualNum::powi(&self, k)
     }
     fn powf(self, c: f64) -> Self {
         DualNum::powf(&self, c)
+    }
+}
+
+/// `func` at `x` for the number types of `num-dual` (`f64` and its dual numbers, whose
+/// `f64` functions are the standard library's), with `abs` given by the caller.
+fn elementary<T: DualNum>(x: T, func: Func, abs: fn(T) -> T) -> T {
+    match func {
+        Func::Sin => x.sin(),
+        Func::Cos => x.cos(),
+        Func::Tan => x.tan(),
+        Func::Asin => x.asin(),
+        Func::Acos => x.acos(),
+        Func::Atan => x.atan(),
+        Func::Sinh => x.sinh(),
+        Func::Cosh => x.cosh(),
+        Func::Tanh => x.tanh(),
+        Func::Exp => x.exp(),
+        Func::Ln => x.ln(),
+        Func::Log10 => x.log10(),
+        Func::Sqrt => x.sqrt(),
+        Func::Abs => abs(x),
     }
 }
 
