@@ -4,7 +4,7 @@
 
 use std::sync::Arc;
 
-use controller_fmu::core::{Arrived, Config, Controller, Mode};
+use controller_fmu::core::{Arrived, Config, Controller, Mode, Outgoing};
 use mpc_function::{Engine, EngineConfig};
 use nalgebra::DVector;
 use plant_model::{Plant, PlantConfig};
@@ -16,6 +16,17 @@ struct Run {
     states: Vec<DVector<f64>>,
     modes: Vec<Mode>,
     horizons: Vec<u32>,
+}
+
+/// Every outgoing request answered at once by the function in process.
+fn answer(engine: &Engine, outgoing: Vec<Outgoing>) -> Vec<Arrived> {
+    outgoing
+        .into_iter()
+        .map(|o| Arrived {
+            node: o.node,
+            response: engine.solve(&o.request).expect("a valid request"),
+        })
+        .collect()
 }
 
 fn run(engine: &Engine, cloud: bool) -> Run {
@@ -37,14 +48,7 @@ fn run(engine: &Engine, cloud: bool) -> Run {
         // u_k was decided one sample ago; it is applied while the cloud works on u_{k+1}.
         let u_k = DVector::from_column_slice(&controller.output().u);
         let outgoing = controller.begin_step(y.as_slice(), 0.0).unwrap();
-        let arrived = outgoing
-            .into_iter()
-            .map(|o| Arrived {
-                node: o.node,
-                response: engine.solve(&o.request).expect("a valid request"),
-            })
-            .collect();
-        let output = controller.finish_step(arrived);
+        let output = controller.finish_step(answer(engine, outgoing));
         modes.push(output.mode);
         horizons.push(output.horizon);
         plant.step(&u_k).unwrap();
@@ -133,14 +137,7 @@ fn an_inline_spec_is_solved_by_a_function_that_has_not_loaded_it() {
             "{spec}"
         );
     }
-    let arrived = outgoing
-        .into_iter()
-        .map(|o| Arrived {
-            node: o.node,
-            response: engine.solve(&o.request).expect("a valid request"),
-        })
-        .collect();
-    let output = controller.finish_step(arrived);
+    let output = controller.finish_step(answer(&engine, outgoing));
     // The request is for the prediction A x0 (u = 0 before the first answer), which is
     // feasible from N = 8.
     assert_eq!((output.mode, output.horizon), (Mode::Assisted, 8));
