@@ -10,7 +10,8 @@
 //!   is a fresh answer of a horizon in the group `6`, `7-9`, `10-12`, `13-15`, `16-18`,
 //!   `19-22`; they add up to the closed-loop share, as the paper's columns do.
 //! * **constraint violation**: `max |x1|`; time outside = `dt x` the samples where any
-//!   state is outside its bounds (by more than [`BOUND_TOL`]); the largest violation.
+//!   state is outside its bounds (by more than `plant_model::tolerance::BOUND_TOL`);
+//!   the largest violation.
 //! * **IAE / ISE**: `Σ |r - x1| dt` and `Σ (r - x1)^2 dt`.
 //! * **per reference step** (from `a` to `b` at `t_s`, until the next step): 10-90%
 //!   rise time, 2% settling time (after which `|x1 - b| <= 0.02 |b - a|` to the end of
@@ -20,16 +21,15 @@ use std::collections::BTreeMap;
 
 use controller_fmu::core::{Mode, Node};
 use mpc_protocol::Status;
+// A state counts as outside its bounds when it is beyond them by more than the
+// workspace's tolerance: the MPC meets its constraints to the solver's feasibility
+// tolerance, so a plan that rides a bound may pass it by a few 1e-8.
+use plant_model::tolerance::{BOUND_TOL, allowance, within};
 use serde::Serialize;
 
 use crate::results::run::RunResult;
 use crate::sim::{Fate, Invocation};
 use crate::stats::{BoxSummary, box_summary, quantile_sorted};
-
-/// Tolerance on state bounds before a sample counts as outside: the MPC meets its
-/// constraints to the solver's feasibility tolerance (1e-7 by default), so a plan that
-/// rides a bound may pass it by a few 1e-8.
-pub const BOUND_TOL: f64 = 1e-6;
 
 /// The horizon groups of the paper's Table I, inclusive.
 pub const HORIZON_GROUPS: [(u32, u32); 6] =
@@ -249,8 +249,9 @@ pub fn compute(run: &RunResult) -> Metrics {
         max_abs_x1 = max_abs_x1.max(x1.abs());
         let mut out = false;
         for (i, &x) in row.x.iter().enumerate() {
-            let v = (x - run.spec().x_max[i]).max(run.spec().x_min[i] - x);
-            if v > BOUND_TOL {
+            let (lo, hi) = (run.spec().x_min[i], run.spec().x_max[i]);
+            if !within(x, lo, hi, BOUND_TOL) {
+                let v = (x - hi).max(lo - x);
                 out = true;
                 max_violation = max_violation.max(v);
             }
@@ -306,7 +307,7 @@ pub fn compute(run: &RunResult) -> Metrics {
         modes,
         max_abs_x1,
         x1_bound,
-        leaves_x1_bounds: max_abs_x1 > x1_bound + BOUND_TOL,
+        leaves_x1_bounds: max_abs_x1 > x1_bound + allowance(BOUND_TOL, x1_bound),
         time_outside_s: outside as f64 * dt,
         max_violation,
         iae,
@@ -498,7 +499,7 @@ mod tests {
             proptest::prop_assert!(m.closed_loop_pct >= 0.0 && m.closed_loop_pct <= 100.0);
             proptest::prop_assert!(m.time_outside_s <= n as f64 * 0.1 + 1e-12);
             proptest::prop_assert_eq!(m.modes.local + m.modes.assisted + m.modes.transition, n as u64);
-            proptest::prop_assert_eq!(m.leaves_x1_bounds, m.max_abs_x1 > 1.0 + BOUND_TOL);
+            proptest::prop_assert_eq!(m.leaves_x1_bounds, m.max_abs_x1 > 1.0 + 2.0 * BOUND_TOL);
         }
     }
 

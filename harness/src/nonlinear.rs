@@ -8,8 +8,8 @@ use controller_fmu::core::Mode;
 use nalgebra::DVector;
 use serde::Serialize;
 
-use crate::metrics::BOUND_TOL;
 use crate::results::Outcome;
+use plant_model::tolerance::{BOUND_TOL, within};
 
 /// The first sample with the first state outside its bounds.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -79,7 +79,7 @@ pub fn facts(o: &Outcome) -> Facts {
     let outside: Vec<_> = run
         .rows
         .iter()
-        .filter(|r| r.x[0] > hi + BOUND_TOL || r.x[0] < lo - BOUND_TOL)
+        .filter(|r| !within(r.x[0], lo, hi, BOUND_TOL))
         .collect();
     let n = spec.states();
     let mut model_error = vec![0.0_f64; n];

@@ -11,8 +11,8 @@ use std::time::Duration;
 
 use axum::body::{Body, to_bytes};
 use axum::http::{Request, header};
-use mpc_function::http::parse_solve_request;
 use common::engine;
+use mpc_function::http::parse_solve_request;
 use mpc_function::{ApiKey, AppOptions, AppState, EngineConfig, app};
 use mpc_protocol::{
     ErrorBody, HorizonResult, Limits, ProblemDims, ProblemsResponse, Rows, SolveRequest,

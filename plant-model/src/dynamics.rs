@@ -39,8 +39,8 @@ use nalgebra::DMatrix;
 use num_dual::Dual64;
 use serde::{Deserialize, Serialize};
 
-use crate::expr::{Expr, Real, Symbols};
 use crate::error::SpecError;
+use crate::expr::{Expr, Real, Symbols};
 
 /// Largest `|f_i|` (per second) at an operating point that counts as an equilibrium,
 /// relative to `1 + max(|x_op|, |u_op|)`: rounding of typed-in decimals, not a

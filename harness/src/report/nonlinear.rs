@@ -6,6 +6,7 @@
 use std::fmt::Write as _;
 
 use plant_model::ProblemSpec;
+use plant_model::tolerance::{BOUND_TOL, allowance};
 
 use super::{discards, esc, figure, file_item, model_error, x1_bounds};
 use crate::results::{Outcome, PaperResult};
@@ -256,12 +257,12 @@ fn nonlinear_text(o: &Outcome, result: &PaperResult) -> Option<String> {
 
 /// `: while assisted, beam angle 0.7854 rad and input 10 reach their bounds`: the
 /// states (but x1) and inputs whose largest assisted `|value|` comes within
-/// [`BOUND_TOL`](crate::metrics::BOUND_TOL) of their bound; empty when none does.
+/// [`BOUND_TOL`](plant_model::tolerance::BOUND_TOL) of their bound; empty when none does.
 fn at_bounds(spec: &ProblemSpec, facts: &crate::nonlinear::Facts) -> String {
     // Within the tolerance of the smaller bound magnitude (both bounds finite, nonzero).
     let near = |peak: f64, lo: f64, hi: f64| {
         let bound = lo.abs().min(hi.abs());
-        bound.is_finite() && bound > 0.0 && peak >= bound - crate::metrics::BOUND_TOL
+        bound.is_finite() && bound > 0.0 && peak >= bound - allowance(BOUND_TOL, bound)
     };
     let mut parts = Vec::new();
     for (i, &peak) in facts.assisted_peak_x.iter().enumerate().skip(1) {
