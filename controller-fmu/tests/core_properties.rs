@@ -306,10 +306,10 @@ proptest! {
     #[test]
     fn gradual_shift_is_a_monotone_blend_of_lqr_and_plan_unless_the_guard_keeps_the_bounds(
         tau in prop_oneof![Just(0.0), 0.1..20.0f64, Just(f64::INFINITY)],
-        // Where the MPC of horizon 10 is feasible: the angle well inside its +-0.2 (every
-        // draw of 400 is; a second state beyond its bound would make nine in ten
-        // requests infeasible and test nothing).
-        y0 in (-2.0..2.0f64, -0.15..0.15f64).prop_map(|(a, b)| vec![a, b]),
+        // Where the MPC of horizon 10 is feasible: the second state within half its
+        // bound of 0.2 (20,000 cases were; at 0.15 a few near x1 = -2 are not, and the
+        // full +-2 made nine requests in ten infeasible, so they tested nothing).
+        y0 in (-2.0..2.0f64, -0.1..0.1f64).prop_map(|(a, b)| vec![a, b]),
         r in -1.0..1.0f64,
         ys in prop::collection::vec(prop::collection::vec(-4.0..4.0f64, 2..=2), 12),
     ) {
