@@ -1,6 +1,8 @@
 //! The FMU instance driven through its safe API, as the ABI shims drive it: call
 //! sequences, variables, closed loops against the simulated ball and beam (local, and
-//! assisted by the MPC engine in process), transports that fail, FMU states.
+//! assisted by the MPC engine in process), transports that fail, FMU states. One file
+//! (about 900 lines) because every test shares the instance fixtures and the simulated
+//! plant above them.
 
 use std::cell::RefCell;
 use std::ffi::{CStr, CString};

@@ -1,5 +1,7 @@
 //! Unit tests of the controller: requests, selection, validation, gradual shift, edge
-//! strategy, local mode, errors and the state format.
+//! strategy, local mode, errors and the state format. They reach the core's private
+//! state, so they sit in one child module of `core` (about 900 lines) rather than in
+//! several, which would each need the same fixtures.
 
 use std::sync::{Arc, OnceLock};
 

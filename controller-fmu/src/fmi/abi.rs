@@ -8,6 +8,10 @@
 //! `Box<Instance>`; an FMU state handle is a small integer id, never dereferenced, so
 //! a stale or foreign handle is an error, not undefined behaviour.
 //!
+//! All 44 shims stay in this one file (about 1,300 lines, over the workspace's ~800)
+//! because it is the whole `unsafe` boundary of the workspace: one file to review, each
+//! shim with its `// SAFETY:` comment, and nothing else in it.
+//!
 //! The C types keep their FMI names; cbindgen is told not to emit them (see
 //! `cbindgen.toml`), so the generated header only declares prototypes and includes
 //! the official `fmi2Functions.h` for the types.
