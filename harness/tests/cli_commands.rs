@@ -1,14 +1,11 @@
 //! `harness run`, `sweep` and `scenarios` end to end, and their one-line errors.
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
+mod common;
 
-fn harness(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_harness"))
-        .args(args)
-        .output()
-        .expect("the harness binary runs")
-}
+use std::path::PathBuf;
+use std::process::Output;
+
+use common::{harness, harness_ok};
 
 fn tempdir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("harness-cmd-{name}-{}", std::process::id()));
@@ -30,12 +27,7 @@ fn assert_one_line_error(out: &Output, code: i32, needle: &str) {
 #[test]
 fn run_writes_the_trajectory_table_summary_and_plot() {
     let dir = tempdir("run");
-    let out = harness(&["run", "lqr-limited", "--out", dir.to_str().unwrap()]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = harness_ok(&["run", "lqr-limited", "--out", dir.to_str().unwrap()]);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.starts_with("scenario,closed_loop_pct,"), "{stdout}");
     assert!(stdout.contains("\nlqr-limited,0.00,"), "{stdout}");
@@ -69,17 +61,12 @@ fn run_takes_a_scenario_file_relative_to_itself() {
     )
     .unwrap();
     let out_dir = dir.join("out");
-    let out = harness(&[
+    harness_ok(&[
         "run",
         dir.join("mine.toml").to_str().unwrap(),
         "--out",
         out_dir.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let csv = std::fs::read_to_string(out_dir.join("mine.csv")).unwrap();
     assert_eq!(csv.lines().next(), Some("t,r,x1,u,mode,horizon,beta"));
     assert_eq!(csv.lines().count(), 12);
@@ -88,7 +75,7 @@ fn run_takes_a_scenario_file_relative_to_itself() {
 #[test]
 fn sweep_writes_its_files() {
     let dir = tempdir("sweep");
-    let out = harness(&[
+    harness_ok(&[
         "sweep",
         "lqr-limited",
         "--seeds",
@@ -99,11 +86,6 @@ fn sweep_writes_its_files() {
         "--out",
         dir.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let summary = std::fs::read_to_string(dir.join("sweep_summary.csv")).unwrap();
     assert_eq!(summary.lines().count(), 3, "{summary}");
     assert!(
@@ -126,7 +108,7 @@ fn sweep_writes_its_files() {
 #[test]
 fn a_sweep_over_seeds_plots_the_distribution_of_each_metric_and_prints_a_line_per_tenth() {
     let dir = tempdir("sweep-seeds");
-    let out = harness(&[
+    let out = harness_ok(&[
         "sweep",
         "lqr-limited",
         "--seeds",
@@ -135,7 +117,6 @@ fn a_sweep_over_seeds_plots_the_distribution_of_each_metric_and_prints_a_line_pe
         dir.to_str().unwrap(),
     ]);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
     // stderr is a pipe here, not a terminal: a progress line per tenth of the runs (and
     // the first), then the summary line; not one per seed.
     let progress: Vec<&str> = stderr
@@ -177,7 +158,7 @@ fn a_sweep_over_seeds_plots_the_distribution_of_each_metric_and_prints_a_line_pe
 #[test]
 fn sweep_over_the_share_of_wrong_answers_keeps_the_ball_on_the_beam() {
     let dir = tempdir("sweep-wrong");
-    let out = harness(&[
+    harness_ok(&[
         "sweep",
         "assisted-shortest",
         "--seeds",
@@ -188,11 +169,6 @@ fn sweep_over_the_share_of_wrong_answers_keeps_the_ball_on_the_beam() {
         "--out",
         dir.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let runs = std::fs::read_to_string(dir.join("sweep.csv")).unwrap();
     let mut lines = runs.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
@@ -299,8 +275,7 @@ fn bad_input_is_one_line_and_exit_2() {
 
 #[test]
 fn scenarios_lists_the_builtins() {
-    let out = harness(&["scenarios"]);
-    assert!(out.status.success());
+    let out = harness_ok(&["scenarios"]);
     let text = String::from_utf8_lossy(&out.stdout);
     for name in harness::scenario::builtin_names() {
         assert!(text.contains(name), "{name}");

@@ -1,13 +1,10 @@
 //! `harness design` end to end: the binary's JSON, and one-line errors with exit code 2.
 
-use std::process::{Command, Output};
+mod common;
 
-fn harness(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_harness"))
-        .args(args)
-        .output()
-        .expect("the harness binary runs")
-}
+use std::process::Output;
+
+use common::{harness, harness_ok};
 
 fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
@@ -26,8 +23,7 @@ fn assert_one_line_error(out: &Output, needles: &[&str]) {
 
 #[test]
 fn paper_example_json_has_the_documented_shape() {
-    let out = harness(&["design", "paper-example", "--json"]);
-    assert!(out.status.success(), "{}", stderr(&out));
+    let out = harness_ok(&["design", "paper-example", "--json"]);
     let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     for key in ["K", "P", "A", "B", "terminal_set"] {
         assert!(!doc[key].is_null(), "{key} missing");
@@ -54,8 +50,7 @@ fn paper_example_json_has_the_documented_shape() {
 
 #[test]
 fn a_nonlinear_spec_prints_its_safe_setpoint_limit() {
-    let out = harness(&["design", "ball-and-beam-nonlinear", "--json"]);
-    assert!(out.status.success(), "{}", stderr(&out));
+    let out = harness_ok(&["design", "ball-and-beam-nonlinear", "--json"]);
     let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let limit = doc["robust"]["setpoint_limit"].as_f64().unwrap();
     let range: Vec<f64> = serde_json::from_value(doc["robust"]["setpoint_range"].clone()).unwrap();
@@ -78,8 +73,7 @@ fn a_nonlinear_spec_prints_its_safe_setpoint_limit() {
 
 #[test]
 fn ball_and_beam_is_discretized() {
-    let out = harness(&["design", "ball-and-beam", "--json"]);
-    assert!(out.status.success(), "{}", stderr(&out));
+    let out = harness_ok(&["design", "ball-and-beam", "--json"]);
     let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let a: Vec<Vec<f64>> = serde_json::from_value(doc["A"].clone()).unwrap();
     let h = 0.05;
@@ -98,19 +92,16 @@ fn spec_files_work_in_json_and_toml() {
         r#"{"name":"tiny","dt":0.1,"A":[[1.0]],"B":[[0.1]],"Q":[[1]],"R":[[1]],"x_min":[-1],"x_max":[1],"u_min":[-1],"u_max":[1]}"#,
     )
     .unwrap();
-    let out = harness(&["design", json.to_str().unwrap(), "--json"]);
-    assert!(out.status.success(), "{}", stderr(&out));
+    harness_ok(&["design", json.to_str().unwrap(), "--json"]);
     let toml = dir.join("p.toml");
     std::fs::write(
         &toml,
         "name = \"tiny\"\ndt = 0.1\nA = [[1.0]]\nB = [[0.1]]\nQ = [[1]]\nR = [[1]]\nx_min = [-1]\nx_max = [1]\nu_min = [-1]\nu_max = [1]\n",
     )
     .unwrap();
-    let out = harness(&["design", toml.to_str().unwrap(), "--json"]);
-    assert!(out.status.success(), "{}", stderr(&out));
+    harness_ok(&["design", toml.to_str().unwrap(), "--json"]);
     // Text mode works too.
-    let out = harness(&["design", toml.to_str().unwrap()]);
-    assert!(out.status.success());
+    let out = harness_ok(&["design", toml.to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&out.stdout).contains("K (u = -K x)"));
 }
 

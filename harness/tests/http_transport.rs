@@ -1,8 +1,12 @@
 //! The in-process function and the real HTTP function (the `mpc-function` router on
 //! loopback) give the same trajectory for a zero-latency scenario.
 
+mod common;
+
 use std::sync::Arc;
 use std::time::Duration;
+
+use common::{harness, harness_ok};
 
 use harness::backend::{Backend, Http, InProcess};
 use harness::output::trajectory_csv;
@@ -155,21 +159,17 @@ fn probe_records_a_trace_that_the_trace_model_replays() {
     let dir = std::env::temp_dir().join(format!("harness-probe-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let trace = dir.join("trace.csv");
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_harness"))
-        .args([
-            "probe",
-            &url,
-            "--count",
-            "40",
-            "--interval-ms",
-            "1",
-            "--out",
-        ])
-        .arg(&trace)
-        .output()
-        .unwrap();
+    let out = harness_ok(&[
+        "probe",
+        &url,
+        "--count",
+        "40",
+        "--interval-ms",
+        "1",
+        "--out",
+        trace.to_str().unwrap(),
+    ]);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
     assert!(String::from_utf8_lossy(&out.stdout).contains("40 probes, 0 failed"));
     // stderr is a pipe here, not a terminal: a progress line per tenth, not per probe.
     let lines: Vec<&str> = stderr.lines().collect();
@@ -207,11 +207,15 @@ fn probe_records_a_trace_that_the_trace_model_replays() {
     let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let dead = format!("http://{}", listener.local_addr().unwrap());
     drop(listener);
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_harness"))
-        .args(["probe", &dead, "--count", "1", "--out"])
-        .arg(dir.join("dead.csv"))
-        .output()
-        .unwrap();
+    let dead_csv = dir.join("dead.csv");
+    let out = harness(&[
+        "probe",
+        &dead,
+        "--count",
+        "1",
+        "--out",
+        dead_csv.to_str().unwrap(),
+    ]);
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(err.trim_end().lines().count(), 1, "{err}");
@@ -224,15 +228,19 @@ fn run_and_paper_against_a_dead_endpoint_fail_at_once() {
     let dead = format!("http://{}", listener.local_addr().unwrap());
     drop(listener);
     let dir = std::env::temp_dir().join(format!("harness-dead-{}", std::process::id()));
+    let d = dir.to_str().unwrap();
     for args in [
-        vec!["run", "assisted-shortest", "--function-url", &dead, "--out"],
-        vec!["paper", "--quiet", "--edge-url", &dead, "--out"],
+        [
+            "run",
+            "assisted-shortest",
+            "--function-url",
+            &dead,
+            "--out",
+            d,
+        ],
+        ["paper", "--quiet", "--edge-url", &dead, "--out", d],
     ] {
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_harness"))
-            .args(&args)
-            .arg(&dir)
-            .output()
-            .unwrap();
+        let out = harness(&args);
         // Exit 1: the input is fine, the endpoint is down.
         assert_eq!(out.status.code(), Some(1), "{args:?}");
         let err = String::from_utf8_lossy(&out.stderr);

@@ -3,10 +3,13 @@
 //! it on, and the nonlinear section of `harness paper` leaves every byte of the paper's
 //! own outputs as it is.
 
+mod common;
+
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::sync::Arc;
+
+use common::harness_ok;
 
 use controller_fmu::core::Mode;
 use harness::backend::{Backend, InProcess};
@@ -35,16 +38,7 @@ fn outcome(scenario: &Scenario) -> Outcome {
 #[test]
 fn harness_run_throws_the_ball_off_the_beam_on_the_nonlinear_plant() {
     let dir = temp_dir("run");
-    let out = Command::new(env!("CARGO_BIN_EXE_harness"))
-        .args(["run", ASSISTED, "--out"])
-        .arg(&dir)
-        .output()
-        .expect("harness runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    harness_ok(&["run", ASSISTED, "--out", dir.to_str().unwrap()]);
     let summary: Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     let m = &summary["metrics"];
@@ -229,19 +223,16 @@ fn the_governed_lqr_keeps_the_ball_on_the_beam_over_100_noisy_seeds() {
     text.push_str("\n[plant]\nnoise_std = [0.001, 0.0005]\ninput_disturbance = [0.05]\ninput_noise_std = [0.01]\n");
     let file = dir.join("noisy.toml");
     std::fs::write(&file, text).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_harness"))
-        .args(["sweep"])
-        .arg(&file)
-        .args(["--seeds", "100", "--out"])
-        .arg(dir.join("out"))
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let csv = std::fs::read_to_string(dir.join("out/sweep.csv")).unwrap();
+    let out_dir = dir.join("out");
+    harness_ok(&[
+        "sweep",
+        file.to_str().unwrap(),
+        "--seeds",
+        "100",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    let csv = std::fs::read_to_string(out_dir.join("sweep.csv")).unwrap();
     let mut lines = csv.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     let col = header.iter().position(|h| *h == "max_abs_x1").unwrap();

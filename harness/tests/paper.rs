@@ -2,11 +2,14 @@
 //! paper's orderings, the files it writes (`harness/README.md`), the facts of the report,
 //! and report.html in headless Chromium.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
+use common::harness_ok;
 use serde_json::Value;
 
 /// Runs `harness paper` once for every test of this file.
@@ -15,16 +18,7 @@ fn paper_dir() -> &'static Path {
     DIR.get_or_init(|| {
         let dir = std::env::temp_dir().join(format!("harness-paper-test-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        let out = Command::new(env!("CARGO_BIN_EXE_harness"))
-            .args(["paper", "--quiet", "--out"])
-            .arg(&dir)
-            .output()
-            .expect("harness runs");
-        assert!(
-            out.status.success(),
-            "harness paper failed: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        let out = harness_ok(&["paper", "--quiet", "--out", dir.to_str().unwrap()]);
         // stdout is table1.csv.
         let table = std::fs::read_to_string(dir.join("table1.csv")).unwrap();
         assert_eq!(String::from_utf8_lossy(&out.stdout), table);
@@ -393,16 +387,7 @@ fn harness_run_writes_the_same_bytes_as_the_papers_run() {
         let dir =
             std::env::temp_dir().join(format!("harness-paper-run-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        let out = Command::new(env!("CARGO_BIN_EXE_harness"))
-            .args(["run", name, "--seed", "1", "--out"])
-            .arg(&dir)
-            .output()
-            .expect("harness runs");
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        harness_ok(&["run", name, "--seed", "1", "--out", dir.to_str().unwrap()]);
         for file in [format!("{name}.csv"), format!("invocations/{name}.csv")] {
             let a = std::fs::read(paper.join(&file)).unwrap();
             let b = std::fs::read(dir.join(&file)).unwrap();
