@@ -88,6 +88,14 @@ fn scenario_examples() -> Vec<Scenario> {
         .collect()
 }
 
+/// The README's scenario example called `name`.
+fn example(name: &str) -> Scenario {
+    scenario_examples()
+        .into_iter()
+        .find(|s| s.name() == name)
+        .unwrap_or_else(|| panic!("the README has no scenario example {name:?}"))
+}
+
 #[test]
 fn every_scenario_example_loads_and_runs() {
     for scenario in scenario_examples() {
@@ -98,11 +106,7 @@ fn every_scenario_example_loads_and_runs() {
 
 #[test]
 fn the_full_example_uses_every_table_and_key() {
-    let examples = scenario_examples();
-    let full = examples
-        .iter()
-        .find(|s| s.name() == "everything")
-        .expect("the README's example that uses every table");
+    let full = example("everything");
     let f = &full.file;
     assert!(f.seed.is_some() && f.plant.x0.is_some() && !f.plant.noise_std.is_empty());
     assert!(!f.plant.input_disturbance.is_empty() && !f.plant.input_noise_std.is_empty());
@@ -115,7 +119,7 @@ fn the_full_example_uses_every_table_and_key() {
     let config = full.controller_config("ball-and-beam").unwrap();
     assert_eq!(config.horizons, [6, 7, 8, 9, 10, 15], "\"6-10,15\"");
     // The smallest example takes the documented defaults.
-    let small = examples.iter().find(|s| s.name() == "lqr-only").unwrap();
+    let small = example("lqr-only");
     assert_eq!(
         small.file.controller,
         controller_fmu::core::Settings::default()
@@ -351,10 +355,7 @@ fn documented_columns(section_text: &str, intro: &str) -> Vec<String> {
 #[test]
 fn the_documented_csv_columns_are_the_ones_written() {
     let text = section("### The trajectory and invocation CSVs");
-    let everything = scenario_examples()
-        .into_iter()
-        .find(|s| s.name() == "everything")
-        .unwrap();
+    let everything = example("everything");
     let run = run_briefly(&everything);
 
     let trajectory = harness::output::trajectory_csv(&run);
@@ -399,10 +400,7 @@ fn the_documented_csv_columns_are_the_ones_written() {
 #[test]
 fn the_documented_metrics_are_the_ones_in_summary_json() {
     let text = section("### `harness paper --out DIR`");
-    let everything = scenario_examples()
-        .into_iter()
-        .find(|s| s.name() == "everything")
-        .unwrap();
+    let everything = example("everything");
     let metrics = harness::metrics::compute(&run_briefly(&everything));
     let value = serde_json::to_value(&metrics).unwrap();
     // Every key of the metrics, and of the nested objects whose keys are names (not
@@ -446,10 +444,7 @@ fn the_documented_metrics_are_the_ones_in_summary_json() {
 
 #[test]
 fn the_documented_summary_json_keys_are_the_ones_written() {
-    let everything = scenario_examples()
-        .into_iter()
-        .find(|s| s.name() == "everything")
-        .unwrap()
+    let everything = example("everything")
         .with_override("duration_s", toml::Value::Float(1.0))
         .unwrap();
     let engine = mpc_function::Engine::with_catalog(Default::default()).unwrap();
