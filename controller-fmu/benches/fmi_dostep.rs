@@ -13,71 +13,22 @@
 // Calling a C ABI needs `unsafe`; each call states the argument contract it relies on.
 #![allow(unsafe_code)]
 
+mod common;
+
 use std::ffi::CString;
 use std::hint::black_box;
-use std::ptr;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use controller_fmu::core::{Arrived, Config, Controller, Outgoing};
 use controller_fmu::fmi::abi::*;
-use controller_fmu::fmi::{FmuSpec, FmuType, Instance, Logger, Status};
+use controller_fmu::fmi::{FmuType, Instance, Logger, Status};
 use controller_fmu::transport::{HttpConfig, HttpTransport, Transport};
 use criterion::Criterion;
 use mpc_function::{AppOptions, AppState, Engine, EngineConfig};
 use plant_model::{Design, catalog};
 
-const DT: f64 = 0.05;
-
-fn vr(name: &str) -> fmi2ValueReference {
-    fmu().table().vr(name).expect("variable")
-}
-
-/// The ball-and-beam FMU.
-fn fmu() -> &'static FmuSpec {
-    static FMU: std::sync::OnceLock<FmuSpec> = std::sync::OnceLock::new();
-    FMU.get_or_init(|| FmuSpec::catalog("ball-and-beam").expect("catalog"))
-}
-
-/// Its resources folder, as `fmuResourceLocation`.
-fn resources() -> &'static CString {
-    static URI: std::sync::OnceLock<CString> = std::sync::OnceLock::new();
-    URI.get_or_init(|| {
-        let dir = std::env::temp_dir().join(format!("fmi-dostep-{}", std::process::id()));
-        CString::new(fmu().write_resources(&dir).expect("resources")).expect("uri")
-    })
-}
-
-/// An initialized instance made through `fmi2Instantiate`.
-fn instance(strings: &[(&str, &str)], reals: &[(&str, f64)]) -> fmi2Component {
-    let cb = fmi2CallbackFunctions {
-        logger: None,
-        allocateMemory: None,
-        freeMemory: None,
-        stepFinished: None,
-        componentEnvironment: ptr::null_mut(),
-    };
-    let g = CString::new(fmu().guid()).expect("guid");
-    let res = resources();
-    // SAFETY: valid strings and callbacks for the call; the handle is used by this
-    // thread only and freed by the caller.
-    unsafe {
-        let c = fmi2Instantiate(c"bench".as_ptr(), 1, g.as_ptr(), res.as_ptr(), &cb, 0, 0);
-        assert!(!c.is_null());
-        assert_eq!(fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0), 0);
-        assert_eq!(fmi2EnterInitializationMode(c), 0);
-        for (name, value) in strings {
-            let v = CString::new(*value).expect("value");
-            let p = [v.as_ptr()];
-            assert_eq!(fmi2SetString(c, [vr(name)].as_ptr(), 1, p.as_ptr()), 0);
-        }
-        for (name, value) in reals {
-            assert_eq!(fmi2SetReal(c, [vr(name)].as_ptr(), 1, [*value].as_ptr()), 0);
-        }
-        assert_eq!(fmi2ExitInitializationMode(c), 0);
-        c
-    }
-}
+use common::{DT, fmu, instance, vr};
 
 /// Value references of a master's sample: inputs y[1], y[2], r and output u[1].
 struct Refs {

@@ -9,15 +9,16 @@
 // Calling a C ABI needs `unsafe`; each call states the argument contract it relies on.
 #![allow(unsafe_code)]
 
-use std::ffi::{CString, c_char};
+mod common;
+
+use std::ffi::c_char;
 use std::process::ExitCode;
 use std::ptr;
 use std::time::Instant;
 
-use controller_fmu::fmi::FmuSpec;
 use controller_fmu::fmi::abi::*;
 
-const DT: f64 = 0.05;
+use common::{DT, instance, vr};
 
 /// Resident set size in KiB (`VmRSS` of `/proc/self/status`). Panics when it cannot be
 /// read: a reading of 0 would let the leak check below pass without measuring anything.
@@ -37,37 +38,18 @@ fn main() -> ExitCode {
         .and_then(|i| args.get(i + 1))
         .and_then(|s| s.parse().ok())
         .unwrap_or(1_000_000);
-    let spec = FmuSpec::catalog("ball-and-beam").expect("catalog");
-    let table = spec.table();
-    let v = |n: &str| table.vr(n).expect("variable");
-    let inputs = [v("y[1]"), v("y[2]"), v("r")];
+    let inputs = [vr("y[1]"), vr("y[2]"), vr("r")];
     let outputs = [
-        v("u[1]"),
-        v("beta"),
-        v("x_hat[1]"),
-        v("x_hat[2]"),
-        v("x_hat[3]"),
+        vr("u[1]"),
+        vr("beta"),
+        vr("x_hat[1]"),
+        vr("x_hat[2]"),
+        vr("x_hat[3]"),
     ];
-    let cb = fmi2CallbackFunctions {
-        logger: None,
-        allocateMemory: None,
-        freeMemory: None,
-        stepFinished: None,
-        componentEnvironment: ptr::null_mut(),
-    };
-    let g = CString::new(spec.guid()).expect("guid");
-    let dir = std::env::temp_dir().join(format!("fmi-memory-{}", std::process::id()));
-    let res = CString::new(spec.write_resources(&dir).expect("resources")).expect("uri");
-    let limit = [v("setpoint_limit")];
-    // SAFETY: valid strings, callbacks and arrays of the counts passed; `c` is used by
-    // this thread only and freed at the end; state handles are only passed back.
+    let c = instance(&[], &[("setpoint_limit", 0.4)]);
+    // SAFETY: `c` is live and used by this thread only, freed at the end; the arrays
+    // have the counts passed; state handles are only passed back.
     unsafe {
-        let c = fmi2Instantiate(c"memory".as_ptr(), 1, g.as_ptr(), res.as_ptr(), &cb, 0, 0);
-        assert!(!c.is_null());
-        assert_eq!(fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0), 0);
-        assert_eq!(fmi2EnterInitializationMode(c), 0);
-        assert_eq!(fmi2SetReal(c, limit.as_ptr(), 1, [0.4].as_ptr()), 0);
-        assert_eq!(fmi2ExitInitializationMode(c), 0);
         let mut out = [0.0; 5];
         let mut baseline = 0;
         let start = Instant::now();
