@@ -56,23 +56,13 @@ fn assisted(c: &mut Criterion) {
         (17, 0),
         "every answer is certified"
     );
-    c.bench_function("finish_step ball-and-beam, 17 certified results", |b| {
-        b.iter_batched(
-            || {
-                let mut fresh = controller.clone();
-                black_box(fresh.begin_step(&y, 0.3).expect("finite"));
-                (fresh, arrived.clone())
-            },
-            |(mut fresh, arrived)| {
-                black_box(fresh.finish_step(arrived).u[0]);
-                // Returned, so that dropping it is not timed.
-                fresh
-            },
-            // Set up right before each call, so the answers are in cache as they are
-            // when the transport has just parsed them.
-            criterion::BatchSize::PerIteration,
-        );
-    });
+    bench_finish_step(
+        c,
+        "finish_step ball-and-beam, 17 certified results",
+        &controller,
+        &y,
+        &arrived,
+    );
     // The same with 17 plans that fail the last rule (the terminal set): the
     // certification's worst case, with a message built per result.
     let mut outside = arrived.clone();
@@ -90,23 +80,41 @@ fn assisted(c: &mut Criterion) {
     probe.begin_step(&y, 0.3).expect("finite");
     probe.finish_step(outside.clone());
     black_box(probe.stats().discarded);
-    c.bench_function(
+    bench_finish_step(
+        c,
         "finish_step ball-and-beam, 17 results off their optimum",
-        |b| {
-            b.iter_batched(
-                || {
-                    let mut fresh = controller.clone();
-                    black_box(fresh.begin_step(&y, 0.3).expect("finite"));
-                    (fresh, outside.clone())
-                },
-                |(mut fresh, arrived)| {
-                    black_box(fresh.finish_step(arrived).u[0]);
-                    fresh
-                },
-                criterion::BatchSize::PerIteration,
-            );
-        },
+        &controller,
+        &y,
+        &outside,
     );
+}
+
+/// Times `finish_step(arrived)` on a fresh copy of `controller` that has begun the step
+/// from `y` towards the set-point 0.3.
+fn bench_finish_step(
+    c: &mut Criterion,
+    name: &str,
+    controller: &Controller,
+    y: &[f64],
+    arrived: &[Arrived],
+) {
+    c.bench_function(name, |b| {
+        b.iter_batched(
+            || {
+                let mut fresh = controller.clone();
+                black_box(fresh.begin_step(y, 0.3).expect("finite"));
+                (fresh, arrived.to_vec())
+            },
+            |(mut fresh, arrived)| {
+                black_box(fresh.finish_step(arrived).u[0]);
+                // Returned, so that dropping it is not timed.
+                fresh
+            },
+            // Set up right before each call, so the answers are in cache as they are
+            // when the transport has just parsed them.
+            criterion::BatchSize::PerIteration,
+        );
+    });
 }
 
 fn state(c: &mut Criterion) {
