@@ -52,6 +52,15 @@ fn table_keys(text: &str) -> BTreeSet<String> {
         .collect()
 }
 
+/// The first table of a section's `text`, its lines joined.
+fn first_table(text: &str) -> String {
+    text.lines()
+        .skip_while(|l| !l.starts_with('|'))
+        .take_while(|l| l.starts_with('|'))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
 fn keys<T: serde::Serialize>(value: &T) -> BTreeSet<String> {
     match serde_json::to_value(value).unwrap() {
         serde_json::Value::Object(map) => map.keys().cloned().collect(),
@@ -216,23 +225,13 @@ fn the_key_tables_list_exactly_the_keys_of_a_scenario() {
         ("### `[timing]`", keys(&file.timing)),
     ];
     for (heading, want) in cases {
-        let text = section(heading);
-        // The first table of the section.
-        let first_table: String = text
-            .lines()
-            .skip_while(|l| !l.starts_with('|'))
-            .take_while(|l| l.starts_with('|'))
-            .collect::<Vec<_>>()
-            .join("\n");
-        assert_eq!(table_keys(&first_table), want, "{heading}");
+        assert_eq!(
+            table_keys(&first_table(&section(heading))),
+            want,
+            "{heading}"
+        );
     }
-    let nodes = section("### `[cloud]` and `[edge]`: function nodes");
-    let node_table: String = nodes
-        .lines()
-        .skip_while(|l| !l.starts_with('|'))
-        .take_while(|l| l.starts_with('|'))
-        .collect::<Vec<_>>()
-        .join("\n");
+    let node_table = first_table(&section("### `[cloud]` and `[edge]`: function nodes"));
     assert_eq!(
         table_keys(&node_table),
         keys(file.cloud.as_ref().unwrap()),
