@@ -9,7 +9,8 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use mpc_function::mpc::{HorizonSolver, QpShape};
+use mpc_function::clarabel::HorizonSolver;
+use mpc_function::qp::QpShape;
 use mpc_function::{Engine, EngineConfig, SolverSettings};
 use mpc_protocol::SolveRequest;
 use plant_model::{Design, catalog};

@@ -9,7 +9,8 @@ use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use mpc_function::SolverSettings;
-use mpc_function::mpc::{HorizonSolver, QpShape, Target};
+use mpc_function::clarabel::HorizonSolver;
+use mpc_function::qp::{QpShape, Target};
 use mpc_function::riccati::{RiccatiSettings, RiccatiSolver};
 use plant_model::{Design, catalog};
 

@@ -2,7 +2,7 @@
 
 use mpc_protocol::Limits;
 
-use crate::mpc::SolverSettings;
+use crate::clarabel::SolverSettings;
 use crate::riccati::RiccatiSettings;
 use crate::solvers::SolverKind;
 
@@ -47,7 +47,7 @@ pub struct EngineConfig {
     pub max_inline_states: usize,
     /// Answer the horizons longer than the shortest one whose terminal constraint is
     /// inactive by continuing its plan with the LQR, which is their exact optimum
-    /// ([`crate::mpc::extend_with_lqr`]), instead of solving them. Such results report 0
+    /// ([`crate::qp::extend_with_lqr`]), instead of solving them. Such results report 0
     /// iterations. Off by default, so that in-process users (the harness, whose paper
     /// execution-time model counts iterations) see every horizon solved; the
     /// `mpc-function` binary turns it on (`--solve-every-horizon` turns it off).

@@ -58,7 +58,7 @@
 //! shortest first ([`schedule`]): under `deadline_ms`, a horizon whose turn comes after the budget is
 //! spent is `skipped`. When a horizon's optimal plan leaves the terminal constraint
 //! inactive, that plan continued by the LQR is the exact optimum of every longer horizon
-//! ([`mpc::extend_with_lqr`]), so those can be answered without a solve (0 iterations, a
+//! ([`qp::extend_with_lqr`]), so those can be answered without a solve (0 iterations, a
 //! `message` saying so; [`EngineConfig::derive_from_shorter`], on in the binary, off by
 //! default in the library). Results
 //! come back in the order asked, and their values do not depend on scheduling, on the
@@ -73,21 +73,22 @@
 //! itself ("Endpoints": every route, field, status, error code and limit, with examples
 //! that `tests/readme_api.rs` executes). The wire types are the crate `mpc_protocol`.
 
+pub mod clarabel;
 pub mod config;
 pub mod engine;
 pub mod error;
 pub mod http;
 pub mod lambda;
-pub mod mpc;
+pub mod qp;
 pub mod registry;
 pub mod riccati;
 pub mod schedule;
 pub mod solvers;
 
+pub use clarabel::SolverSettings;
 pub use config::EngineConfig;
 pub use engine::Engine;
 pub use error::{ApiError, EngineError};
 pub use http::{ApiKey, AppOptions, AppState, app, serve};
-pub use mpc::SolverSettings;
 pub use riccati::RiccatiSettings;
 pub use solvers::SolverKind;

@@ -25,7 +25,7 @@ use plant_model::{Design, ProblemSpec};
 
 use crate::config::EngineConfig;
 use crate::error::{ApiError, EngineError};
-use crate::mpc::{Outcome, QpShape, Target, precheck};
+use crate::qp::{Outcome, QpShape, Target, precheck};
 use crate::riccati::WarmStart;
 use crate::solvers::SolverSet;
 

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use mpc_protocol::{HorizonResult, Status, ValidSolveRequest};
 
 use crate::config::EngineConfig;
-use crate::mpc::{Outcome, Target, extend_with_lqr};
+use crate::qp::{Outcome, Target, extend_with_lqr};
 use crate::registry::Problem;
 use crate::riccati::WarmStart;
 use crate::solvers::SolverKind;

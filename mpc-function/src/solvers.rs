@@ -1,5 +1,5 @@
 //! The solver choice: the Riccati interior-point solver ([`crate::riccati`], the default)
-//! or Clarabel ([`crate::mpc::HorizonSolver`], the reference), and the hand-over between
+//! or Clarabel ([`crate::clarabel::HorizonSolver`], the reference), and the hand-over between
 //! them.
 //!
 //! With [`SolverKind::Riccati`] a horizon is solved by the Riccati solver; when it is
@@ -18,7 +18,8 @@ use std::str::FromStr;
 
 use mpc_protocol::Status;
 
-use crate::mpc::{HorizonSolver, Outcome, QpShape, SolverSettings, Target};
+use crate::clarabel::{HorizonSolver, SolverSettings};
+use crate::qp::{Outcome, QpShape, Target};
 use crate::riccati::{RiccatiSettings, RiccatiSolver, WarmStart};
 
 /// Which QP solver answers the horizons.

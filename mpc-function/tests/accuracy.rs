@@ -4,7 +4,8 @@
 //! the reference steps of the paper scenarios, and a grid over `paper-example`'s box.
 
 use mpc_function::SolverSettings;
-use mpc_function::mpc::{HorizonSolver, QpShape};
+use mpc_function::clarabel::HorizonSolver;
+use mpc_function::qp::QpShape;
 use mpc_protocol::Status;
 use nalgebra::DVector;
 use plant_model::{Design, catalog};

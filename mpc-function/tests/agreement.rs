@@ -10,7 +10,8 @@
 use std::sync::OnceLock;
 
 use mpc_function::SolverSettings;
-use mpc_function::mpc::{HorizonSolver, Outcome, QpShape};
+use mpc_function::clarabel::HorizonSolver;
+use mpc_function::qp::{Outcome, QpShape};
 use mpc_function::riccati::{RiccatiSettings, RiccatiSolver, WarmStart};
 use mpc_function::solvers::{SolverKind, SolverSet};
 use mpc_protocol::Status;

@@ -5,7 +5,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use mpc_function::SolverSettings;
-use mpc_function::mpc::{HorizonSolver, QpShape, Target};
+use mpc_function::clarabel::HorizonSolver;
+use mpc_function::qp::{QpShape, Target};
 use plant_model::Design;
 
 /// One candidate of the tolerance sweep.

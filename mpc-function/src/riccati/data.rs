@@ -1,0 +1,257 @@
+//! The Riccati solver's data: every buffer of a solve, allocated once per (problem, N),
+//! and the layout of the iterate (`z = (v, e)`, `v_k` at `k m`, `e_k` at `N m + k n`)
+//! and of the rows (input bounds stage by stage, state bounds, terminal rows).
+
+use crate::qp::QpShape;
+
+use super::dense::{Dims, dot};
+use super::settings::RiccatiSettings;
+
+/// The Riccati interior-point solver of one horizon of one [`QpShape`]: every buffer is
+/// allocated here, so [`RiccatiSolver::solve`] allocates nothing until it builds the
+/// returned plan.
+#[derive(Debug, Clone)]
+pub struct RiccatiSolver {
+    pub(super) n: usize,
+    pub(super) m: usize,
+    pub(super) horizon: usize,
+    /// Rows per stage: input bounds, state bounds; terminal rows.
+    pub(super) niu: usize,
+    pub(super) nix: usize,
+    pub(super) nt: usize,
+    /// Box rows (input and state bounds, `off_t` of them), then the terminal rows.
+    pub(super) nbox: usize,
+    pub(super) rows: usize,
+    pub(super) settings: RiccatiSettings,
+    /// The primal iterate `z = (v, e)`: `v_k` at `k m`, `e_k` at `N m + k n` (`e_0` is
+    /// data), and the step `Δz` in the same layout (`Δe_0 = 0`).
+    pub(super) z: Vec<f64>,
+    pub(super) dz: Vec<f64>,
+    /// Box row `i` is `sign[i] z[index[i]] <= g[i]`.
+    pub(super) index: Vec<usize>,
+    /// The terminal `H` (rows x n) this solver was built for, and per row the products
+    /// `h_i h_j` (`i <= j`, row by row) that `H'WH` sums with the weights.
+    pub(super) terminal_h_e: Vec<f64>,
+    pub(super) terminal_hh: Vec<f64>,
+    pub(super) sign: Vec<f64>,
+    // Per row: slacks, multipliers, right-hand sides, G z, residual, weights, linear
+    // term of the step, G Δz, the step in s and λ and the predictor's step.
+    pub(super) s: Vec<f64>,
+    pub(super) lam: Vec<f64>,
+    pub(super) g: Vec<f64>,
+    pub(super) gz: Vec<f64>,
+    pub(super) rp: Vec<f64>,
+    pub(super) w: Vec<f64>,
+    pub(super) inv_s: Vec<f64>,
+    pub(super) inv_lam: Vec<f64>,
+    pub(super) t: Vec<f64>,
+    pub(super) gdz: Vec<f64>,
+    pub(super) ds: Vec<f64>,
+    pub(super) dlam: Vec<f64>,
+    pub(super) ds_aff: Vec<f64>,
+    pub(super) dlam_aff: Vec<f64>,
+    /// `G'λ` and the linear terms of the step (`G't`, plus the dual residual in the `v`
+    /// part), in the layout of `z`.
+    pub(super) glam: Vec<f64>,
+    pub(super) lin: Vec<f64>,
+    /// Dual residual `r_k` (N m).
+    pub(super) rv: Vec<f64>,
+    // Factorization: K_k (m x n row-major) and the Cholesky factor of M_k (m x m).
+    pub(super) gain: Vec<f64>,
+    pub(super) chol: Vec<f64>,
+    // Scratch matrices and vectors.
+    pub(super) p_next: Vec<f64>,
+    pub(super) p_cur: Vec<f64>,
+    pub(super) pa: Vec<f64>,
+    pub(super) acl: Vec<f64>,
+    pub(super) pb: Vec<f64>,
+    pub(super) bpa: Vec<f64>,
+    pub(super) vec_n: Vec<f64>,
+    pub(super) vec_n2: Vec<f64>,
+    pub(super) sol_p: Vec<f64>,
+    pub(super) sol_p2: Vec<f64>,
+    pub(super) vec_m: Vec<f64>,
+    /// The certificate's costate and its scratch (n each).
+    pub(super) cert_mu: Vec<f64>,
+    pub(super) cert_next: Vec<f64>,
+}
+
+/// The solution of one horizon, kept to start another horizon of the same [`QpShape`]
+/// from ([`RiccatiSolver::solve_warm`]): the inputs and the multipliers of every row.
+///
+/// Empty until a solve leaves an optimal solution in it; a solve that ends otherwise
+/// empties it, so a chain of warm starts never starts from a failed or infeasible solve.
+#[derive(Debug, Clone, Default)]
+pub struct WarmStart {
+    /// Horizon of the solution; 0 when empty.
+    pub(super) horizon: usize,
+    /// States, inputs and rows per stage of the shape it was solved for: a start whose
+    /// sizes differ from the solver's is ignored (one of the same sizes is only
+    /// meaningful for the same QP, which is the caller's to ensure; it can cost
+    /// iterations, never a wrong status).
+    pub(super) layout: (usize, usize, usize, usize, usize),
+    /// Absolute inputs, `N m`.
+    pub(super) inputs: Vec<f64>,
+    /// Multipliers in the solver's row order (input rows, state rows, terminal rows).
+    pub(super) lam: Vec<f64>,
+}
+
+impl WarmStart {
+    /// Whether it holds a solution.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.horizon == 0
+    }
+
+    /// Forgets the solution.
+    pub fn clear(&mut self) {
+        self.horizon = 0;
+    }
+}
+
+impl RiccatiSolver {
+    /// A solver for `horizon >= 1` stages of `shape`.
+    ///
+    /// # Errors
+    ///
+    /// A message for `horizon == 0` or invalid settings.
+    pub fn new(
+        shape: &QpShape,
+        horizon: usize,
+        settings: &RiccatiSettings,
+    ) -> Result<Self, String> {
+        if horizon == 0 {
+            return Err("horizon must be at least 1".to_owned());
+        }
+        if !shape.stages.covers(horizon) {
+            return Err(format!(
+                "the QP has the dynamics of fewer than {horizon} stages"
+            ));
+        }
+        settings.validate()?;
+        let (n, m) = (shape.n, shape.m);
+        let niu = shape.input_rows.len();
+        let nix = shape.state_rows.len();
+        let nt = shape.terminal_h.len();
+        let nbox = horizon * niu + (horizon - 1) * nix;
+        let rows = nbox + nt;
+        let mut index = Vec::with_capacity(nbox);
+        let mut sign = Vec::with_capacity(nbox);
+        for k in 0..horizon {
+            for row in &shape.input_rows {
+                index.push(k * m + row.index);
+                sign.push(if row.upper { 1.0 } else { -1.0 });
+            }
+        }
+        for k in 1..horizon {
+            for row in &shape.state_rows {
+                index.push(horizon * m + k * n + row.index);
+                sign.push(if row.upper { 1.0 } else { -1.0 });
+            }
+        }
+        let mut terminal_hh = Vec::with_capacity(nt * n * (n + 1) / 2);
+        for h in shape.terminal_h_e.chunks_exact(n) {
+            for i in 0..n {
+                for j in i..n {
+                    terminal_hh.push(h[i] * h[j]);
+                }
+            }
+        }
+        let z = |len: usize| vec![0.0; len];
+        let vars = horizon * m + (horizon + 1) * n;
+        Ok(Self {
+            n,
+            m,
+            horizon,
+            niu,
+            nix,
+            nt,
+            nbox,
+            rows,
+            settings: settings.clone(),
+            z: z(vars),
+            dz: z(vars),
+            index,
+            sign,
+            terminal_h_e: shape.terminal_h_e.clone(),
+            terminal_hh,
+            s: z(rows),
+            lam: z(rows),
+            g: z(rows),
+            gz: z(rows),
+            rp: z(rows),
+            w: z(rows),
+            inv_s: z(rows),
+            inv_lam: z(rows),
+            t: z(rows),
+            gdz: z(rows),
+            ds: z(rows),
+            dlam: z(rows),
+            ds_aff: z(rows),
+            dlam_aff: z(rows),
+            glam: z(vars),
+            lin: z(vars),
+            rv: z(horizon * m),
+            gain: z(horizon * m * n),
+            chol: z(horizon * m * m),
+            p_next: z(n * n),
+            p_cur: z(n * n),
+            pa: z(n * n),
+            acl: z(n * n),
+            pb: z(n * m),
+            bpa: z(m * n),
+            vec_n: z(n),
+            vec_n2: z(n),
+            sol_p: z(n),
+            sol_p2: z(n),
+            vec_m: z(m),
+            cert_mu: z(n),
+            cert_next: z(n),
+        })
+    }
+
+    /// The horizon `N` of this solver.
+    #[must_use]
+    pub fn horizon(&self) -> usize {
+        self.horizon
+    }
+
+    pub(super) fn off_u(&self, k: usize) -> usize {
+        k * self.niu
+    }
+
+    pub(super) fn off_x(&self, k: usize) -> usize {
+        self.horizon * self.niu + (k - 1) * self.nix
+    }
+
+    pub(super) fn off_t(&self) -> usize {
+        self.nbox
+    }
+
+    /// The sizes a warm start must have to be used by this solver.
+    pub(super) fn layout(&self) -> (usize, usize, usize, usize, usize) {
+        (self.n, self.m, self.niu, self.nix, self.nt)
+    }
+}
+
+/// `G z` into `out`: the signed entries of `z` that the box rows bound, then `H e_N`.
+pub(super) fn gather<D: Dims>(
+    d: D,
+    shape: &QpShape,
+    horizon: usize,
+    index: &[usize],
+    sign: &[f64],
+    z: &[f64],
+    out: &mut [f64],
+) {
+    let (n, m) = (d.n(), d.m());
+    let nbox = index.len();
+    let (boxes, terminal) = out.split_at_mut(nbox);
+    for ((o, &j), &sg) in boxes.iter_mut().zip(index).zip(sign) {
+        *o = sg * z[j];
+    }
+    let e_n = &z[horizon * m + horizon * n..horizon * m + (horizon + 1) * n];
+    for (o, h) in terminal.iter_mut().zip(shape.terminal_h_e.chunks_exact(n)) {
+        *o = dot(h, e_n);
+    }
+}
