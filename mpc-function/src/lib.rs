@@ -24,29 +24,12 @@
 //!
 //! # The problem solved
 //!
-//! For a reference `r`, the equilibrium `(x_r, u_r)` with `x_r = r`
-//! ([`plant_model::Design::equilibrium_for_state`]; a reference that is not an
-//! equilibrium is rejected with 422 `invalid_reference`) and the horizon N:
-//!
-//! ```text
-//! minimize    Σ_{i<N} e_i'Q e_i + v_i'R v_i + e_N'P e_N,    e = x - x_r, v = u - u_r
-//! subject to  x_{i+1} = A x_i + B u_i,  x_0 = the request state
-//!             x_min <= x_i <= x_max,  u_min <= u_i <= u_max    (i = 0..N-1)
-//!             H e_N <= h - G θ                                (the terminal set)
-//! ```
-//!
-//! with `P` the DARE solution and the terminal set of [`plant_model::TerminalSet`]
-//! (absent when the spec says `terminal: none`). By default it is solved by the
-//! structure-exploiting Riccati interior-point solver of [`riccati`] (its docs state the
-//! QP, the Newton step and how statuses are certified); [`SolverKind::Clarabel`] solves it
-//! with Clarabel in sparse form ([`mpc`] has that layout), the reference the Riccati solver
-//! is tested against, and the Riccati path hands the horizons it cannot decide to Clarabel
-//! ([`solvers`]). `cost` is the value of that objective (no factor 1/2); `inputs` and
-//! `states` are absolute, the states being the model's prediction under the inputs.
-//! Statuses: `optimal` (a converged solve whose plan meets the constraints); `infeasible`
-//! (a Riccati infeasibility certificate, or Clarabel's `PrimalInfeasible` or
-//! `AlmostPrimalInfeasible`), as is a request state outside the state bounds or a
-//! reference whose terminal set is empty; anything else is `failed` with a `message`.
+//! The MPC QP of each horizon, its statuses and what an `optimal` plan guarantees are
+//! stated once in [`qp`]. By default it is solved by the structure-exploiting Riccati
+//! interior-point solver of [`riccati`]; [`SolverKind::Clarabel`] solves it with Clarabel
+//! ([`clarabel`]), the reference the Riccati solver is tested against, and the Riccati
+//! path hands the horizons it cannot decide to Clarabel ([`solvers`]). A reference that
+//! is not an equilibrium is rejected with 422 `invalid_reference`.
 //!
 //! # Concurrency and shortcuts
 //!

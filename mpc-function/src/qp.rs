@@ -46,7 +46,9 @@
 //! it is `optimal` only if it meets every state bound (k = 1..N-1) and terminal row within
 //! [`allowance`]`(`[`PLAN_TOL`]`, rhs)` ([`plant_model::tolerance`]); a converged solve
 //! whose plan fails that check is `failed`, with a message naming the violated bound
-//! ([`plan_outcome`]).
+//! ([`plan_outcome`]). `infeasible` is a solver's proof (the Riccati solver's
+//! certificate, Clarabel's `PrimalInfeasible` or `AlmostPrimalInfeasible`) or a check
+//! before the solve ([`precheck`]); anything else is `failed` with a `message`.
 
 use mpc_protocol::{Rows, Status};
 use plant_model::tolerance::{BOUND_TOL, PLAN_TOL, SET_TOL, ZERO_ROW, allowance, within};
@@ -522,7 +524,8 @@ pub fn precheck(shape: &QpShape, x0: &[f64], target: &Target) -> Option<Outcome>
 /// is inactive; `optimal` only if the plan meets every state bound and terminal row
 /// ([`plan_violation`]), else `failed` naming the violated row, as it is when anything is
 /// not finite. Every solver's optimal result goes through here (module docs).
-pub(crate) fn plan_outcome(
+#[must_use]
+pub fn plan_outcome(
     shape: &QpShape,
     target: &Target,
     x0: &[f64],
@@ -651,7 +654,8 @@ pub fn extend_with_lqr(
 
 /// The first state bound (k = 1..N-1) or terminal row that `states` violates by more
 /// than [`allowance`]`(`[`PLAN_TOL`]`, rhs)`, named for the message.
-pub(crate) fn plan_violation(shape: &QpShape, target: &Target, states: &Rows) -> Option<String> {
+#[must_use]
+pub fn plan_violation(shape: &QpShape, target: &Target, states: &Rows) -> Option<String> {
     let n = shape.n;
     let horizon = states.len().checked_sub(1)?;
     let tol = |rhs: f64| allowance(PLAN_TOL, rhs);

@@ -29,10 +29,8 @@
 //! * The terminal set is the maximal positively invariant set of `e+ = (A - BK) e` under
 //!   the absolute bounds, for every admissible reference at once:
 //!   `{e : H e <= h - G θ}` ([`design`]).
-//! * The MPC of horizon N (paper eq. 1, built by `mpc-function`) minimizes
-//!   `Σ_{i<N} e_i'Q e_i + v_i'R v_i + e_N'P e_N` in deviations `e = x - x_r`,
-//!   `v = u - u_r`, with the absolute bounds on `x_i`, `u_i` (i < N) and `e_N` in the
-//!   terminal set.
+//! * The MPC QP of horizon N (paper eq. 1) built from these is stated in `mpc-function`'s
+//!   module `qp`.
 
 pub mod catalog;
 pub mod design;
