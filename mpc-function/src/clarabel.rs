@@ -21,7 +21,7 @@ use ::clarabel::solver::{
 };
 use mpc_protocol::{Rows, Status};
 
-use crate::qp::{Outcome, QpShape, Target, mat_vec, plan_outcome, precheck};
+use crate::qp::{Outcome, QpShape, Target, before_solve, mat_vec, plan_outcome};
 
 /// Interior-point settings of every MPC solve.
 ///
@@ -320,22 +320,10 @@ impl HorizonSolver {
         let (n, m) = (shape.n, shape.m);
         let horizon = self.horizon;
         let rows = equality_rows(shape, horizon) + inequality_rows(shape, horizon);
-        let fits = x0.len() == n
-            && shape.stages.covers(horizon)
-            && self.b.len() == rows
-            && target.x_r.len() == n
-            && target.input_rhs.len() == shape.input_rows.len()
-            && target.state_rhs.len() == shape.state_rows.len()
-            && target.terminal_rhs.len() == shape.terminal_h.len();
-        if !fits {
-            // A caller's mix-up (state, target or solver of another shape): report it.
-            return Outcome::without_plan(
-                Status::Failed,
-                0,
-                Some("state, target and solver do not belong to the same QP".to_owned()),
-            );
+        if !(shape.stages.covers(horizon) && self.b.len() == rows) {
+            return Outcome::mismatch();
         }
-        if let Some(outcome) = precheck(shape, x0, target) {
+        if let Some(outcome) = before_solve(shape, x0, target) {
             return outcome;
         }
 

@@ -473,6 +473,17 @@ pub struct Outcome {
 }
 
 impl Outcome {
+    /// The `failed` outcome of a state, target and solver that do not belong to the same
+    /// QP.
+    #[must_use]
+    pub fn mismatch() -> Self {
+        Self::without_plan(
+            Status::Failed,
+            0,
+            Some("state, target and solver do not belong to the same QP".to_owned()),
+        )
+    }
+
     /// An outcome with the given status and no plan.
     #[must_use]
     pub fn without_plan(status: Status, iterations: u32, message: Option<String>) -> Self {
@@ -486,6 +497,22 @@ impl Outcome {
             terminal_inactive: false,
         }
     }
+}
+
+/// The outcome decided before any solve, if any: `failed` when `x0` or `target` do not
+/// belong to `shape` (a caller's mix-up, reported, never a panic), else [`precheck`]'s.
+#[must_use]
+pub fn before_solve(shape: &QpShape, x0: &[f64], target: &Target) -> Option<Outcome> {
+    let fits = x0.len() == shape.n
+        && target.x_r.len() == shape.n
+        && target.u_r.len() == shape.m
+        && target.input_rhs.len() == shape.input_rows.len()
+        && target.state_rhs.len() == shape.state_rows.len()
+        && target.terminal_rhs.len() == shape.terminal_h.len();
+    if !fits {
+        return Some(Outcome::mismatch());
+    }
+    precheck(shape, x0, target)
 }
 
 /// The outcome decided without a solver, if any: `infeasible` when the reference is not

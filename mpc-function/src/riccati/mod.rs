@@ -141,7 +141,7 @@ mod tests;
 
 use mpc_protocol::{Rows, Status};
 
-use crate::qp::{Outcome, QpShape, Target, plan_outcome, precheck};
+use crate::qp::{Outcome, QpShape, Target, before_solve, plan_outcome};
 pub use data::{RiccatiSolver, WarmStart};
 use dense::{Dynamic, Fixed};
 pub use settings::RiccatiSettings;
@@ -204,24 +204,14 @@ impl RiccatiSolver {
         let fits = shape.n == n
             && shape.stages.covers(self.horizon)
             && shape.m == m
-            && x0.len() == n
             && shape.input_rows.len() == self.niu
             && shape.state_rows.len() == self.nix
             && shape.terminal_h.len() == self.nt
-            && shape.terminal_h_e == self.terminal_h_e
-            && target.x_r.len() == n
-            && target.u_r.len() == m
-            && target.input_rhs.len() == self.niu
-            && target.state_rhs.len() == self.nix
-            && target.terminal_rhs.len() == self.nt;
+            && shape.terminal_h_e == self.terminal_h_e;
         if !fits {
-            return Outcome::without_plan(
-                Status::Failed,
-                0,
-                Some("state, target and solver do not belong to the same QP".to_owned()),
-            );
+            return Outcome::mismatch();
         }
-        if let Some(outcome) = precheck(shape, x0, target) {
+        if let Some(outcome) = before_solve(shape, x0, target) {
             return outcome;
         }
         // The common small sizes get kernels with the dimensions known at compile time
