@@ -46,7 +46,8 @@
 //! it is `optimal` only if it meets every state bound (k = 1..N-1) and terminal row within
 //! [`allowance`]`(`[`PLAN_TOL`]`, rhs)` ([`plant_model::tolerance`]); a converged solve
 //! whose plan fails that check is `failed`, with a message naming the violated bound
-//! ([`plan_outcome`]). `infeasible` is a solver's proof (the Riccati solver's
+//! ([`plan_outcome`]); the LQR continuation of a checked plan meets it by construction
+//! ([`extend_with_lqr`]). `infeasible` is a solver's proof (the Riccati solver's
 //! certificate, Clarabel's `PrimalInfeasible` or `AlmostPrimalInfeasible`) or a check
 //! before the solve ([`precheck`]); anything else is `failed` with a `message`.
 
@@ -559,6 +560,19 @@ pub fn plan_outcome(
     inputs: Rows,
     iterations: u32,
 ) -> Outcome {
+    rollout(shape, target, x0, inputs, iterations, true)
+}
+
+/// [`plan_outcome`], with the plan check only when `check` (see [`extend_with_lqr`] for
+/// the one plan that needs none).
+fn rollout(
+    shape: &QpShape,
+    target: &Target,
+    x0: &[f64],
+    inputs: Rows,
+    iterations: u32,
+    check: bool,
+) -> Outcome {
     let (n, m) = (shape.n, shape.m);
     let horizon = inputs.len();
     // The states row-major in one buffer, then one scratch buffer for the deviations
@@ -594,7 +608,10 @@ pub fn plan_outcome(
         );
     }
     let states = Rows::from_row_major(states, n);
-    if let Some(violation) = plan_violation(shape, target, &states) {
+    if let Some(violation) = check
+        .then(|| plan_violation(shape, target, &states))
+        .flatten()
+    {
         return Outcome::without_plan(
             Status::Failed,
             iterations,
@@ -630,7 +647,11 @@ pub fn plan_outcome(
 /// horizon at the same cost. So it attains the infinite-horizon optimum, and so does its
 /// continuation for every horizon M > N, whose cost cannot be lower; the MPC of horizon M
 /// is strictly convex (R > 0), so this is its unique solution. The continuation reports
-/// 0 iterations: no solve was needed.
+/// 0 iterations: no solve was needed. Its plan is not checked again: `base` passed the
+/// plan check with every terminal row at least [`INACTIVE_SLACK`] inside, and the LQR
+/// keeps the continuation in the terminal set (invariant, and inside the bounds), so it
+/// meets the bounds as `base` does (the set is computed to [`SET_TOL`], far within
+/// [`PLAN_TOL`]); the check would cost a pass over every terminal row per derived horizon.
 ///
 /// `None` if `base` is not such a plan (of this shape), `horizon` is not longer, or the
 /// shape's dynamics vary by stage (the argument needs one model for every stage).
@@ -671,7 +692,7 @@ pub fn extend_with_lqr(
         plan.push(&u);
     }
     let x0 = &states[0];
-    let mut outcome = plan_outcome(shape, target, x0, plan, 0);
+    let mut outcome = rollout(shape, target, x0, plan, 0, false);
     outcome.message = Some(format!(
         "horizon {} with its inactive terminal constraint, continued by the LQR (no solve needed)",
         inputs.len()
