@@ -1,6 +1,6 @@
 //! `report.html`: one self-describing page with Table I, the metrics, every figure and
 //! the run parameters, a comparison with the paper's Table I, and beside the paper a
-//! section on the nonlinear ball and beam ([`nonlinear`]). Figures are linked
+//! section on the nonlinear ball and beam (`report::nonlinear`). Figures are linked
 //! files next to it (PNG shown, SVG linked), so the page opens from disk in any browser.
 //!
 //! Every fact the page states is read from the results: the runs, the scenarios they

@@ -175,7 +175,7 @@ pub fn dare_residual(
 const MAX_QR_SWEEPS: usize = 10_000;
 
 /// The eigenvalues of `m`, or `None` when the QR iteration does not converge within
-/// [`MAX_QR_SWEEPS`] (or `m` has non-finite entries).
+/// `MAX_QR_SWEEPS` (10,000) (or `m` has non-finite entries).
 pub fn eigenvalues(m: &DMatrix<f64>) -> Option<DVector<Complex<f64>>> {
     if !m.iter().all(|x| x.is_finite()) {
         return None;

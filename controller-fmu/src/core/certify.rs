@@ -1,9 +1,9 @@
 //! Certification of one MPC result against the controller's own model and design.
 //!
 //! A result is a claim: "these inputs, from the state you asked about, keep every
-//! constraint and end in the terminal set". [`certify`] checks the claim with the
+//! constraint and end in the terminal set". `certify` checks the claim with the
 //! controller's model instead of trusting it, and only then hands out a
-//! [`CertifiedPlan`], the one type the controller walks and applies. The rules, in the
+//! `CertifiedPlan`, the one type the controller walks and applies. The rules, in the
 //! order they are checked (the first that fails names the [`DiscardReason`]):
 //!
 //! 1. **Well formed** ([`DiscardReason::Malformed`]): `N` finite input rows of length

@@ -1,4 +1,4 @@
-//! `modelDescription.xml`, generated from the [`VariableTable`] of an [`FmuSpec`].
+//! `modelDescription.xml`, generated from the [`VariableTable`](super::variables::VariableTable) of an [`FmuSpec`].
 //!
 //! The GUID is the spec's ([`FmuSpec::guid`]: the packaged spec file and the crate
 //! version), so `fmi2Instantiate`, which reads the same file from the FMU's resources,

@@ -5,11 +5,11 @@
 //!
 //! Samples are at `t_k = k dt` (`k = 0 ..= duration / dt`). At `t_k`:
 //!
-//! 1. [`Controller::finish_step`] gets the responses to the requests of `t_{k-1}` that
+//! 1. [`Controller::finish_step`](controller_fmu::core::Controller::finish_step) gets the responses to the requests of `t_{k-1}` that
 //!    arrived in time and decides `u_k` (at `t_0` the controller's initial output).
 //! 2. The trajectory row `(t_k, r(t_k), x_k, u_k, mode, horizon, β)` is recorded.
 //! 3. The plant is measured, `y_k = C x_k (+ noise)`, and
-//!    [`Controller::begin_step`]`(y_k, r(t_{k+1}))` returns the requests for `k+1`;
+//!    [`Controller::begin_step`](controller_fmu::core::Controller::begin_step)`(y_k, r(t_{k+1}))` returns the requests for `k+1`;
 //!    they depart now. Each is an invocation of its node ([`crate::node`]): it may be
 //!    lost, or arrive at `t_k + latency + execution time` (plus the measured round trip
 //!    when the node is a real HTTP endpoint).
@@ -38,8 +38,8 @@
 //!   ([`RunOptions`]) and why it cannot be ([`SimError`]).
 //! * [`records`]: what a run records: a trajectory [`Row`] per sample and an
 //!   [`Invocation`] per request, with its [`Fate`].
-//! * [`queue`]: the event queue and its order.
-//! * [`event_loop`]: the loop, one handler per kind of event ([`Prepared::run`], [`run`]).
+//! * `queue`: the event queue and its order.
+//! * `event_loop`: the loop, one handler per kind of event ([`Prepared::run`], [`run`]).
 //!
 //! The run's result, [`RunResult`](crate::results::RunResult), is in [`crate::results`].
 

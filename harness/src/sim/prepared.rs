@@ -1,6 +1,6 @@
 //! A scenario resolved once against the function's problems ([`Prepared`]), how it is
 //! run ([`RunOptions`]) and why it cannot be ([`SimError`]). The loop that runs it is
-//! [`super::event_loop`].
+//! `sim::event_loop`.
 
 use std::sync::Arc;
 

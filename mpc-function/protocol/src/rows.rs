@@ -17,7 +17,7 @@ use serde::de::{DeserializeSeed, SeqAccess, Visitor};
 use serde::ser::SerializeSeq;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
-/// Rows of numbers in one buffer (see the [module docs](self)).
+/// Rows of numbers in one buffer, `[[1.0, 2.0], [3.0, 4.0]]` on the wire.
 ///
 /// ```
 /// use mpc_protocol::Rows;
