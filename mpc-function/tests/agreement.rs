@@ -41,18 +41,6 @@ impl SplitMix {
     }
 }
 
-fn diag(values: &[f64]) -> RawMatrix {
-    RawMatrix::Rows(
-        (0..values.len())
-            .map(|i| {
-                (0..values.len())
-                    .map(|j| if i == j { values[i] } else { 0.0 })
-                    .collect()
-            })
-            .collect(),
-    )
-}
-
 /// A random spec with `n` states and `m` inputs: `A` scaled to a spectral radius of
 /// about 0.8-1.15, random `B`, diagonal costs, box bounds on every state and input, and a
 /// terminal set for the smaller ones (`terminal: none` above three states keeps the
@@ -90,8 +78,8 @@ fn random_spec(rng: &mut SplitMix, n: usize, m: usize, index: usize) -> RawSpec 
         bc: None,
         dynamics: None,
         c: None,
-        q: diag(&q),
-        r: diag(&r),
+        q: RawMatrix::diagonal(&q),
+        r: RawMatrix::diagonal(&r),
         x_min: Some(xb.iter().map(|x| -x).collect()),
         x_max: Some(xb),
         u_min: Some(ub.iter().map(|x| -x).collect()),

@@ -29,6 +29,23 @@ pub enum RawMatrix {
     Rows(Vec<Vec<f64>>),
 }
 
+impl RawMatrix {
+    /// The square matrix with `values` on its diagonal (a cost `Q` or `R` as most
+    /// specs write it).
+    #[must_use]
+    pub fn diagonal(values: &[f64]) -> Self {
+        RawMatrix::Rows(
+            (0..values.len())
+                .map(|i| {
+                    (0..values.len())
+                        .map(|j| if i == j { values[i] } else { 0.0 })
+                        .collect()
+                })
+                .collect(),
+        )
+    }
+}
+
 /// A true plant that differs from the controller's model (for simulation only).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

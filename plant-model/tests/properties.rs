@@ -110,18 +110,6 @@ fn matrix(rows: usize, cols: usize) -> impl Strategy<Value = Vec<Vec<f64>>> {
     prop::collection::vec(prop::collection::vec(-2.0..2.0f64, cols), rows)
 }
 
-fn diag(values: &[f64]) -> RawMatrix {
-    RawMatrix::Rows(
-        (0..values.len())
-            .map(|i| {
-                (0..values.len())
-                    .map(|j| if i == j { values[i] } else { 0.0 })
-                    .collect()
-            })
-            .collect(),
-    )
-}
-
 prop_compose! {
     fn raw_spec()(n in 1usize..4, m in 1usize..3)
         (a in matrix(n, n), b in matrix(n, m),
@@ -140,8 +128,8 @@ prop_compose! {
             bc: None,
             dynamics: None,
             c: None,
-            q: diag(&q),
-            r: diag(&r),
+            q: RawMatrix::diagonal(&q),
+            r: RawMatrix::diagonal(&r),
             x_min: bounded.then(|| xb.iter().map(|x| -x).collect()),
             x_max: bounded.then(|| xb.clone()),
             u_min: Some(ub.iter().map(|x| -x).collect()),
