@@ -15,10 +15,13 @@
 //! cargo (the `CARGO` variable is set) this program first runs
 //! `cargo build -p controller-fmu --lib` with its own profile and target directory,
 //! which is a no-op when the library is current: the command above always packages
-//! the current code. `--lib FILE` packages another build instead. The library is the
+//! the current code. That build runs without the variables `cargo run` sets to describe
+//! this package (`CARGO_MANIFEST_DIR`, `CARGO_PKG_*`, ...), so it shares every artifact
+//! with a `cargo build` started from the shell and rebuilds nothing that is current. `--lib FILE` packages another build instead. The library is the
 //! same for every spec and model identifier (it exports the plain `fmi2*` names); only
 //! the description, the spec in `resources/` and the library's file name differ.
 
+use std::ffi::OsString;
 use std::fs;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
@@ -69,6 +72,9 @@ fn build_library(exe_dir: &Path) -> Result<()> {
         .context("this program is not inside a cargo target directory")?;
     let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml");
     let mut cmd = Command::new(cargo);
+    for name in cargo_run_variables(std::env::vars_os().map(|(name, _)| name)) {
+        cmd.env_remove(name);
+    }
     cmd.arg("build")
         .arg("--manifest-path")
         .arg(&manifest)
@@ -90,6 +96,31 @@ fn build_library(exe_dir: &Path) -> Result<()> {
         bail!("`cargo build -p controller-fmu --lib` failed ({status})");
     }
     Ok(())
+}
+
+/// The variables `cargo run` sets for the program it runs that describe this package
+/// (`CARGO_MANIFEST_DIR`, `CARGO_MANIFEST_PATH`, `CARGO_PKG_*`, `CARGO_CRATE_NAME`,
+/// `CARGO_BIN_NAME`, `CARGO_PRIMARY_PACKAGE`), of the given names. The inner `cargo
+/// build` must not inherit them: a build script that declares
+/// `rerun-if-env-changed` on one of them (ring's does, for `CARGO_MANIFEST_DIR` and
+/// `CARGO_PKG_*`) is compared against cargo's own environment, which a shell-started
+/// cargo lacks. Inherited, they would rerun ring's build script and rebuild the TLS
+/// stack and this crate on every call, and the next `cargo build` or `cargo run` from
+/// the shell would rebuild them back.
+fn cargo_run_variables(names: impl Iterator<Item = OsString>) -> Vec<OsString> {
+    const EXACT: [&str; 5] = [
+        "CARGO_MANIFEST_DIR",
+        "CARGO_MANIFEST_PATH",
+        "CARGO_CRATE_NAME",
+        "CARGO_BIN_NAME",
+        "CARGO_PRIMARY_PACKAGE",
+    ];
+    names
+        .filter(|name| {
+            name.to_str()
+                .is_some_and(|name| EXACT.contains(&name) || name.starts_with("CARGO_PKG_"))
+        })
+        .collect()
 }
 
 fn main() -> Result<()> {
