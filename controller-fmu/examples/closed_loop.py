@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """A closed loop of the controller FMU and a simulated plant, from Python.
 
-    python closed_loop.py AssistedController.fmu my-plant.toml [--function-url URL]
+    python closed_loop.py AssistedController.fmu [my-plant.toml | CATALOG-NAME] [--function-url URL]
 
 Steps the controller FMU with fmpy against a numpy simulation of the spec's plant (the
 zero-order hold of its model; for a spec with nonlinear `dynamics`, its expressions
@@ -13,6 +13,11 @@ runs its local LQR alone; with the URL of an MPC function (`mpc-function --liste
 127.0.0.1:8080`) it is assisted. The FMU is made for the spec with
 `fmu-package --problem my-plant.toml --out MyPlant.fmu`; this script packages nothing.
 
+The plant's spec is by default the FMU's own (`resources/problem.json` inside it), else
+the spec file given, else the catalog name given: the FMU's own spec when it has that
+name, any other through `harness design NAME --json` ($HARNESS_BIN, else
+target/release/harness of this repository, else `harness` on the PATH).
+
 Timing, as the FMU's documentation says: `doStep(t, h)` reads y(t) and r(t) and sets
 the output for the next interval, so the input the FMU gives after doStep(t, h) is
 applied to the plant over [t + h, t + 2h). Before the first step it is the FMU's start
@@ -22,11 +27,14 @@ value (0).
 import argparse
 import json
 import math
+import os
 import pathlib
 import shutil
+import subprocess
 import sys
 import tempfile
 import tomllib
+import zipfile
 
 import numpy as np
 
@@ -37,6 +45,54 @@ def load_spec(path):
     if str(path).endswith(".toml"):
         return tomllib.loads(text)
     return json.loads(text)
+
+
+FMU_SPEC = "resources/problem.json"
+
+
+def fmu_spec(fmu_path):
+    """The spec the FMU carries (`resources/problem.json`)."""
+    with zipfile.ZipFile(fmu_path) as z:
+        return json.loads(z.read(FMU_SPEC))
+
+
+def harness_binary():
+    """The harness program that prints catalog specs."""
+    if os.environ.get("HARNESS_BIN"):
+        return os.environ["HARNESS_BIN"]
+    built = pathlib.Path(__file__).resolve().parents[2] / "target/release/harness"
+    if built.is_file():
+        return str(built)
+    return shutil.which("harness")
+
+
+def catalog_spec(name):
+    """A catalog spec, as `harness design NAME --json` prints it."""
+    harness = harness_binary()
+    if not harness:
+        raise SystemExit(
+            f"{name!r} is neither a spec file nor the FMU's own spec, and no harness "
+            "program prints catalog specs: build it (`cargo build --release -p harness`) "
+            "or set HARNESS_BIN"
+        )
+    done = subprocess.run([harness, "design", name, "--json"], capture_output=True,
+                          text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"{name!r} is not a spec file: {done.stderr.strip()}")
+    return json.loads(done.stdout)["spec"]
+
+
+def resolve_spec(fmu_path, spec=None):
+    """The plant's spec: the FMU's own when `spec` is None, else a spec file or a
+    catalog name (the FMU's own spec when it has that name). Returns (spec, where)."""
+    if spec is None:
+        return fmu_spec(fmu_path), f"{fmu_path}:{FMU_SPEC}"
+    if pathlib.Path(spec).is_file():
+        return load_spec(spec), str(spec)
+    own = fmu_spec(fmu_path)
+    if own.get("name") == spec:
+        return own, f"{fmu_path}:{FMU_SPEC}"
+    return catalog_spec(spec), f"catalog {spec}"
 
 
 def expm(m):
@@ -200,10 +256,11 @@ class ControllerFmu:
         shutil.rmtree(self.dir, ignore_errors=True)
 
 
-def run(fmu_path, spec_path, function_url=None, duration_s=8.0, amplitude=None,
+def run(fmu_path, spec_path=None, function_url=None, duration_s=8.0, amplitude=None,
         period_s=4.0, setpoint_limit=0.0, problem=None):
-    """The closed loop; returns the trace as arrays per sample and a summary."""
-    spec = load_spec(spec_path)
+    """The closed loop of the plant of `spec_path` (None: the FMU's own spec; else a
+    spec file or a catalog name); returns the trace as arrays per sample and a summary."""
+    spec, spec_path = resolve_spec(fmu_path, spec_path)
     plant = Plant(spec)
     fmu = ControllerFmu(fmu_path)
     n, m = plant.B.shape
@@ -318,7 +375,9 @@ def plot(trace, plant, spec, path, title=None):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("fmu", help="the controller FMU (made with fmu-package for this spec)")
-    ap.add_argument("spec", help="the problem spec file (JSON or TOML) of the plant")
+    ap.add_argument("spec", nargs="?",
+                    help="the plant's problem spec: a JSON/TOML file or a catalog name "
+                    "(default: the FMU's own, resources/problem.json)")
     ap.add_argument("--function-url", help="base URL of the MPC function; none: local LQR only")
     ap.add_argument("--duration", type=float, default=8.0, help="simulated seconds (8)")
     ap.add_argument("--amplitude", type=float,

@@ -192,6 +192,26 @@ def test_the_example_script_runs_and_plots(fmus, function, key, tmp_path):
     assert summary["max_state_violation"] <= 1e-4, summary
 
 
+@pytest.mark.parametrize("spec, name", [
+    (None, "ball-and-beam"),  # the FMU's own spec, resources/problem.json
+    ("ball-and-beam", "ball-and-beam"),  # its own spec by its catalog name
+    ("ball-and-beam-nonlinear", "ball-and-beam-nonlinear"),  # another, from harness
+])
+def test_the_example_script_takes_the_fmus_own_spec_or_a_catalog_name(
+        fmus, spec, name, tmp_path):
+    path, _ = fmus["ball-and-beam"]
+    summary_file = tmp_path / "summary.json"
+    done = subprocess.run(
+        [sys.executable, str(EXAMPLE), path, *([spec] if spec else []), "--duration", "1",
+         "--png", str(tmp_path / "loop.png"), "--summary", str(summary_file)],
+        capture_output=True, text=True, timeout=300, cwd=tmp_path,
+    )
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(summary_file.read_text())
+    assert (summary["spec"], summary["samples"]) == (name, 20), summary
+    assert summary["mode_shares"]["0"] == 1.0, summary
+
+
 def _slave(md, directory, name):
     from fmpy.fmi2 import FMU2Slave
 
