@@ -484,3 +484,54 @@ fn the_limits_are_the_defaults_of_the_code() {
         format!("{} ms", AppOptions::DEFAULT_TIMEOUT.as_millis())
     );
 }
+
+/// The top-level README's curl example of the function: its request is solved with the
+/// statuses, messages and costs of the answer it shows.
+#[test]
+fn the_top_level_readmes_curl_example_is_answered_as_it_shows() {
+    const TOP: &str = include_str!("../../README.md");
+    let section = TOP
+        .split("\n## The MPC function\n")
+        .nth(1)
+        .and_then(|rest| rest.split("\n## ").next())
+        .expect("README.md has a section \"The MPC function\"");
+    let request = section
+        .split("-d '")
+        .nth(1)
+        .and_then(|rest| rest.split('\'').next())
+        .expect("the section's curl sends a body with -d '...'");
+    let answer = section
+        .split("```text\n")
+        .nth(1)
+        .and_then(|rest| rest.split("```").next())
+        .expect("the section shows the answer in a text block");
+    let request = parse_solve_request(request.as_bytes()).unwrap();
+    let solved = engine().solve(&request).unwrap();
+    let update = "update the answer of the curl example in README.md";
+    let shown: Vec<&str> = answer.split("{\"horizon\":").skip(1).collect();
+    assert_eq!(shown.len(), solved.results.len(), "{update}");
+    for (got, text) in solved.results.iter().zip(shown) {
+        let h = got.horizon;
+        let status = serde_json::to_string(&got.status).unwrap();
+        assert!(
+            text.starts_with(&format!("{h},\"status\":{status}")),
+            "N = {h} is {status}: {update}"
+        );
+        if let Some(message) = &got.message {
+            assert!(
+                text.contains(&format!("\"message\":{}", serde_json::json!(message))),
+                "N = {h}: message {message:?}, {update}"
+            );
+        }
+        if let Some(cost) = got.cost {
+            assert!(
+                text.contains(&format!("\"cost\":{cost}")),
+                "N = {h}: cost {cost}, {update}"
+            );
+        }
+    }
+    assert!(
+        answer.contains(&format!("\"problem\":\"{}\"", solved.problem)),
+        "{update}"
+    );
+}

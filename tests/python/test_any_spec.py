@@ -139,6 +139,16 @@ def test_the_fmu_is_at_most_4_mb(fmus, fmu_path):
         assert os.path.getsize(path) <= 4_000_000, path
 
 
+def test_the_readme_gives_the_size_of_the_default_fmu(fmu_path):
+    import re
+
+    readme = (REPO_ROOT / "README.md").read_text()
+    said = re.search(r"The FMU is about ([0-9.]+) MB", readme)
+    assert said, "README.md no longer says the FMU's size"
+    size = os.path.getsize(fmu_path) / 1e6
+    assert abs(float(said.group(1)) - size) <= 0.15, f"the FMU is {size:.2f} MB: update README.md"
+
+
 @pytest.mark.parametrize("key", SPECS)
 def test_local_closed_loop_keeps_every_input_bound(fmus, example, key):
     path, spec = fmus[key]
