@@ -1,9 +1,14 @@
 //! Progress on stderr for the long commands (`paper`, `sweep`, `probe`): a bar on a
-//! terminal; elsewhere (CI logs, pipes) a line each time another tenth of the steps is
-//! done, so that a run of any length prints about ten lines.
+//! terminal; elsewhere (CI logs, pipes) a line for every step when there are at most
+//! [`EVERY_STEP_UP_TO`] (the paper's scenarios: each is named as it finishes), else a
+//! line each time another tenth of the steps is done, so that a run of any length
+//! prints at most about twenty lines.
 
 use std::io::IsTerminal;
 use std::sync::Mutex;
+
+/// The most steps of which a non-terminal prints every one.
+pub const EVERY_STEP_UP_TO: u64 = 20;
 
 /// Progress of `total` steps.
 #[derive(Debug)]
@@ -64,9 +69,11 @@ impl Progress {
     /// The line a non-terminal prints after `done` steps, if it prints one.
     fn line(&self, done: u64, message: &str) -> Option<String> {
         let total = self.total.max(1);
-        // The first step, the first that reaches each further tenth, and the last.
+        // Every step of a short run; of a long one the first, the first that reaches
+        // each further tenth, and the last.
         let tenth = |n: u64| (n * 10) / total;
-        (done == 1 || tenth(done) > tenth(done - 1) || done == self.total).then(|| {
+        let every = total <= EVERY_STEP_UP_TO;
+        (every || done == 1 || tenth(done) > tenth(done - 1) || done == self.total).then(|| {
             format!(
                 "harness: {} {done}/{} ({}%): {message}",
                 self.what,
@@ -108,16 +115,25 @@ mod tests {
     }
 
     #[test]
-    fn a_non_terminal_prints_about_ten_lines_whatever_the_total() {
-        for total in [1, 2, 7, 10, 12, 100, 200, 1000, 12_345] {
+    fn a_non_terminal_prints_every_step_of_a_short_run_and_about_ten_lines_of_a_long_one() {
+        for total in [1, 2, 7, 10, 13, EVERY_STEP_UP_TO] {
+            assert_eq!(printed(total), (1..=total).collect::<Vec<_>>(), "{total}");
+        }
+        for total in [EVERY_STEP_UP_TO + 1, 100, 200, 1000, 12_345] {
             let lines = printed(total);
             assert!(lines.len() <= 11, "{total}: {lines:?}");
-            assert!(lines.len() >= total.min(10) as usize, "{total}: {lines:?}");
+            assert!(lines.len() >= 10, "{total}: {lines:?}");
             assert_eq!(lines.first(), Some(&1), "{total}");
             assert_eq!(lines.last(), Some(&total), "{total}");
         }
         assert_eq!(printed(100), [1, 10, 20, 30, 40, 50, 60, 70, 80, 90, 100]);
-        assert_eq!(printed(3), [1, 2, 3]);
+    }
+
+    #[test]
+    fn the_paper_names_every_one_of_its_steps() {
+        let steps = crate::paper::steps();
+        assert!(steps > 1 && steps <= EVERY_STEP_UP_TO, "{steps}");
+        assert_eq!(printed(steps).len() as u64, steps);
     }
 
     #[test]
@@ -126,13 +142,13 @@ mod tests {
             bar: None,
             quiet: false,
             what: "sweep".into(),
-            total: 20,
+            total: 40,
             done: Mutex::new(0),
         };
         assert_eq!(
-            p.line(2, "seed 2").as_deref(),
-            Some("harness: sweep 2/20 (10%): seed 2")
+            p.line(4, "seed 4").as_deref(),
+            Some("harness: sweep 4/40 (10%): seed 4")
         );
-        assert_eq!(p.line(3, "seed 3"), None);
+        assert_eq!(p.line(5, "seed 5"), None);
     }
 }

@@ -28,7 +28,7 @@ pub fn esc(s: &str) -> String {
 }
 
 const STYLE: &str = "body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}\
-table{border-collapse:collapse;margin:1em 0;font-size:14px}td,th{border:1px solid #bbb;padding:3px 8px;text-align:right}\
+table{border-collapse:collapse;margin:1em 0;font-size:14px;max-width:100%}td,th{border:1px solid #bbb;padding:3px 8px;text-align:right;overflow-wrap:anywhere}\
 th{background:#eee}td:first-child,th:first-child{text-align:left}figure{margin:1.5em 0}img{max-width:100%;border:1px solid #ddd}\
 figcaption{font-size:14px;color:#444;margin-top:.4em}code{background:#f4f4f4;padding:0 3px}.worse{color:#a00}.note{font-size:14px;color:#444}.params td{text-align:left}";
 
@@ -101,19 +101,18 @@ fn paper_table(out: &mut String) {
     out.push_str("</tr></table>\n");
 }
 
+/// The metrics of every run in two tables, the closed loop's and the invocations', each
+/// narrow enough for the page (one table of all 16 columns overflowed a 1400 px window).
 fn metrics_table(out: &mut String, outcomes: &[&Outcome]) {
     out.push_str(
-        "<table><tr><th>scenario</th><th>max |x1|</th><th>time outside (s)</th><th>IAE</th><th>ISE</th>\
-         <th>rise (s)</th><th>settling (s)</th><th>overshoot %</th><th>invocations</th><th>delivered</th><th>late</th>\
-         <th>lost</th><th>infeasible</th><th>wrong answers</th><th>discarded</th><th>local / assisted / transition</th></tr>\n",
+        "<table class=\"metrics\"><tr><th>scenario</th><th>max |x1|</th><th>time outside (s)</th><th>IAE</th><th>ISE</th>\
+         <th>rise (s)</th><th>settling (s)</th><th>overshoot %</th><th>local / assisted / transition</th></tr>\n",
     );
     for o in outcomes {
         let m: &Metrics = &o.metrics;
         let rise = mean_opt(m.steps.iter().map(|s| s.rise_time_s));
         let settle = mean_opt(m.steps.iter().map(|s| s.settling_time_s));
         let overshoot = m.steps.iter().map(|s| s.overshoot_pct).fold(0.0, f64::max);
-        let lost =
-            m.invocations.lost_request + m.invocations.lost_response + m.invocations.lost_outage;
         let cls = if m.leaves_x1_bounds {
             " class=\"worse\""
         } else {
@@ -122,7 +121,7 @@ fn metrics_table(out: &mut String, outcomes: &[&Outcome]) {
         let _ = writeln!(
             out,
             "<tr><td>{}</td><td{cls}>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td>\
-             <td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{} / {} / {}</td></tr>",
+             <td>{} / {} / {}</td></tr>",
             esc(&m.scenario),
             num(m.max_abs_x1, 4),
             num(m.time_outside_s, 2),
@@ -131,6 +130,24 @@ fn metrics_table(out: &mut String, outcomes: &[&Outcome]) {
             opt_s(rise),
             opt_s(settle),
             num(overshoot, 1),
+            m.modes.local,
+            m.modes.assisted,
+            m.modes.transition
+        );
+    }
+    out.push_str("</table>\n");
+    out.push_str(
+        "<table class=\"metrics\"><tr><th>scenario</th><th>invocations</th><th>delivered</th><th>late</th>\
+         <th>lost</th><th>infeasible</th><th>wrong answers</th><th>discarded (by reason)</th></tr>\n",
+    );
+    for o in outcomes {
+        let m: &Metrics = &o.metrics;
+        let lost =
+            m.invocations.lost_request + m.invocations.lost_response + m.invocations.lost_outage;
+        let _ = writeln!(
+            out,
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            esc(&m.scenario),
             m.invocations.total,
             m.invocations.delivered,
             m.invocations.late,
@@ -138,9 +155,6 @@ fn metrics_table(out: &mut String, outcomes: &[&Outcome]) {
             m.results.infeasible,
             m.invocations.wrong_delivered,
             esc(&discards(m)),
-            m.modes.local,
-            m.modes.assisted,
-            m.modes.transition
         );
     }
     out.push_str("</table>\n");
@@ -804,5 +818,86 @@ mod tests {
             &[("plant.problem", "\"ball-and-beam\"")],
         );
         assert_eq!(model_error(&linear_plant), "the nominal model");
+    }
+
+    /// Headless Chromium (`CHROMIUM`, else Debian's), or a panic that says how to get it.
+    fn chromium() -> std::path::PathBuf {
+        [
+            std::env::var("CHROMIUM").unwrap_or_default(),
+            "/usr/bin/chromium".into(),
+            "/usr/bin/chromium-browser".into(),
+        ]
+        .iter()
+        .filter(|c| !c.is_empty())
+        .map(std::path::PathBuf::from)
+        .find(|p| p.is_file())
+        .expect(
+            "headless Chromium is needed for this test: apt-get install chromium (or set CHROMIUM)",
+        )
+    }
+
+    /// The report of Table I's scenarios (cut to 1 s), laid out by headless Chromium in a
+    /// 1400 px window: the page is no wider than the window, no table is wider than the
+    /// page's column, and no cell of the metrics tables wraps to more than two lines.
+    #[test]
+    fn the_report_fits_a_1400_px_window_in_headless_chromium() {
+        let names = crate::scenario::PAPER_SCENARIOS
+            .iter()
+            .chain(crate::scenario::EXTRA_SCENARIOS.iter());
+        let html = paper_html(&result(names.map(|n| outcome(n, &[])).collect()));
+        // Measured by a script the copy adds, which leaves its findings in the title.
+        let probe = "<script>(function(){\
+            var body=document.body.getBoundingClientRect().right-parseFloat(getComputedStyle(document.body).paddingRight);\
+            var over=0,lines=0;\
+            document.querySelectorAll('table').forEach(function(t){over=Math.max(over,t.getBoundingClientRect().right-body);});\
+            document.querySelectorAll('table.metrics td').forEach(function(td){\
+              var r=document.createRange();r.selectNodeContents(td);var tops={};\
+              Array.prototype.forEach.call(r.getClientRects(),function(q){tops[Math.round(q.top)]=1;});\
+              lines=Math.max(lines,Object.keys(tops).length);});\
+            document.title='layout '+document.documentElement.scrollWidth+' '+window.innerWidth+' '+Math.ceil(over)+' '+lines;\
+            })();</script></body>";
+        let html = html.replace("</body>", probe);
+        let dir = std::env::temp_dir().join(format!("harness-report-width-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(dir.join("profile")).unwrap();
+        let page = dir.join("report.html");
+        std::fs::write(&page, html).unwrap();
+        let out = std::process::Command::new(chromium())
+            .args([
+                "--headless",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--disable-background-networking",
+                "--hide-scrollbars",
+                "--window-size=1400,1000",
+                "--dump-dom",
+            ])
+            .arg(format!("--user-data-dir={}", dir.join("profile").display()))
+            .arg(format!("file://{}", page.display()))
+            .stderr(std::process::Stdio::null())
+            .output()
+            .expect("chromium starts");
+        let _ = std::fs::remove_dir_all(&dir);
+        let dom = String::from_utf8_lossy(&out.stdout);
+        let title = dom
+            .split("<title>layout ")
+            .nth(1)
+            .and_then(|t| t.split("</title>").next())
+            .unwrap_or_else(|| panic!("the probe did not run: {}", &dom[..dom.len().min(500)]));
+        let v: Vec<i64> = title.split(' ').map(|x| x.parse().unwrap()).collect();
+        let (page_width, window, over, lines) = (v[0], v[1], v[2], v[3]);
+        assert_eq!(window, 1400, "{title}");
+        assert!(
+            page_width <= window,
+            "the page is {page_width} px wide in a {window} px window"
+        );
+        assert!(
+            over <= 0,
+            "a table reaches {over} px beyond the page's column"
+        );
+        assert!(
+            lines <= 2,
+            "a cell of the metrics tables wraps to {lines} lines"
+        );
     }
 }
