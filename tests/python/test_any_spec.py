@@ -139,6 +139,16 @@ def test_the_fmu_is_at_most_4_mb(fmus, fmu_path):
         assert os.path.getsize(path) <= 4_000_000, path
 
 
+def test_the_readme_gives_the_size_of_the_default_fmu(fmu_path):
+    import re
+
+    readme = (REPO_ROOT / "README.md").read_text()
+    said = re.search(r"The FMU is about ([0-9.]+) MB", readme)
+    assert said, "README.md no longer says the FMU's size"
+    size = os.path.getsize(fmu_path) / 1e6
+    assert abs(float(said.group(1)) - size) <= 0.15, f"the FMU is {size:.2f} MB: update README.md"
+
+
 @pytest.mark.parametrize("key", SPECS)
 def test_local_closed_loop_keeps_every_input_bound(fmus, example, key):
     path, spec = fmus[key]
@@ -190,6 +200,26 @@ def test_the_example_script_runs_and_plots(fmus, function, key, tmp_path):
     assert_ran(summary, key)
     assert summary["assisted"] and summary["mode_shares"]["1"] >= 0.8, summary
     assert summary["max_state_violation"] <= 1e-4, summary
+
+
+@pytest.mark.parametrize("spec, name", [
+    (None, "ball-and-beam"),  # the FMU's own spec, resources/problem.json
+    ("ball-and-beam", "ball-and-beam"),  # its own spec by its catalog name
+    ("ball-and-beam-nonlinear", "ball-and-beam-nonlinear"),  # another, from harness
+])
+def test_the_example_script_takes_the_fmus_own_spec_or_a_catalog_name(
+        fmus, spec, name, tmp_path):
+    path, _ = fmus["ball-and-beam"]
+    summary_file = tmp_path / "summary.json"
+    done = subprocess.run(
+        [sys.executable, str(EXAMPLE), path, *([spec] if spec else []), "--duration", "1",
+         "--png", str(tmp_path / "loop.png"), "--summary", str(summary_file)],
+        capture_output=True, text=True, timeout=300, cwd=tmp_path,
+    )
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(summary_file.read_text())
+    assert (summary["spec"], summary["samples"]) == (name, 20), summary
+    assert summary["mode_shares"]["0"] == 1.0, summary
 
 
 def _slave(md, directory, name):
