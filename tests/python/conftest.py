@@ -5,10 +5,12 @@ ball-and-beam plant.
 Paths come from the environment, as the repository's test command sets them:
 FMU_PATH (default target/fmu/AssistedController.fmu), MPC_FUNCTION_BIN (default
 target/release/mpc-function) and FMU_PACKAGE_BIN (default target/release/fmu-package,
-next to libcontroller_fmu.so), relative to the repository root. A missing file is a
-failure with the command that builds it, never a silent skip.
+next to libcontroller_fmu.so) and HARNESS_BIN (default target/release/harness), relative
+to the repository root. A missing file is a failure with the command that builds it
+(`require_file`), never a silent skip.
 """
 
+import json
 import os
 import pathlib
 import shutil
@@ -35,15 +37,31 @@ def _path_from_env(var, default):
     return path if path.is_absolute() else REPO_ROOT / path
 
 
+def require_file(var, default, what, build):
+    """The file at $var (else `default`), relative to the repository root; a test
+    failure naming `what` and the command `build` that makes it when it is missing."""
+    path = _path_from_env(var, default)
+    if not path.is_file():
+        pytest.fail(f"{what} not found at {path} ({var}); build it with `{build}`",
+                    pytrace=False)
+    return path
+
+
+def harness_design(problem):
+    """`harness design PROBLEM --json` ($HARNESS_BIN, else target/release/harness):
+    the discrete model, the spec and its fingerprint."""
+    harness = require_file("HARNESS_BIN", "target/release/harness", "harness binary",
+                           "cargo build --release -p harness")
+    done = subprocess.run([str(harness), "design", str(problem), "--json"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout)
+
+
 @pytest.fixture(scope="session")
 def fmu_path():
-    path = _path_from_env("FMU_PATH", "target/fmu/AssistedController.fmu")
-    if not path.is_file():
-        pytest.fail(
-            f"FMU not found at {path} (FMU_PATH); build it with "
-            "`cargo run --release -p controller-fmu --bin fmu-package`",
-            pytrace=False,
-        )
+    path = require_file("FMU_PATH", "target/fmu/AssistedController.fmu", "FMU",
+                        "cargo run --release -p controller-fmu --bin fmu-package")
     return str(path)
 
 
@@ -201,13 +219,8 @@ def _die_with_parent():
 def _start_function(extra_env=None, extra_args=()):
     """Starts the real mpc-function binary on a free loopback port; returns the process
     and its base URL once /health answers."""
-    binary = _path_from_env("MPC_FUNCTION_BIN", "target/release/mpc-function")
-    if not binary.is_file():
-        pytest.fail(
-            f"mpc-function binary not found at {binary} (MPC_FUNCTION_BIN); build it with "
-            "`cargo build --release -p mpc-function`",
-            pytrace=False,
-        )
+    binary = require_file("MPC_FUNCTION_BIN", "target/release/mpc-function",
+                          "mpc-function binary", "cargo build --release -p mpc-function")
     port = _free_port()
     url = f"http://127.0.0.1:{port}"
     env = dict(os.environ, **(extra_env or {}))
@@ -265,13 +278,8 @@ def mpc_function_with_specs():
 
 def package_fmu(problem, out, model_identifier):
     """Runs the real fmu-package for `problem` (catalog name or spec file)."""
-    binary = _path_from_env("FMU_PACKAGE_BIN", "target/release/fmu-package")
-    if not binary.is_file():
-        pytest.fail(
-            f"fmu-package not found at {binary} (FMU_PACKAGE_BIN); build it with "
-            "`cargo build --release -p controller-fmu`",
-            pytrace=False,
-        )
+    binary = require_file("FMU_PACKAGE_BIN", "target/release/fmu-package", "fmu-package",
+                          "cargo build --release -p controller-fmu")
     done = subprocess.run(
         [str(binary), "--no-build", "--problem", str(problem), "--out", str(out),
          "--model-identifier", model_identifier],

@@ -17,12 +17,11 @@ import json
 import math
 import re
 import struct
-import subprocess
 import urllib.request
 
 import pytest
 
-from conftest import SPECS_DIR, _path_from_env
+from conftest import SPECS_DIR, harness_design
 
 DOMAIN = b"cloud-assisted-control/spec-fingerprint/v1"
 DYNAMICS = b"dynamics/v1"
@@ -209,17 +208,6 @@ def fingerprint(design):
     return "sha256:" + hashlib.sha256(canonical_bytes(design)).hexdigest()
 
 
-def design_of(problem):
-    binary = _path_from_env("HARNESS_BIN", "target/release/harness")
-    if not binary.is_file():
-        pytest.fail(f"harness not found at {binary} (HARNESS_BIN); build it with "
-                    "`cargo build --release -p harness`", pytrace=False)
-    done = subprocess.run([str(binary), "design", problem, "--json"],
-                          capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, done.stderr
-    return json.loads(done.stdout)
-
-
 def test_the_canonical_form_of_the_ball_and_beam_expression():
     # Written out by hand from the grammar and the rules: the known answer for the
     # canonical form itself (the grammar's precedence, numbers, slots, powi).
@@ -235,7 +223,7 @@ def test_the_canonical_form_of_the_ball_and_beam_expression():
 
 @pytest.mark.parametrize("key", CASES)
 def test_the_documented_layout_gives_the_fingerprint_harness_design_reports(key):
-    design = design_of(CASES[key])
+    design = harness_design(CASES[key])
     assert ("dynamics" in design["spec"]) == key.endswith("nonlinear")
     assert fingerprint(design) == design["fingerprint"], (
         f"{key}: the fingerprint computed from the layout documented in "
@@ -247,7 +235,7 @@ def test_the_documented_layout_gives_the_fingerprint_harness_design_reports(key)
 @pytest.mark.parametrize("key", CASES)
 def test_the_function_answers_with_the_fingerprint_of_the_documented_layout(
         key, mpc_function_with_specs):
-    design = design_of(CASES[key])
+    design = harness_design(CASES[key])
     n = len(design["A"])
     body = json.dumps({"problem": design["spec"]["name"], "state": [0.0] * n,
                        "horizons": [4]}).encode()

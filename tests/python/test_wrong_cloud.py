@@ -5,7 +5,6 @@ and the FMI logger says why; against the honest function nothing is discarded.""
 
 import copy
 import json
-import subprocess
 import threading
 import urllib.request
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -13,28 +12,10 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 import numpy as np
 import pytest
 
-from conftest import X_MAX, LogCapture, _path_from_env, closed_loop
+from conftest import X_MAX, LogCapture, closed_loop, harness_design
 
 SECONDS = 6.0
 WARNING = 1
-
-
-def design():
-    """`harness design ball-and-beam --json`: the discrete model and the spec."""
-    harness = _path_from_env("HARNESS_BIN", "target/release/harness")
-    if not harness.is_file():
-        pytest.fail(
-            f"harness binary not found at {harness} (HARNESS_BIN); build it with "
-            "`cargo build --release -p harness`",
-            pytrace=False,
-        )
-    out = subprocess.run(
-        [str(harness), "design", "ball-and-beam", "--json"],
-        check=True,
-        capture_output=True,
-        text=True,
-    )
-    return json.loads(out.stdout)
 
 
 class WrongCloud:
@@ -131,7 +112,7 @@ class WrongCloud:
 
 @pytest.fixture(scope="module")
 def doc():
-    return design()
+    return harness_design("ball-and-beam")
 
 
 def discards_logged(log):
