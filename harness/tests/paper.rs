@@ -283,22 +283,6 @@ fn the_report_has_a_nonlinear_section_with_both_scenarios() {
     assert!(!table1.contains("nonlinear"));
 }
 
-fn chromium() -> PathBuf {
-    let candidates = [
-        std::env::var("CHROMIUM").unwrap_or_default(),
-        "/usr/bin/chromium".into(),
-        "/usr/bin/chromium-browser".into(),
-    ];
-    candidates
-        .iter()
-        .filter(|c| !c.is_empty())
-        .map(PathBuf::from)
-        .find(|p| p.is_file())
-        .expect(
-            "headless Chromium is needed for this test: apt-get install chromium (or set CHROMIUM)",
-        )
-}
-
 #[test]
 fn report_opens_in_headless_chromium_and_shows_the_figures() {
     let dir = paper_dir();
@@ -308,7 +292,7 @@ fn report_opens_in_headless_chromium_and_shows_the_figures() {
     let shot = dir.join("report-screenshot.png");
     let _ = std::fs::remove_file(&shot);
     let url = format!("file://{}", dir.join("report.html").display());
-    let mut child = Command::new(chromium())
+    let mut child = Command::new(test_support::chromium())
         .args([
             "--headless",
             "--no-sandbox",

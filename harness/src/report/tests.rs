@@ -130,20 +130,6 @@ fn the_model_error_is_where_the_plant_differs_from_the_model() {
     assert_eq!(model_error(&linear_plant), "the nominal model");
 }
 
-/// Headless Chromium (`CHROMIUM`, else Debian's), or a panic that says how to get it.
-fn chromium() -> std::path::PathBuf {
-    [
-        std::env::var("CHROMIUM").unwrap_or_default(),
-        "/usr/bin/chromium".into(),
-        "/usr/bin/chromium-browser".into(),
-    ]
-    .iter()
-    .filter(|c| !c.is_empty())
-    .map(std::path::PathBuf::from)
-    .find(|p| p.is_file())
-    .expect("headless Chromium is needed for this test: apt-get install chromium (or set CHROMIUM)")
-}
-
 /// The report of Table I's scenarios (cut to 1 s), laid out by headless Chromium in a
 /// 1400 px window: the page is no wider than the window, no table is wider than the
 /// page's column, and no cell of the metrics tables wraps to more than two lines.
@@ -170,7 +156,7 @@ fn the_report_fits_a_1400_px_window_in_headless_chromium() {
     std::fs::create_dir_all(dir.join("profile")).unwrap();
     let page = dir.join("report.html");
     std::fs::write(&page, html).unwrap();
-    let out = std::process::Command::new(chromium())
+    let out = std::process::Command::new(test_support::chromium())
         .args([
             "--headless",
             "--no-sandbox",

@@ -1,6 +1,7 @@
 //! Fixtures shared by the workspace's tests and benchmarks: answers of the MPC function
-//! made without it, so that a test controls every number the controller receives, and
-//! the fenced examples of a README, for the tests that run them.
+//! made without it, so that a test controls every number the controller receives, the
+//! fenced examples of a README, for the tests that run them, and the headless Chromium
+//! of the browser tests.
 //!
 //! ```
 //! use plant_model::{Design, catalog};
@@ -105,4 +106,25 @@ pub fn fenced_blocks(text: &str, lang: &str) -> Vec<String> {
     }
     assert!(current.is_none(), "an unclosed ```{lang} block");
     out
+}
+
+/// Headless Chromium for the browser tests: `$CHROMIUM` if set and a file, else
+/// Debian's `/usr/bin/chromium` or `/usr/bin/chromium-browser`.
+///
+/// # Panics
+///
+/// If there is none, with how to get one (`tests/run` installs it as root, else skips
+/// the browser tests).
+#[must_use]
+pub fn chromium() -> std::path::PathBuf {
+    [
+        std::env::var("CHROMIUM").unwrap_or_default(),
+        "/usr/bin/chromium".into(),
+        "/usr/bin/chromium-browser".into(),
+    ]
+    .iter()
+    .filter(|c| !c.is_empty())
+    .map(std::path::PathBuf::from)
+    .find(|p| p.is_file())
+    .expect("headless Chromium is needed for this test: apt-get install chromium (or set CHROMIUM)")
 }
