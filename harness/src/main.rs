@@ -10,7 +10,6 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 use harness::backend::{Backend, Http, InProcess};
-use harness::paper::PaperOptions;
 use harness::progress::Progress;
 use harness::results::Outcome;
 use harness::scenario::Scenario;
@@ -235,7 +234,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         } => {
             let start = Instant::now();
             let s = setup(&endpoints)?;
-            let options = PaperOptions {
+            let options = RunOptions {
                 seed,
                 realtime: endpoints.realtime,
                 cloud: s.cloud,

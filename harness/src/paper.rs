@@ -12,7 +12,6 @@ use std::time::Instant;
 use anyhow::Context;
 use rayon::prelude::*;
 
-use crate::backend::Backend;
 use crate::example;
 use crate::progress::Progress;
 use crate::results::{Outcome, PaperResult};
@@ -20,19 +19,6 @@ use crate::scenario::{
     EXAMPLE_SCENARIOS, EXTRA_SCENARIOS, NONLINEAR_SCENARIOS, PAPER_SCENARIOS, Scenario,
 };
 use crate::sim::{Prepared, Problems, RunOptions};
-
-/// What `harness paper` needs besides the output directory.
-#[derive(Debug, Clone)]
-pub struct PaperOptions {
-    /// Seed of every random stream.
-    pub seed: u64,
-    /// Pace the loop on the wall clock.
-    pub realtime: bool,
-    /// Cloud backend.
-    pub cloud: Arc<dyn Backend>,
-    /// Edge backend.
-    pub edge: Arc<dyn Backend>,
-}
 
 /// Every scenario `harness paper` runs, in its order: the paper's
 /// ([`PAPER_SCENARIOS`], [`EXTRA_SCENARIOS`]), the section IV.E example's
@@ -62,25 +48,21 @@ pub fn steps() -> u64 {
     scenarios().map_or(0, |s| s.len() as u64) + 1
 }
 
-/// Runs the paper's evaluation (no files written).
+/// Runs the paper's evaluation (no files written): every scenario of [`scenarios`] with
+/// the same `options` (seed, pacing, the cloud's and the edge's backends), which the
+/// result records.
 pub fn compute(
     problems: &Problems,
-    options: &PaperOptions,
+    options: &RunOptions,
     progress: &Progress,
 ) -> anyhow::Result<PaperResult> {
     let start = Instant::now();
-    let run_options = RunOptions {
-        seed: options.seed,
-        realtime: options.realtime,
-        cloud: Arc::clone(&options.cloud),
-        edge: Arc::clone(&options.edge),
-    };
     let outcomes: Vec<anyhow::Result<Outcome>> = scenarios()?
         .par_iter()
         .map(|scenario| {
             let t = Instant::now();
             let prepared = Arc::new(Prepared::new(scenario, problems)?);
-            let outcome = Outcome::run(prepared, &run_options)?;
+            let outcome = Outcome::run(prepared, options)?;
             if let Some(w) = outcome.endpoint_warning() {
                 progress.note(&w);
             }

@@ -12,8 +12,6 @@ use std::sync::Arc;
 use common::harness_ok;
 
 use controller_fmu::core::Mode;
-use harness::backend::{Backend, InProcess};
-use harness::paper::PaperOptions;
 use harness::progress::Progress;
 use harness::results::Outcome;
 use harness::scenario::Scenario;
@@ -136,13 +134,7 @@ fn files(dir: &Path) -> BTreeSet<PathBuf> {
 #[test]
 fn the_nonlinear_section_leaves_the_papers_outputs_unchanged() {
     let engine = mpc_function::Engine::with_catalog(Default::default()).unwrap();
-    let backend: Arc<dyn Backend> = Arc::new(InProcess::new(engine.clone()));
-    let options = PaperOptions {
-        seed: 1,
-        realtime: false,
-        cloud: Arc::clone(&backend),
-        edge: backend,
-    };
+    let options = RunOptions::in_process(&engine, 1);
     let progress = Progress::new(harness::paper::steps(), "paper", true);
     let with = harness::paper::compute(&Problems::new(engine), &options, &progress).unwrap();
     let names: Vec<&str> = with.nonlinear.iter().map(|o| o.run.name()).collect();
