@@ -1,12 +1,15 @@
 //! `harness design PROBLEM`: the control design derived from a spec, as JSON or text.
 //!
 //! The JSON document:
-//! `{"problem", "dt", "A", "B", "K", "P", "terminal_set": {"H", "h"}, "spec",
-//! "fingerprint"}` with the model after discretization, the LQR gain (u = -K x), the
-//! DARE solution, the terminal set `{x : H x <= h}` for the regulator problem (the slice
-//! of the tracking set at the origin reference, redundant rows removed; `null` when the
-//! spec asks for `"terminal": "none"`), the spec itself in discrete form (a document
-//! that reads back as the same spec) and its fingerprint
+//! `{"problem", "dt", "A", "B", "K", "P", "terminal_set": {"H", "h"}, "tracking":
+//! {"M_x", "M_u", "H", "G", "h"}, "spec", "fingerprint"}` with the model after
+//! discretization, the LQR gain (u = -K x), the DARE solution, the terminal set
+//! `{x : H x <= h}` for the regulator problem (the slice of the tracking set at the
+//! origin reference, redundant rows removed; `null` when the spec asks for `"terminal":
+//! "none"`), the tracking design (the equilibria `x_r = M_x θ`, `u_r = M_u θ` and the
+//! terminal set of every reference, `{e : H e + G θ <= h}` with `e = x - x_r`, every row;
+//! `H`, `G`, `h` are `null` with `"terminal": "none"`), the spec itself in discrete form
+//! (a document that reads back as the same spec) and its fingerprint
 //! (`plant_model::ProblemSpec::fingerprint`), as the function reports it.
 
 use nalgebra::{DMatrix, DVector};
@@ -71,6 +74,14 @@ pub fn design_json(design: &Design) -> Result<Value, DesignDocError> {
             "h": vector(&set.h_vec),
         })
     });
+    let set = design.terminal.as_ref();
+    let tracking = json!({
+        "M_x": matrix_rows(&design.m_x),
+        "M_u": matrix_rows(&design.m_u),
+        "H": set.map(|t| matrix_rows(&t.h_e)),
+        "G": set.map(|t| matrix_rows(&t.g)),
+        "h": set.map(|t| vector(&t.h)),
+    });
     let mut doc = json!({
         "problem": design.spec.name,
         "dt": design.spec.dt_s,
@@ -79,6 +90,7 @@ pub fn design_json(design: &Design) -> Result<Value, DesignDocError> {
         "K": matrix_rows(&design.k),
         "P": matrix_rows(&design.p),
         "terminal_set": terminal,
+        "tracking": tracking,
         "spec": serde_json::to_value(design.spec.to_raw()).unwrap_or(Value::Null),
         "fingerprint": design.spec.fingerprint(),
     });

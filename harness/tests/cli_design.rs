@@ -48,6 +48,45 @@ fn paper_example_json_has_the_documented_shape() {
     assert!(slack.iter().any(|s| s.abs() < 1e-3), "{slack:?}");
 }
 
+/// The tracking design: `x_r = M_x θ` is an equilibrium of `A`, `B` with `u_r = M_u θ`,
+/// and the tracking set at `θ = 0` holds the regulator set's vertex and is tight there.
+#[test]
+fn the_tracking_design_gives_equilibria_and_the_set_of_every_reference() {
+    let out = harness_ok(&["design", "paper-example", "--json"]);
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rows =
+        |v: &serde_json::Value| -> Vec<Vec<f64>> { serde_json::from_value(v.clone()).unwrap() };
+    let t = &doc["tracking"];
+    let (mx, mu, a, b) = (
+        rows(&t["M_x"]),
+        rows(&t["M_u"]),
+        rows(&doc["A"]),
+        rows(&doc["B"]),
+    );
+    let p = mx[0].len();
+    for j in 0..p {
+        for i in 0..2 {
+            let ax: f64 = (0..2).map(|l| a[i][l] * mx[l][j]).sum::<f64>() + b[i][0] * mu[0][j];
+            assert!(
+                (ax - mx[i][j]).abs() < 1e-9,
+                "column {j}: A x_r + B u_r != x_r"
+            );
+        }
+    }
+    let (h, g) = (rows(&t["H"]), rows(&t["G"]));
+    let hv: Vec<f64> = serde_json::from_value(t["h"].clone()).unwrap();
+    assert_eq!((h.len(), g.len()), (hv.len(), hv.len()));
+    assert!(g.iter().all(|row| row.len() == p));
+    let v = [-1.0521, 0.2];
+    let slack: Vec<f64> = h
+        .iter()
+        .zip(&hv)
+        .map(|(r, b)| b - r[0] * v[0] - r[1] * v[1])
+        .collect();
+    assert!(slack.iter().all(|s| *s > -1e-3), "{slack:?}");
+    assert!(slack.iter().any(|s| s.abs() < 1e-3), "{slack:?}");
+}
+
 #[test]
 fn a_nonlinear_spec_prints_its_safe_setpoint_limit() {
     let out = harness_ok(&["design", "ball-and-beam-nonlinear", "--json"]);

@@ -171,6 +171,10 @@ pub enum BuildError {
         /// The horizon.
         horizon: usize,
     },
+    /// The QP has stage costs of its own ([`crate::qp::StageCost`]), which this solver
+    /// does not read.
+    #[error("the QP has stage costs of its own, which the Clarabel solver does not take")]
+    StageCosts,
     /// Clarabel rejected the problem data or the settings.
     #[error("cannot set up the QP of horizon {horizon}: {message}")]
     Solver {
@@ -216,6 +220,9 @@ impl HorizonSolver {
         }
         if !shape.stages.covers(horizon) {
             return Err(BuildError::Stages { horizon });
+        }
+        if shape.stages.has_costs() {
+            return Err(BuildError::StageCosts);
         }
         let (n, m) = (shape.n, shape.m);
         let vars = variables(shape, horizon);

@@ -5,6 +5,7 @@ use mpc_protocol::Limits;
 use crate::clarabel::SolverSettings;
 use crate::riccati::RiccatiSettings;
 use crate::solvers::SolverKind;
+use crate::sqp::SqpSettings;
 
 /// Configuration of an [`Engine`](crate::Engine).
 #[derive(Debug, Clone, PartialEq)]
@@ -19,6 +20,9 @@ pub struct EngineConfig {
     /// Clarabel's interior-point settings (the [`SolverKind::Clarabel`] path and the
     /// hand-over).
     pub clarabel: SolverSettings,
+    /// Settings of the nonlinear MPC's SQP ([`crate::sqp`]), for specs with `dynamics`;
+    /// its QPs use [`EngineConfig::riccati`] whatever [`EngineConfig::solver`] says.
+    pub sqp: SqpSettings,
     /// Worker threads for the horizons of a request; 0 means one per core.
     pub threads: usize,
     /// How many warm-started chains a request's horizons are solved in (Riccati solver
@@ -70,6 +74,7 @@ impl Default for EngineConfig {
             solver: SolverKind::default(),
             riccati: RiccatiSettings::default(),
             clarabel: SolverSettings::default(),
+            sqp: SqpSettings::default(),
             threads: 0,
             warm_chains: 0,
             inline_cache: Self::DEFAULT_INLINE_CACHE,

@@ -67,6 +67,7 @@ pub mod registry;
 pub mod riccati;
 pub mod schedule;
 pub mod solvers;
+pub mod sqp;
 
 pub use clarabel::SolverSettings;
 pub use config::EngineConfig;
@@ -75,3 +76,4 @@ pub use error::{ApiError, EngineError};
 pub use http::{ApiKey, AppOptions, AppState, app, serve};
 pub use riccati::RiccatiSettings;
 pub use solvers::SolverKind;
+pub use sqp::SqpSettings;

@@ -40,7 +40,8 @@
 //!
 //! The plan returned is absolute: inputs `u_k = u_r + v_k` clamped to the input bounds
 //! (a solver may overshoot them by its tolerance), states predicted by the model
-//! `x_{k+1} = A_k x_k + B_k u_k + c_k` from the request state under those inputs, so the
+//! `x_{k+1} - x_r = A_k (x_k - x_r) + B_k (u_k - u_r) + c_k` from the request state under
+//! those inputs (`x_{k+1} = A x_k + B u_k` for a design's QP), so the
 //! plan is exactly consistent with the model; its `cost` is the objective above on that
 //! plan. Whichever solver produced it, and after a hand-over from one solver to the other,
 //! it is `optimal` only if it meets every state bound (k = 1..N-1) and terminal row within
@@ -61,7 +62,8 @@ use plant_model::{Design, Equilibrium};
 /// artefact of tolerance.
 pub const INACTIVE_SLACK: f64 = 1e-4;
 
-/// The dynamics of one stage, `e_{k+1} = A_k e_k + B_k v_k + c_k`.
+/// The dynamics of one stage, `e_{k+1} = A_k e_k + B_k v_k + c_k`, and optionally a
+/// cost of its own ([`StageCost`]) instead of the design's `Q`, `R`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Stage {
     /// Row-major `A_k` (n x n).
@@ -70,6 +72,38 @@ pub struct Stage {
     pub(crate) b: Vec<f64>,
     /// `c_k` (n), or empty for `c_k = 0`.
     pub(crate) c: Vec<f64>,
+    /// The stage's own cost, or `None` for the design's.
+    pub(crate) cost: Option<StageCost>,
+}
+
+/// A stage cost of its own: `[e; v]'[Q_k S_k'; S_k R_k][e; v] + 2 q_k'e + 2 r_k'v` in
+/// place of `e'Q e + v'R v` (e.g. a sequential QP's Hessian of the Lagrangian and its
+/// linear terms). Read by the Riccati solver; Clarabel's [`crate::clarabel::HorizonSolver`]
+/// rejects a QP with stage costs. The terminal cost stays `e_N'P e_N`. The block matrix
+/// must be positive semidefinite with `R_k` positive definite (the Riccati
+/// factorization's pivots), which the caller ensures.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StageCost {
+    /// Row-major `Q_k` (n x n), `S_k` (m x n), `R_k` (m x m).
+    pub(crate) q: Vec<f64>,
+    pub(crate) s: Vec<f64>,
+    pub(crate) r: Vec<f64>,
+    /// `q_k` (n), `r_k` (m).
+    pub(crate) ql: Vec<f64>,
+    pub(crate) rl: Vec<f64>,
+}
+
+impl StageCost {
+    /// A zero cost of `n` states and `m` inputs (to be filled in place).
+    pub(crate) fn zeros(n: usize, m: usize) -> Self {
+        Self {
+            q: vec![0.0; n * n],
+            s: vec![0.0; m * n],
+            r: vec![0.0; m * m],
+            ql: vec![0.0; n],
+            rl: vec![0.0; m],
+        }
+    }
 }
 
 impl Stage {
@@ -93,10 +127,16 @@ impl Stage {
         if a.iter().chain(&b).chain(&c).any(|v| !v.is_finite()) {
             return Err("a stage's dynamics have a non-finite entry".to_owned());
         }
-        Ok(Self { a, b, c })
+        Ok(Self {
+            a,
+            b,
+            c,
+            cost: None,
+        })
     }
 
-    /// `out = A_k x + B_k u + c_k` (row-major, `x` of n, `u` of m).
+    /// `out = A_k x + B_k u` (row-major, `x` of n, `u` of m), the absolute form of a
+    /// stage without `c_k` (a design's, whose `(x_r, u_r)` is an equilibrium of `A`, `B`).
     pub(crate) fn step(&self, x: &[f64], u: &[f64], out: &mut [f64]) {
         let (n, m) = (x.len(), u.len());
         for (i, o) in out.iter_mut().enumerate() {
@@ -111,9 +151,26 @@ impl Stage {
                 .map(|(b, u)| b * u)
                 .sum();
             *o = ax + bu;
-            if let Some(c) = self.c.get(i) {
-                *o += c;
-            }
+        }
+    }
+
+    /// The next absolute state: `x_{k+1} = x_r + A_k (x - x_r) + B_k (u - u_r) + c_k`,
+    /// the stage's dynamics in the QP's deviations. Without `c_k` this is
+    /// [`Self::step`]'s `A x + B u` (the same when `(x_r, u_r)` is an equilibrium of the
+    /// stage, which a design's is), computed so, bit for bit as before stages had `c_k`.
+    pub(crate) fn advance(&self, x: &[f64], u: &[f64], target: &Target, out: &mut [f64]) {
+        if self.c.is_empty() {
+            return self.step(x, u, out);
+        }
+        let (n, m) = (x.len(), u.len());
+        for (i, o) in out.iter_mut().enumerate() {
+            let ax: f64 = (0..n)
+                .map(|j| self.a[i * n + j] * (x[j] - target.x_r[j]))
+                .sum();
+            let bu: f64 = (0..m)
+                .map(|j| self.b[i * m + j] * (u[j] - target.u_r[j]))
+                .sum();
+            *o = target.x_r[i] + ax + bu + self.c[i];
         }
     }
 }
@@ -140,6 +197,12 @@ impl Stages {
     #[must_use]
     pub fn covers(&self, horizon: usize) -> bool {
         self.0.len() == 1 || self.0.len() >= horizon
+    }
+
+    /// Whether any stage has a cost of its own ([`StageCost`]).
+    #[must_use]
+    pub fn has_costs(&self) -> bool {
+        self.0.iter().any(|s| s.cost.is_some())
     }
 
     /// Whether one stage serves every `k`.
@@ -218,7 +281,7 @@ pub(crate) fn mat_vec(m: &[f64], x: &[f64], out: &mut [f64]) {
 }
 
 /// `x' M x` for a row-major square `M`.
-fn quad_form(m: &[f64], x: &[f64]) -> f64 {
+pub(crate) fn quad_form(m: &[f64], x: &[f64]) -> f64 {
     let k = x.len();
     let mut sum = 0.0;
     for i in 0..k {
@@ -270,6 +333,7 @@ impl QpShape {
                 a: row_major(&spec.a),
                 b: row_major(&spec.b),
                 c: Vec::new(),
+                cost: None,
             }]),
             q: row_major(&spec.q),
             r: row_major(&spec.r),
@@ -425,6 +489,11 @@ impl QpShape {
     #[must_use]
     pub fn stages(&self) -> &Stages {
         &self.stages
+    }
+
+    /// The stages' dynamics, to be updated in place (a sequential QP's relinearization).
+    pub(crate) fn stages_mut(&mut self) -> &mut [Stage] {
+        &mut self.stages.0
     }
 }
 
@@ -592,7 +661,7 @@ fn rollout(
             *d = a - b;
         }
         cost += quad_form(&shape.r, &dev[..m]);
-        shape.stages.at(k).step(x, u, &mut next[..n]);
+        shape.stages.at(k).advance(x, u, target, &mut next[..n]);
     }
     let e_n: Vec<f64> = states[horizon * n..]
         .iter()

@@ -91,8 +91,16 @@ impl Problem {
         };
         let idle = pool.lock().unwrap_or_else(PoisonError::into_inner).pop();
         let mut set = idle.unwrap_or_else(|| SolverSet::new(config.solver, horizon as usize));
-        let settings = (&config.riccati, &config.clarabel);
-        let outcome = set.solve(&self.shape, x0, target, settings, warm);
+        let outcome = match &self.design.spec.dynamics {
+            Some(dynamics) => {
+                let settings = (&config.riccati, &config.sqp);
+                set.solve_nonlinear(&self.shape, dynamics, x0, target, settings, warm)
+            }
+            None => {
+                let settings = (&config.riccati, &config.clarabel);
+                set.solve(&self.shape, x0, target, settings, warm)
+            }
+        };
         pool.lock()
             .unwrap_or_else(PoisonError::into_inner)
             .push(set);

@@ -9,6 +9,11 @@
 //! the iterations of both solvers and says so in its `message`. With
 //! [`SolverKind::Clarabel`] only Clarabel runs, as before the Riccati solver existed.
 //!
+//! A problem whose spec has nonlinear `dynamics` is solved by the SQP of [`crate::sqp`]
+//! instead ([`SolverSet::solve_nonlinear`]), whose QPs are the Riccati solver's whatever
+//! the kind (Clarabel is the reference of the linear MPC; the nonlinear MPC's is CasADi
+//! with IPOPT, in the Python tests).
+//!
 //! Both solvers take the same [`QpShape`] (every row of the terminal set) and the same
 //! [`Target`] (the reference's right-hand sides), so one [`SolverSet`] per (problem, N)
 //! serves every reference at the same cost.
@@ -21,6 +26,7 @@ use mpc_protocol::Status;
 use crate::clarabel::{HorizonSolver, SolverSettings};
 use crate::qp::{Outcome, QpShape, Target};
 use crate::riccati::{RiccatiSettings, RiccatiSolver, WarmStart};
+use crate::sqp::{SqpSettings, SqpSolver};
 
 /// Which QP solver answers the horizons.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -70,6 +76,7 @@ pub struct SolverSet {
     horizon: usize,
     riccati: Option<RiccatiSolver>,
     clarabel: Option<HorizonSolver>,
+    sqp: Option<SqpSolver>,
 }
 
 impl SolverSet {
@@ -81,6 +88,30 @@ impl SolverSet {
             horizon,
             riccati: None,
             clarabel: None,
+            sqp: None,
+        }
+    }
+
+    /// Solves the horizon of a nonlinear problem (`dynamics`, its spec's) with the SQP of
+    /// [`crate::sqp`], warm-started from (and leaving its solution in) `warm` if given.
+    pub fn solve_nonlinear(
+        &mut self,
+        shape: &QpShape,
+        dynamics: &std::sync::Arc<plant_model::Dynamics>,
+        x0: &[f64],
+        target: &Target,
+        settings: (&RiccatiSettings, &SqpSettings),
+        warm: Option<&mut WarmStart>,
+    ) -> Outcome {
+        if self.sqp.is_none() {
+            match SqpSolver::new(shape, dynamics.clone(), self.horizon, settings.0) {
+                Ok(solver) => self.sqp = Some(solver),
+                Err(e) => return Outcome::without_plan(Status::Failed, 0, Some(e)),
+            }
+        }
+        match self.sqp.as_mut() {
+            Some(solver) => solver.solve(x0, target, settings.1, warm),
+            None => Outcome::without_plan(Status::Failed, 0, None),
         }
     }
 

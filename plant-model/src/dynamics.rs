@@ -36,7 +36,8 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use nalgebra::DMatrix;
-use num_dual::Dual64;
+use nalgebra::{Const, U1};
+use num_dual::{Dual2SVec64, Dual64};
 use serde::{Deserialize, Serialize};
 
 use crate::error::SpecError;
@@ -473,6 +474,80 @@ impl Dynamics {
     }
 }
 
+/// One sample with its first and second derivatives ([`Dynamics::step_hessian`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SecondOrder {
+    /// `F(x, u)`.
+    pub f: Vec<f64>,
+    /// `A = dF/dx` (n x n) and `B = dF/du` (n x m).
+    pub a: DMatrix<f64>,
+    /// `B = dF/du` (n x m).
+    pub b: DMatrix<f64>,
+    /// `Σ_i w_i ∇²F_i` over `(x, u)` ((n + m) x (n + m), states first).
+    pub weighted_hessian: DMatrix<f64>,
+}
+
+impl Dynamics {
+    /// The most variables (`n + m`) [`Self::step_hessian`] supports.
+    pub const MAX_HESSIAN_VARIABLES: usize = 8;
+
+    /// `F(x, u)`, `A`, `B` and `Σ_i w_i ∇²F_i` (the curvature of `w'F`, e.g. a Lagrangian's
+    /// dynamics term with the multipliers `w`), exact: one pass of second-order dual
+    /// numbers through the integrator's arithmetic. `None` when `n + m` exceeds
+    /// [`Self::MAX_HESSIAN_VARIABLES`] or `w` does not have `n` entries.
+    #[must_use]
+    pub fn step_hessian(&self, x: &[f64], u: &[f64], w: &[f64]) -> Option<SecondOrder> {
+        if w.len() != self.states() {
+            return None;
+        }
+        match x.len() + u.len() {
+            1 => Some(self.second_order::<1>(x, u, w)),
+            2 => Some(self.second_order::<2>(x, u, w)),
+            3 => Some(self.second_order::<3>(x, u, w)),
+            4 => Some(self.second_order::<4>(x, u, w)),
+            5 => Some(self.second_order::<5>(x, u, w)),
+            6 => Some(self.second_order::<6>(x, u, w)),
+            7 => Some(self.second_order::<7>(x, u, w)),
+            8 => Some(self.second_order::<8>(x, u, w)),
+            _ => None,
+        }
+    }
+
+    fn second_order<const N: usize>(&self, x: &[f64], u: &[f64], w: &[f64]) -> SecondOrder {
+        let (n, m) = (x.len(), u.len());
+        let seed = |v: f64, i: usize| Dual2SVec64::<N>::from_re(v).derivative(i);
+        let xs: Vec<Dual2SVec64<N>> = x.iter().enumerate().map(|(i, &v)| seed(v, i)).collect();
+        let us: Vec<Dual2SVec64<N>> = u.iter().enumerate().map(|(j, &v)| seed(v, n + j)).collect();
+        let out = self.step(&xs, &us);
+        let mut a = DMatrix::zeros(n, n);
+        let mut b = DMatrix::zeros(n, m);
+        let mut h = DMatrix::zeros(n + m, n + m);
+        for (i, (o, &wi)) in out.iter().zip(w).enumerate() {
+            let grad = o.v1.unwrap_generic(U1, Const::<N>);
+            for j in 0..n {
+                a[(i, j)] = grad[j];
+            }
+            for j in 0..m {
+                b[(i, j)] = grad[n + j];
+            }
+            if wi != 0.0 {
+                let hess = o.v2.unwrap_generic(Const::<N>, Const::<N>);
+                for r in 0..N {
+                    for c in 0..N {
+                        h[(r, c)] += wi * hess[(r, c)];
+                    }
+                }
+            }
+        }
+        SecondOrder {
+            f: out.iter().map(|o| o.re).collect(),
+            a,
+            b,
+            weighted_hessian: h,
+        }
+    }
+}
+
 /// `g(x, u)` (`outputs` values) and its Jacobians `dg/dx`, `dg/du` for a map `g`
 /// evaluated over dual numbers into its last argument: one pass per variable, with that
 /// variable's derivative seeded to 1.
@@ -552,6 +627,47 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn the_step_hessian_is_the_derivative_of_the_step_jacobian() {
+        // Against central differences of the exact Jacobian (a check, not how it is
+        // computed), weighted by w.
+        let d = ball_and_beam(4, "rk4");
+        let (x, u, w) = ([0.3, -0.4, 0.2], [3.0], [0.7, -1.3, 2.0]);
+        let so = d.step_hessian(&x, &u, &w).unwrap();
+        let (f, a, b) = d.step_jacobian(&x, &u);
+        assert_eq!(so.f, f);
+        assert!((&so.a - &a).amax() < 1e-14 && (&so.b - &b).amax() < 1e-14);
+        let eps = 1e-6;
+        let grad = |x: &[f64], u: &[f64]| {
+            let (_, a, b) = d.step_jacobian(x, u);
+            // w'[A B], the gradient of w'F.
+            (0..4)
+                .map(|j| {
+                    (0..3)
+                        .map(|i| w[i] * if j < 3 { a[(i, j)] } else { b[(i, 0)] })
+                        .sum::<f64>()
+                })
+                .collect::<Vec<f64>>()
+        };
+        for j in 0..4 {
+            let (mut xp, mut up, mut xm, mut um) = (x.to_vec(), u.to_vec(), x.to_vec(), u.to_vec());
+            if j < 3 {
+                xp[j] += eps;
+                xm[j] -= eps;
+            } else {
+                up[0] += eps;
+                um[0] -= eps;
+            }
+            let (gp, gm) = (grad(&xp, &up), grad(&xm, &um));
+            for i in 0..4 {
+                let fd = (gp[i] - gm[i]) / (2.0 * eps);
+                let exact = so.weighted_hessian[(i, j)];
+                assert!((fd - exact).abs() < 1e-7, "H[{i}][{j}]: {fd} vs {exact}");
+            }
+        }
+        assert!(d.step_hessian(&x, &u, &[1.0]).is_none());
     }
 
     #[test]

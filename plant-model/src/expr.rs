@@ -39,7 +39,7 @@
 use std::fmt;
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
-use num_dual::{Dual64, DualNum};
+use num_dual::{Dual2SVec64, Dual64, DualNum};
 
 /// The numbers an expression can be evaluated over.
 pub trait Real:
@@ -90,6 +90,26 @@ impl Real for Dual64 {
     }
     fn call(self, func: Func) -> Self {
         // d|x|/dx = sign(x); at 0 the derivative of the right side.
+        elementary(self, func, |x| if x.re < 0.0 { -x } else { x })
+    }
+    fn powi(self, k: i32) -> Self {
+        DualNum::powi(&self, k)
+    }
+    fn powf(self, c: f64) -> Self {
+        DualNum::powf(&self, c)
+    }
+}
+
+/// Second-order dual numbers of `N` variables (value, gradient and Hessian), for the
+/// exact Hessians of [`crate::Dynamics::step_hessian`].
+impl<const N: usize> Real for Dual2SVec64<N> {
+    fn cst(x: f64) -> Self {
+        Dual2SVec64::from_re(x)
+    }
+    fn re(self) -> f64 {
+        self.re
+    }
+    fn call(self, func: Func) -> Self {
         elementary(self, func, |x| if x.re < 0.0 { -x } else { x })
     }
     fn powi(self, k: i32) -> Self {

@@ -47,7 +47,7 @@ pub mod spec;
 pub mod tolerance;
 
 pub use design::{Design, DesignError, Equilibrium, ReferenceError, TerminalSet};
-pub use dynamics::{Dynamics, RawDynamics};
+pub use dynamics::{Dynamics, RawDynamics, SecondOrder};
 pub use plant::{Plant, PlantConfig, PlantError};
 pub use polytope::Polytope;
 pub use spec::{Names, ProblemSpec, RawSpec, SpecError, TerminalKind, TruePlant};

@@ -1,8 +1,10 @@
 //! The Farkas test of infeasibility (module docs, "Statuses"): for the multipliers `λ`
 //! of the state and terminal rows, the costates `μ_{N-1} = H'λ_N`,
 //! `μ_{k-1} = S_k'λ_k + A_k'μ_k` eliminate the states, and no plan is feasible when
-//! `λ'g < Σ_k min_{v_k in the input box} (B_k'μ_k)'v_k + μ_0'A_0 e_0` by more than
-//! rounding. It runs stage by stage inside the backward sweep of the dual residual.
+//! `λ'g < Σ_k [min_{v_k in the input box} (B_k'μ_k)'v_k + μ_k'c_k] + μ_0'A_0 e_0` by
+//! more than rounding (`c_k` the constant term of stage k's dynamics, 0 for a design's
+//! QP: the states are `e_{k+1} = A_k e_k + B_k v_k + c_k`, so `λ'G_e e` is the sum of
+//! these terms for every plan). It runs stage by stage inside the backward sweep of the dual residual.
 
 // Index loops mirror the formulas above.
 #![allow(clippy::needless_range_loop)]
@@ -78,6 +80,15 @@ impl<'a> Certificate<'a> {
             }
             self.bound += rho * at;
             self.magnitude += (rho * at).abs();
+        }
+    }
+
+    /// Stage `k`'s constant term `μ_k'c_k` (`c` empty for `c_k = 0`).
+    #[inline(always)]
+    pub(super) fn offset(&mut self, c: &[f64]) {
+        for (&mu, &ci) in self.mu.iter().zip(c) {
+            self.bound += mu * ci;
+            self.magnitude += (mu * ci).abs();
         }
     }
 

@@ -71,6 +71,9 @@ pub struct RiccatiSolver {
     pub(super) sol_p: Vec<f64>,
     pub(super) sol_p2: Vec<f64>,
     pub(super) vec_m: Vec<f64>,
+    /// The costates `ν_k` of the last dual sweep, `ν_k` at `k n` (N n): the multipliers
+    /// of the dynamics of stage k (in the halved objective's units).
+    pub(super) costates: Vec<f64>,
     /// The certificate's costate and its scratch (n each).
     pub(super) cert_mu: Vec<f64>,
     pub(super) cert_next: Vec<f64>,
@@ -101,6 +104,11 @@ impl WarmStart {
     #[must_use]
     pub fn is_empty(&self) -> bool {
         self.horizon == 0
+    }
+
+    /// The solution's absolute inputs (`N m`, row-major), empty when there is none.
+    pub(crate) fn inputs(&self) -> &[f64] {
+        if self.is_empty() { &[] } else { &self.inputs }
     }
 
     /// Forgets the solution.
@@ -205,6 +213,7 @@ impl RiccatiSolver {
             sol_p: z(n),
             sol_p2: z(n),
             vec_m: z(m),
+            costates: z(horizon * n),
             cert_mu: z(n),
             cert_next: z(n),
         })
@@ -214,6 +223,15 @@ impl RiccatiSolver {
     #[must_use]
     pub fn horizon(&self) -> usize {
         self.horizon
+    }
+
+    /// The costates `ν_k` (`k n` onwards, N n) of the last solve's final iterate: the
+    /// multipliers of stage k's dynamics `e_{k+1} = A_k e_k + B_k v_k + c_k` for the halved
+    /// objective (so the Lagrangian's Hessian in `(e_k, v_k)` is the stage cost's plus
+    /// `Σ_i ν_{k,i} ∇²` of the dynamics' row i).
+    #[must_use]
+    pub fn costates(&self) -> &[f64] {
+        &self.costates
     }
 
     pub(super) fn off_u(&self, k: usize) -> usize {

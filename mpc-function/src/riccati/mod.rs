@@ -109,7 +109,8 @@
 //!   (the current multipliers, which grow along a Farkas direction when the QP is
 //!   infeasible), eliminate the states with the costates `μ_{N-1} = H'λ_N`,
 //!   `μ_{k-1} = S_k'λ_k + A'μ_k`; every feasible plan then has
-//!   `λ'g >= Σ_k min_{v_k in the input box} (B'μ_k)'v_k + μ_0'A e_0`. When `λ'g` is below
+//!   `λ'g >= Σ_k [min_{v_k in the input box} (B'μ_k)'v_k + μ_k'c_k] + μ_0'A e_0`
+//!   (`c_k` the constant term of stage k's dynamics, [`crate::qp::Stage`]). When `λ'g` is below
 //!   that bound (by more than rounding), no plan is feasible. The input box enters exactly,
 //!   so the certificate is rigorous, not a tolerance. The test runs in the backward pass
 //!   of the dual residual (the same recursion with `Q`, `P`, `R` and `e` left out) at

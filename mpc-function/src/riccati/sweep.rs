@@ -44,13 +44,21 @@ pub(super) struct DualSums {
     pub(super) certified: bool,
 }
 
-/// The data of one stage: its dynamics `A_k`, `B_k` and the costs `Q`, `R`.
+/// The data of one stage: its dynamics `A_k`, `B_k`, `c_k` and its cost: the design's
+/// `Q`, `R`, or its own `Q_k`, `R_k` with the cross term `S_k` and the linear terms `q_k`,
+/// `r_k` ([`crate::qp::StageCost`]).
 #[derive(Clone, Copy)]
 struct Model<'a> {
     a: &'a [f64],
     b: &'a [f64],
+    /// `c_k`, or empty for 0.
+    c: &'a [f64],
     q: &'a [f64],
     r: &'a [f64],
+    /// `S_k` (m x n), `q_k` (n), `r_k` (m); all empty for the design's cost.
+    s: &'a [f64],
+    ql: &'a [f64],
+    rl: &'a [f64],
 }
 
 /// The dual recursion: the costate `ν_k` (and scratch), and the sums of `r`.
@@ -75,14 +83,16 @@ impl Dual<'_> {
         }
     }
 
-    /// `r_k = R v_k + C_k'λ_k + B_k'ν_k` (`glv`, the `v_k` part of `G'λ`) into `rv` and
-    /// added to `lin` (the `v_k` parts of the dual residual and the step's linear terms).
+    /// `r_k = R v_k + C_k'λ_k + B_k'ν_k` (`glv`, the `v_k` part of `G'λ`; with a stage
+    /// cost of its own, `R_k v_k + S_k e_k + r_k` in place of `R v_k`) into `rv` and added
+    /// to `lin` (the `v_k` parts of the dual residual and the step's linear terms).
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     fn residual<D: Dims>(
         &mut self,
         d: D,
         model: Model<'_>,
-        vk: &[f64],
+        (vk, ek): (&[f64], &[f64]),
         glv: &[f64],
         rv: &mut [f64],
         lin: &mut [f64],
@@ -92,6 +102,12 @@ impl Dual<'_> {
             let mut rvc = 0.0;
             for j in 0..m {
                 rvc += model.r[c * m + j] * vk[j];
+            }
+            if !model.s.is_empty() {
+                for j in 0..n {
+                    rvc += model.s[c * n + j] * ek[j];
+                }
+                rvc += model.rl[c];
             }
             let mut btn = 0.0;
             for i in 0..n {
@@ -105,14 +121,27 @@ impl Dual<'_> {
         }
     }
 
-    /// `ν_{k-1} = Q e_k + S_k'λ_k + A_k'ν_k` (`glk`, the `e_k` part of `G'λ`), `k >= 1`.
+    /// `ν_{k-1} = Q e_k + S_k'λ_k + A_k'ν_k` (`glk`, the `e_k` part of `G'λ`; with a
+    /// stage cost of its own, `Q_k e_k + S_k'v_k + q_k` in place of `Q e_k`), `k >= 1`.
     #[inline(always)]
-    fn costate<D: Dims>(&mut self, d: D, model: Model<'_>, ek: &[f64], glk: &[f64]) {
-        let n = d.n();
+    fn costate<D: Dims>(
+        &mut self,
+        d: D,
+        model: Model<'_>,
+        (vk, ek): (&[f64], &[f64]),
+        glk: &[f64],
+    ) {
+        let (n, m) = (d.n(), d.m());
         for i in 0..n {
             let mut acc = glk[i];
             for j in 0..n {
                 acc += model.q[i * n + j] * ek[j] + model.a[j * n + i] * self.nu[j];
+            }
+            if !model.s.is_empty() {
+                for l in 0..m {
+                    acc += model.s[l * n + i] * vk[l];
+                }
+                acc += model.ql[i];
             }
             self.next[i] = acc;
         }
@@ -173,6 +202,7 @@ impl Factor<'_> {
         let (n, m) = (d.n(), d.m());
         let Model { a, b, r, .. } = model;
         let (pa, pb, bpa) = (&mut *self.pa, &mut *self.pb, &mut *self.bpa);
+        debug_assert!(model.s.is_empty() || model.s.len() == m * n);
         let pn = &self.p_next[..n * n];
         // PB = P B (n x m), PA = P A (n x n).
         for i in 0..n {
@@ -211,6 +241,10 @@ impl Factor<'_> {
         for (row, &wi) in input_rows.iter().zip(wu) {
             ck[row.index * m + row.index] += wi;
         }
+        // With a cross term, L = S + B'PA in place of B'PA.
+        for (x, &sv) in bpa.iter_mut().zip(model.s) {
+            *x += sv;
+        }
         if !cholesky(ck, m) {
             return false;
         }
@@ -223,7 +257,9 @@ impl Factor<'_> {
     }
 
     /// `P_k = Q + S_k'WS_k + (A_k + B_kK_k)'P_{k+1}(A_k + B_kK_k) + K_k'R̂_kK_k` (Joseph
-    /// form: a sum of positive semidefinite terms, so rounding cannot make it indefinite),
+    /// form: a sum of positive semidefinite terms, so rounding cannot make it indefinite;
+    /// with a cross term `S_k`, plus `S_k'K_k + K_k'S_k`, and the sum is
+    /// `[I; K]'[Q̂ S'; S R̂][I; K]`),
     /// with `P_{k+1}(A_k + B_kK_k) = PA + PB K_k`; then `P_k` becomes `P_{k+1}` of the stage
     /// before. `wu`, `ws` are the weights of stage k's input and state rows.
     #[inline(always)]
@@ -236,7 +272,7 @@ impl Factor<'_> {
         gk: &[f64],
     ) {
         let (n, m) = (d.n(), d.m());
-        let Model { a, b, q, r } = model;
+        let Model { a, b, q, r, .. } = model;
         let (pa, pb, bpa, acl) = (&mut *self.pa, &*self.pb, &mut *self.bpa, &mut *self.acl);
         for i in 0..n {
             for j in 0..n {
@@ -264,6 +300,11 @@ impl Factor<'_> {
                 bpa[row.index * n + j] += wi * gk[row.index * n + j];
             }
         }
+        // With a cross term: bpa := R̂K + S (for K'S), and S'K below.
+        let s = model.s;
+        for (x, &sv) in bpa.iter_mut().zip(s) {
+            *x += sv;
+        }
         let pc = &mut self.p_cur[..n * n];
         for i in 0..n {
             for j in i..n {
@@ -273,6 +314,11 @@ impl Factor<'_> {
                 }
                 for l in 0..m {
                     acc += gk[l * n + i] * bpa[l * n + j];
+                }
+                if !s.is_empty() {
+                    for l in 0..m {
+                        acc += s[l * n + i] * gk[l * n + j];
+                    }
                 }
                 pc[i * n + j] = acc;
                 pc[j * n + i] = acc;
@@ -392,16 +438,25 @@ impl RiccatiSolver {
             gain,
             w,
             terminal_hh,
+            costates: costates_out,
             ..
         } = &mut *self;
         let (q, r) = (&shape.q[..n * n], &shape.r[..m * m]);
         let model = |k: usize| {
             let stage = shape.stages.at(k);
+            let (q, r, s, ql, rl) = match &stage.cost {
+                Some(c) => (&c.q[..], &c.r[..], &c.s[..], &c.ql[..], &c.rl[..]),
+                None => (q, r, &[][..], &[][..], &[][..]),
+            };
             Model {
                 a: &stage.a[..n * n],
                 b: &stage.b[..n * m],
+                c: &stage.c,
                 q,
                 r,
+                s,
+                ql,
+                rl,
             }
         };
         let (v, e) = z.split_at(horizon * m);
@@ -449,12 +504,16 @@ impl RiccatiSolver {
             let (um, un) = (k * m..(k + 1) * m, k * n..(k + 1) * n);
             if dual {
                 let (rv_k, lin_k) = (&mut rv[um.clone()], &mut lin_u[um.clone()]);
-                costates.residual(d, model, &v[um.clone()], &glam_v[um.clone()], rv_k, lin_k);
+                costates_out[un.clone()].copy_from_slice(costates.nu);
+                let vk_ek = (&v[um.clone()], &e[un.clone()]);
+                costates.residual(d, model, vk_ek, &glam_v[um.clone()], rv_k, lin_k);
                 if let Some(c) = certificate.as_mut() {
                     c.inputs(d, model.b, shape, target);
+                    c.offset(model.c);
                 }
                 if k >= 1 {
-                    costates.costate(d, model, &e[un.clone()], &glam_e[un.clone()]);
+                    let vk_ek = (&v[um.clone()], &e[un.clone()]);
+                    costates.costate(d, model, vk_ek, &glam_e[un.clone()]);
                     if let Some(c) = certificate.as_mut() {
                         c.costate(d, model.a, &glam_e[un.clone()]);
                     }

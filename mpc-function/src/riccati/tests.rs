@@ -218,3 +218,71 @@ fn stage_varying_dynamics_of_equal_stages_solve_as_the_time_invariant_qp() {
     assert!(RiccatiSolver::new(&varying, horizon + 1, &settings).is_err());
     assert!(HorizonSolver::new(&varying, horizon + 1, &SolverSettings::default()).is_err());
 }
+
+/// Stages with constant terms `c_k` (the linearizations of the nonlinear ball and beam
+/// about a trajectory that is not an equilibrium, as the SQP makes them): the Riccati
+/// solver and Clarabel agree on the status of every draw, feasible or not, and on the
+/// inputs where optimal.
+#[test]
+fn stages_with_constant_terms_agree_with_clarabel_feasible_or_not() {
+    let d = design("ball-and-beam-nonlinear");
+    let dynamics = d.spec.dynamics.clone().unwrap();
+    let (n, m) = (3, 1);
+    let settings = RiccatiSettings::default();
+    let mut statuses = std::collections::BTreeMap::new();
+    for (i, (x0, r, horizon)) in [
+        ([0.0, 0.0, 0.0], 0.45, 22),
+        ([0.2, 0.0, 0.0], -0.3, 22),
+        ([0.4, 0.0, 0.1], 0.0, 10),
+        ([-0.45, 0.0, 0.0], 0.45, 22),
+        ([0.3, 0.2, -0.2], 0.1, 14),
+        ([0.5, 0.3, -0.3], -0.2, 12),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        // Linearize about the rollout of a constant input, far from any equilibrium.
+        let u = [2.0 * (i as f64 - 2.5)];
+        let mut x = x0.to_vec();
+        let mut stages = Vec::new();
+        let eq = d.equilibrium_for_first_state(r).unwrap();
+        for _ in 0..horizon {
+            let (f, a, b) = dynamics.step_jacobian(&x, &u);
+            let av: Vec<f64> = (0..n * n).map(|k| a[(k / n, k % n)]).collect();
+            let bv: Vec<f64> = (0..n).map(|k| b[(k, 0)]).collect();
+            // e_{k+1} = A e_k + B v_k + c_k about (x, u), in deviations from (x_r, u_r).
+            let c = (0..n)
+                .map(|k| {
+                    f[k] - eq.x[k]
+                        - (0..n)
+                            .map(|j| av[k * n + j] * (x[j] - eq.x[j]))
+                            .sum::<f64>()
+                        - bv[k] * (u[0] - eq.u[0])
+                })
+                .collect();
+            stages.push(Stage::new(n, m, av, bv, c).unwrap());
+            x = f;
+        }
+        let shape = QpShape::new(&d).with_stages(stages).unwrap();
+        let target = shape.target(&eq);
+        let ours = RiccatiSolver::new(&shape, horizon, &settings)
+            .unwrap()
+            .solve(&shape, &x0, &target);
+        let reference = HorizonSolver::new(&shape, horizon, &SolverSettings::tight())
+            .unwrap()
+            .solve(&shape, &x0, &target);
+        assert_eq!(
+            ours.status, reference.status,
+            "draw {i}: {:?}",
+            ours.message
+        );
+        if ours.status == Status::Optimal {
+            assert_same_inputs(&ours, &reference);
+        }
+        *statuses.entry(format!("{:?}", ours.status)).or_insert(0) += 1;
+    }
+    assert!(
+        statuses.len() == 2,
+        "both feasible and infeasible draws: {statuses:?}"
+    );
+}

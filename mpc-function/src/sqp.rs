@@ -1,0 +1,715 @@
+//! The nonlinear MPC of one horizon, for a spec with `dynamics`: sequential quadratic
+//! programming whose QPs are the Riccati interior-point solver ([`crate::riccati`]) with
+//! stage-varying dynamics ([`crate::qp::Stages`]).
+//!
+//! # The nonlinear program
+//!
+//! The MPC of [`crate::qp`] with the model replaced by one sample of the spec's
+//! integrator, `x_{k+1} = F(x_k, u_k)` ([`plant_model::Dynamics::step`], deviations from
+//! the operating point), in multiple shooting form (every `x_k`, `k = 1..N`, a variable):
+//!
+//! ```text
+//! minimize    J(x, u) = Σ_{k<N} e_k'Q e_k + v_k'R v_k + e_N'P e_N      e = x - x_r, v = u - u_r
+//! subject to  x_{k+1} = F(x_k, u_k)                                    k = 0..N-1, x_0 given
+//!             x_min <= x_k <= x_max                                    k = 1..N-1
+//!             u_min <= u_k <= u_max                                    k = 0..N-1
+//!             H e_N <= h - G θ                                         (unless `terminal: none`)
+//! ```
+//!
+//! the same cost, bounds, reference `(x_r, u_r)` and terminal set as the linear MPC (for a
+//! nonlinear spec the design's terminal set is robust to the linearization error, so a
+//! plan that ends in it ends where the LQR keeps the nonlinear model safe).
+//!
+//! # One iteration
+//!
+//! At the iterate `z̄ = (x̄, ū)` (`x̄_0 = x_0`) each stage is linearized exactly (dual
+//! numbers through the integrator's arithmetic, [`plant_model::Dynamics::step_jacobian`]):
+//! `F(x, u) ≈ F_k + A_k (x - x̄_k) + B_k (u - ū_k)`, which in the QP's deviations is
+//! `e_{k+1} = A_k e_k + B_k v_k + c_k` with `c_k = F_k - x_r - A_k ē_k - B_k v̄_k`. The QP
+//! with these stages and the cost, bounds and terminal rows above (all of them linear in
+//! `z`, so the QP keeps them exactly) is solved by the Riccati solver; its solution `z̃`
+//! gives the step `Δ = z̃ - z̄`.
+//!
+//! # The Hessian
+//!
+//! The QP's Hessian is the exact Hessian of the Lagrangian: per stage, in `(e_k, v_k)`
+//! and for the halved objective, `H_k = blkdiag(Q, R) + Σ_i ν_{k,i} ∇²F_i(x̄_k, ū_k)`,
+//! with `ν_k` the multipliers of stage k's dynamics from the QP before (the Riccati
+//! solver's costates, [`RiccatiSolver::costates`]; the linear MPC's for the first QP of
+//! a cold start) and `∇²F_i` exact (second-order dual numbers,
+//! [`plant_model::Dynamics::step_hessian`]), and the terminal block `P`. Its linear
+//! terms make the QP's gradient at `z̄` the objective's ([`crate::qp::StageCost`]). The
+//! stage blocks may be indefinite (on the ball and beam, the first stages of a step
+//! towards a far reference have an eigenvalue near -4); the Riccati factorization only
+//! needs the reduced Hessian (on the dynamics) positive definite, and succeeds exactly
+//! then. When it does not (a pivot, or no convergence), the same iteration is solved
+//! again with each stage block's eigenvalues raised to a small positive floor. (Raising
+//! them always, or leaving out the curvature, the Gauss-Newton Hessian, converges
+//! linearly: from rest towards +0.45 m at N = 22, 29 and 60 iterations instead of 4.)
+//! With `n + m` above [`plant_model::Dynamics::MAX_HESSIAN_VARIABLES`] the QP takes the
+//! Gauss-Newton Hessian `blkdiag(Q, R)`. A different Hessian changes the path, not the
+//! answer: at a point where the QP's step is zero, its KKT conditions are the nonlinear
+//! program's whatever the Hessian.
+//!
+//! # Globalization
+//!
+//! A backtracking line search on the exact penalty `φ_ρ(z) = J(z) + ρ C(z)`, where
+//! `C(z) = Σ_k ‖F(x_k, u_k) - x_{k+1}‖₁` (the dynamics' defects) plus the ℓ1 violation of
+//! the state bounds and terminal rows. The full step `Δ` makes the linearized defects and
+//! every linear violation zero, so the directional derivative of `φ_ρ` along `Δ` is at
+//! most `∇J'Δ - ρ C(z̄)`. The penalty grows when needed to
+//! `ρ >= 2 (∇J'Δ + ½ Δ'∇²J Δ) / C(z̄)` (Nocedal and Wright, eq. 18.36, with `σ = 1`),
+//! which makes `Δ` a descent direction; without violations (`C = 0`) `z̄` is feasible for
+//! the QP and `Δ` minimizes its convex model, so `∇J'Δ <= -½ Δ'∇²JΔ <= 0` already. The
+//! step `α ∈ {1, ½, ¼, ...}` is the first with `φ_ρ(z̄ + αΔ) <= φ_ρ(z̄) + 10⁻⁴ α D`
+//! (`D` the bound on the directional derivative above, and an allowance of 16 ulp of
+//! `φ_ρ` for its rounding); none down to `2⁻³⁰` is `failed`.
+//!
+//! # Start
+//!
+//! Cold: the plan of the linear MPC (the design's QP, whose model is the linearization at
+//! the operating point) rolled out on `F` (no defects), and its multipliers for the first
+//! QP; when the linear MPC has no plan, the LQR policy `u_k = u_r - K (x_k - x_r)`,
+//! clamped to the input bounds. (From the LQR policy, the linearization about its rollout
+//! can be far from the solution: from the ball at -0.45 m towards +0.45 m its QP has no
+//! solution.) Warm ([`WarmStart`], the solution of another horizon of the
+//! same request, as the linear warm chains): its inputs for the stages both horizons
+//! have, then the LQR policy, rolled out on `F`; its multipliers start the first QP. The
+//! QPs of later iterations start from the QP before them (the Riccati solver's own warm
+//! start). A start changes the path, never the tests that end the solve.
+//!
+//! # Statuses
+//!
+//! - **optimal**: the QP at the iterate, solved to the Riccati solver's tolerances, moves
+//!   no variable by more than [`SqpSettings::tol_step`]` (1 + ‖z̄‖∞)` and the defects are
+//!   at most [`SqpSettings::tol_defect`]. The QP's KKT conditions at `z̃` are then the
+//!   nonlinear program's with the Jacobians of `z̄` instead of `z̃`: `z̃` is a KKT point of
+//!   the nonlinear program up to a stationarity error of `‖(J_F(z̃) - J_F(z̄))'ν‖`
+//!   (`O(‖Δ‖)`, `ν` the QP's costates) and defects of `O(‖Δ‖²)`. The plan returned is
+//!   `z̃`'s inputs rolled out on `F` from `x_0` (exactly the controller's rollout), and it
+//!   must pass the plan check of every solver ([`crate::qp::plan_violation`]: state
+//!   bounds and terminal rows within [`plant_model::tolerance::PLAN_TOL`]), else
+//!   `failed`. A local solution: the program is not convex, and another plan may cost
+//!   less.
+//! - **infeasible** only when decided before any solve ([`crate::qp::precheck`]: the
+//!   state outside its bounds, or a reference whose terminal set is empty). A QP of the
+//!   iteration that the Riccati solver proves infeasible proves the linearization
+//!   infeasible, not the nonlinear program, so it is `failed`, saying so.
+//! - **failed** otherwise, with the SQP and QP iteration counts in its `message`: not
+//!   converged within [`SqpSettings::max_iter`] iterations, no acceptable step, a QP the
+//!   Riccati solver does not solve, or a non-finite rollout.
+//!
+//! `iterations` counts the interior-point iterations of all the QPs of the solve (what
+//! the work is proportional to); the `message` of an `optimal` result gives the SQP
+//! iterations too.
+
+// Index loops over small row-major matrices mirror the formulas above.
+#![allow(clippy::needless_range_loop)]
+
+use std::sync::Arc;
+
+use mpc_protocol::{Rows, Status};
+use plant_model::Dynamics;
+
+use crate::qp::{
+    Outcome, QpShape, Stage, StageCost, Target, before_solve, plan_violation, quad_form,
+};
+use crate::riccati::{RiccatiSettings, RiccatiSolver, WarmStart};
+
+/// Settings of the SQP ([`SqpSolver`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SqpSettings {
+    /// Largest number of SQP iterations (QPs solved); more is `failed`.
+    pub max_iter: u32,
+    /// Convergence: the largest change of any variable in the last step, relative to
+    /// `1 + ‖z‖∞`.
+    pub tol_step: f64,
+    /// Convergence: the largest defect `|F(x_k, u_k) - x_{k+1}|` of the iterate.
+    pub tol_defect: f64,
+}
+
+impl Default for SqpSettings {
+    fn default() -> Self {
+        Self {
+            max_iter: 60,
+            tol_step: 1e-8,
+            tol_defect: 1e-9,
+        }
+    }
+}
+
+impl SqpSettings {
+    /// Checks that the tolerances are positive and finite and `max_iter >= 1`.
+    ///
+    /// # Errors
+    ///
+    /// A message naming the offending setting.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, value) in [("tol_step", self.tol_step), ("tol_defect", self.tol_defect)] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(format!("sqp setting {name} is {value}, expected > 0"));
+            }
+        }
+        if self.max_iter == 0 {
+            return Err("sqp setting max_iter is 0, expected >= 1".to_owned());
+        }
+        Ok(())
+    }
+}
+
+/// The Armijo constant of the line search.
+const ARMIJO: f64 = 1e-4;
+/// The shortest step tried.
+const MIN_STEP: f64 = 1.0 / (1u64 << 30) as f64;
+
+/// The SQP solver of one horizon of one nonlinear problem: its QP (the design's
+/// [`QpShape`] with one stage per `k`, relinearized in place every iteration), the
+/// Riccati solver of that QP and the iterate's buffers, all allocated once.
+#[derive(Debug, Clone)]
+pub struct SqpSolver {
+    horizon: usize,
+    n: usize,
+    m: usize,
+    dynamics: Arc<Dynamics>,
+    shape: QpShape,
+    qp: RiccatiSolver,
+    /// The design's own QP (its `A`, `B` for every stage) and its solver: the linear MPC
+    /// whose plan, rolled out on `F`, is the cold start.
+    linear_shape: QpShape,
+    linear: RiccatiSolver,
+    /// The iterate: states `(N + 1) n` (`x_0` first), inputs `N m`, absolute.
+    x: Vec<f64>,
+    u: Vec<f64>,
+    /// A trial point of the line search.
+    x_try: Vec<f64>,
+    u_try: Vec<f64>,
+    /// The step `Δ` in the same layout.
+    dx: Vec<f64>,
+    du: Vec<f64>,
+    /// The multipliers `ν_k` of the dynamics (N n) that weigh the curvature of `F` in the
+    /// next QP's Hessian: the last QP's costates (zero before any).
+    nu: Vec<f64>,
+    /// Whether the exact Hessian is used (`n + m` within
+    /// [`Dynamics::MAX_HESSIAN_VARIABLES`]); else the Gauss-Newton Hessian.
+    exact_hessian: bool,
+    /// The QP's own warm start when the caller gives none.
+    own_warm: WarmStart,
+}
+
+impl SqpSolver {
+    /// The solver of `horizon >= 1` stages of `shape` (a design's QP) with the model
+    /// `dynamics` (that design's spec's).
+    ///
+    /// # Errors
+    ///
+    /// A message for `horizon == 0`, invalid settings or dynamics of other dimensions.
+    pub fn new(
+        shape: &QpShape,
+        dynamics: Arc<Dynamics>,
+        horizon: usize,
+        riccati: &RiccatiSettings,
+    ) -> Result<Self, String> {
+        let (n, m) = (shape.states(), shape.inputs());
+        if dynamics.states() != n || dynamics.inputs() != m {
+            return Err(format!(
+                "the dynamics have {} states and {} inputs, the QP {n} and {m}",
+                dynamics.states(),
+                dynamics.inputs()
+            ));
+        }
+        if horizon == 0 {
+            return Err("horizon must be at least 1".to_owned());
+        }
+        let stage = || {
+            let mut stage = Stage::new(n, m, vec![0.0; n * n], vec![0.0; n * m], vec![0.0; n])?;
+            if n + m <= Dynamics::MAX_HESSIAN_VARIABLES {
+                stage.cost = Some(StageCost::zeros(n, m));
+            }
+            Ok::<Stage, String>(stage)
+        };
+        let stages = (0..horizon)
+            .map(|_| stage())
+            .collect::<Result<Vec<_>, _>>()?;
+        let linear_shape = shape.clone();
+        let linear = RiccatiSolver::new(&linear_shape, horizon, riccati)?;
+        let shape = shape.clone().with_stages(stages)?;
+        let qp = RiccatiSolver::new(&shape, horizon, riccati)?;
+        let states = (horizon + 1) * n;
+        let inputs = horizon * m;
+        Ok(Self {
+            horizon,
+            n,
+            m,
+            dynamics,
+            shape,
+            qp,
+            linear_shape,
+            linear,
+            x: vec![0.0; states],
+            u: vec![0.0; inputs],
+            x_try: vec![0.0; states],
+            u_try: vec![0.0; inputs],
+            dx: vec![0.0; states],
+            du: vec![0.0; inputs],
+            nu: vec![0.0; horizon * n],
+            exact_hessian: n + m <= Dynamics::MAX_HESSIAN_VARIABLES,
+            own_warm: WarmStart::default(),
+        })
+    }
+
+    /// The horizon `N` of this solver.
+    #[must_use]
+    pub fn horizon(&self) -> usize {
+        self.horizon
+    }
+
+    /// Solves the nonlinear MPC from `x0` towards `target` (of the design's
+    /// [`QpShape`]), starting from the solution in `warm` if it holds one (another
+    /// horizon's, of the same request) and leaving this solve's last QP solution in it
+    /// when optimal (else emptying it). Statuses as in the module docs.
+    pub fn solve(
+        &mut self,
+        x0: &[f64],
+        target: &Target,
+        settings: &SqpSettings,
+        warm: Option<&mut WarmStart>,
+    ) -> Outcome {
+        if let Some(outcome) = before_solve(&self.shape, x0, target) {
+            return outcome;
+        }
+        if let Err(e) = settings.validate() {
+            return Outcome::without_plan(Status::Failed, 0, Some(e));
+        }
+        match warm {
+            Some(warm) => self.run(x0, target, settings, warm),
+            None => {
+                let mut own = std::mem::take(&mut self.own_warm);
+                own.clear();
+                let outcome = self.run(x0, target, settings, &mut own);
+                self.own_warm = own;
+                outcome
+            }
+        }
+    }
+
+    fn run(
+        &mut self,
+        x0: &[f64],
+        target: &Target,
+        settings: &SqpSettings,
+        warm: &mut WarmStart,
+    ) -> Outcome {
+        let mut qp_iterations = 0u32;
+        self.nu.fill(0.0);
+        if warm.is_empty() {
+            // Cold: the linear MPC's plan (the design's model), or the LQR policy if it
+            // has none, and the linear MPC's multipliers for the first QP.
+            let linear = self.linear.solve_warm(&self.linear_shape, x0, target, warm);
+            qp_iterations = linear.iterations;
+            if linear.status == Status::Optimal {
+                self.nu.copy_from_slice(self.linear.costates());
+            }
+        }
+        self.start(x0, target, warm.inputs());
+        let mut rho = 0.0;
+        let fail = |iterations: u32, why: String| {
+            Outcome::without_plan(Status::Failed, iterations, Some(why))
+        };
+        for sqp in 1..=settings.max_iter {
+            let defects = self.linearize(target, false);
+            if !defects.sum.is_finite() {
+                warm.clear();
+                return fail(
+                    qp_iterations,
+                    format!("the model is not finite at the iterate of SQP iteration {sqp}"),
+                );
+            }
+            let mut qp = self.qp.solve_warm(&self.shape, x0, target, warm);
+            qp_iterations = qp_iterations.saturating_add(qp.iterations);
+            if qp.status == Status::Failed && self.exact_hessian {
+                // The exact Hessian's reduced Hessian is not positive definite here (a
+                // Riccati pivot, or no convergence): the same iteration, convexified.
+                self.linearize(target, true);
+                qp = self.qp.solve_warm(&self.shape, x0, target, warm);
+                qp_iterations = qp_iterations.saturating_add(qp.iterations);
+            }
+            if qp.status == Status::Optimal {
+                self.nu.copy_from_slice(self.qp.costates());
+            }
+            let (Status::Optimal, Some(inputs), Some(states)) = (qp.status, &qp.inputs, &qp.states)
+            else {
+                let what = match qp.status {
+                    Status::Infeasible => "infeasible (a certificate for the linearization, \
+                                           not for the nonlinear program)"
+                        .to_owned(),
+                    _ => format!(
+                        "not solved ({})",
+                        qp.message.as_deref().unwrap_or("no message")
+                    ),
+                };
+                return fail(
+                    qp_iterations,
+                    format!("the QP of SQP iteration {sqp} is {what}"),
+                );
+            };
+            // Δ = z̃ - z̄ (Δx_0 = 0).
+            let mut step_inf = 0.0f64;
+            let mut scale = 0.0f64;
+            for ((d, &new), &old) in self.dx.iter_mut().zip(states.row_major()).zip(&self.x) {
+                *d = new - old;
+                step_inf = step_inf.max(d.abs());
+                scale = scale.max(old.abs());
+            }
+            for ((d, &new), &old) in self.du.iter_mut().zip(inputs.row_major()).zip(&self.u) {
+                *d = new - old;
+                step_inf = step_inf.max(d.abs());
+                scale = scale.max(old.abs());
+            }
+            if step_inf <= settings.tol_step * (1.0 + scale) && defects.max <= settings.tol_defect {
+                return self.finish(x0, target, inputs.clone(), sqp, qp_iterations);
+            }
+            // The line search on φ_ρ = J + ρ C.
+            let violation = defects.sum + self.bound_violation(&self.x, target);
+            let cost = self.cost(&self.x, &self.u, target);
+            let slope = self.cost_slope(target);
+            let curvature = self.step_curvature();
+            if violation > 0.0 {
+                rho = f64::max(rho, 2.0 * (slope + curvature) / violation);
+            }
+            let derivative = slope - rho * violation;
+            let merit = cost + rho * violation;
+            let mut alpha = 1.0;
+            loop {
+                for ((t, &x), &d) in self.x_try.iter_mut().zip(&self.x).zip(&self.dx) {
+                    *t = x + alpha * d;
+                }
+                for ((t, &u), &d) in self.u_try.iter_mut().zip(&self.u).zip(&self.du) {
+                    *t = u + alpha * d;
+                }
+                let trial = self.cost(&self.x_try, &self.u_try, target)
+                    + rho
+                        * (self.defect_sum(&self.x_try, &self.u_try)
+                            + self.bound_violation(&self.x_try, target));
+                // Near the solution the decrease is below the rounding of `φ` itself
+                // (`J` is about 1e3 on the ball and beam); allow that rounding.
+                let rounding = 16.0 * f64::EPSILON * merit.abs();
+                if trial.is_finite()
+                    && trial <= merit + ARMIJO * alpha * derivative.min(0.0) + rounding
+                {
+                    break;
+                }
+                alpha *= 0.5;
+                if alpha < MIN_STEP {
+                    warm.clear();
+                    return fail(
+                        qp_iterations,
+                        format!(
+                            "SQP iteration {sqp} found no step that decreases the merit \
+                             function ({qp_iterations} QP iterations)"
+                        ),
+                    );
+                }
+            }
+            std::mem::swap(&mut self.x, &mut self.x_try);
+            std::mem::swap(&mut self.u, &mut self.u_try);
+        }
+        warm.clear();
+        fail(
+            qp_iterations,
+            format!(
+                "not converged in {} SQP iterations ({qp_iterations} QP iterations)",
+                settings.max_iter
+            ),
+        )
+    }
+
+    /// The start: `inputs` (absolute, another horizon's) for the stages they cover, then
+    /// the LQR policy clamped to the input bounds, rolled out on `F` from `x0`. A rollout
+    /// that is not finite is replaced by `x_k = x0` (the QP needs finite stages only).
+    fn start(&mut self, x0: &[f64], target: &Target, inputs: &[f64]) {
+        let (n, m) = (self.n, self.m);
+        self.x[..n].copy_from_slice(x0);
+        let shape = &self.shape;
+        for k in 0..self.horizon {
+            let (past, next) = self.x.split_at_mut((k + 1) * n);
+            let xk = &past[k * n..];
+            let uk = &mut self.u[k * m..(k + 1) * m];
+            for j in 0..m {
+                let mut v = target.u_r[j];
+                for i in 0..n {
+                    v -= shape.k[j * n + i] * (xk[i] - target.x_r[i]);
+                }
+                if let Some(&w) = inputs.get(k * m + j) {
+                    v = w;
+                }
+                uk[j] = v.clamp(shape.u_min[j], shape.u_max[j]);
+            }
+            next[..n].copy_from_slice(&self.dynamics.step::<f64>(xk, uk));
+        }
+        if self.x.iter().any(|v| !v.is_finite()) {
+            for k in 1..=self.horizon {
+                self.x.copy_within(..n, k * n);
+            }
+        }
+    }
+
+    /// Linearizes every stage at the iterate into the QP's stages (with the exact
+    /// Hessian, also each stage's cost: module docs, "The Hessian"), and returns the
+    /// defects `F(x̄_k, ū_k) - x̄_{k+1}` (largest and ℓ1 sum).
+    fn linearize(&mut self, target: &Target, convexify: bool) -> Defects {
+        let (n, m) = (self.n, self.m);
+        let mut defects = Defects { max: 0.0, sum: 0.0 };
+        let (q, r) = (self.shape.q.clone(), self.shape.r.clone());
+        let exact = self.exact_hessian;
+        let stages = self.shape.stages_mut();
+        for (k, stage) in stages.iter_mut().enumerate() {
+            let xk = &self.x[k * n..(k + 1) * n];
+            let uk = &self.u[k * m..(k + 1) * m];
+            let nu = &self.nu[k * n..(k + 1) * n];
+            let (f, a, b, curvature) = match exact.then(|| self.dynamics.step_hessian(xk, uk, nu)) {
+                Some(Some(so)) => (so.f, so.a, so.b, Some(so.weighted_hessian)),
+                _ => {
+                    let (f, a, b) = self.dynamics.step_jacobian(xk, uk);
+                    (f, a, b, None)
+                }
+            };
+            for i in 0..n {
+                for j in 0..n {
+                    stage.a[i * n + j] = a[(i, j)];
+                }
+                for j in 0..m {
+                    stage.b[i * m + j] = b[(i, j)];
+                }
+            }
+            // c_k = F_k - x_r - A_k ē_k - B_k v̄_k
+            for i in 0..n {
+                let mut c = f[i] - target.x_r[i];
+                for j in 0..n {
+                    c -= stage.a[i * n + j] * (xk[j] - target.x_r[j]);
+                }
+                for j in 0..m {
+                    c -= stage.b[i * m + j] * (uk[j] - target.u_r[j]);
+                }
+                stage.c[i] = c;
+                let d = (f[i] - self.x[(k + 1) * n + i]).abs();
+                defects.max = defects.max.max(d);
+                defects.sum += d;
+            }
+            if let (Some(cost), Some(curvature)) = (stage.cost.as_mut(), curvature) {
+                let ev: Vec<f64> = (0..n).map(|i| xk[i] - target.x_r[i]).collect();
+                let vv: Vec<f64> = (0..m).map(|j| uk[j] - target.u_r[j]).collect();
+                stage_cost(cost, (&q, &r), &curvature, (&ev, &vv), convexify);
+            }
+        }
+        defects
+    }
+
+    /// `Σ_k ‖F(x_k, u_k) - x_{k+1}‖₁` of a point.
+    fn defect_sum(&self, x: &[f64], u: &[f64]) -> f64 {
+        let (n, m) = (self.n, self.m);
+        (0..self.horizon)
+            .map(|k| {
+                let f = self
+                    .dynamics
+                    .step::<f64>(&x[k * n..(k + 1) * n], &u[k * m..(k + 1) * m]);
+                f.iter()
+                    .zip(&x[(k + 1) * n..(k + 2) * n])
+                    .map(|(a, b)| (a - b).abs())
+                    .sum::<f64>()
+            })
+            .sum()
+    }
+
+    /// The ℓ1 violation of the state bounds (k = 1..N-1) and terminal rows of a point's
+    /// states (the inputs stay in their box: the start clamps them and every QP keeps
+    /// them).
+    fn bound_violation(&self, x: &[f64], target: &Target) -> f64 {
+        let (n, shape) = (self.n, &self.shape);
+        let mut sum = 0.0;
+        for k in 1..self.horizon {
+            for i in 0..n {
+                let v = x[k * n + i];
+                sum += (v - shape.x_max[i]).max(0.0) + (shape.x_min[i] - v).max(0.0);
+            }
+        }
+        let x_n = &x[self.horizon * n..];
+        for (h, &rhs) in shape.terminal_h_e.chunks_exact(n).zip(&target.terminal_rhs) {
+            let he: f64 = (0..n).map(|i| h[i] * (x_n[i] - target.x_r[i])).sum();
+            sum += (he - rhs).max(0.0);
+        }
+        sum
+    }
+
+    /// `J(x, u)` of a point.
+    fn cost(&self, x: &[f64], u: &[f64], target: &Target) -> f64 {
+        let (n, m, shape) = (self.n, self.m, &self.shape);
+        let mut e = vec![0.0; n];
+        let mut v = vec![0.0; m];
+        let mut cost = 0.0;
+        for k in 0..=self.horizon {
+            for i in 0..n {
+                e[i] = x[k * n + i] - target.x_r[i];
+            }
+            if k == self.horizon {
+                cost += quad_form(&shape.p, &e);
+            } else {
+                cost += quad_form(&shape.q, &e);
+                for j in 0..m {
+                    v[j] = u[k * m + j] - target.u_r[j];
+                }
+                cost += quad_form(&shape.r, &v);
+            }
+        }
+        cost
+    }
+
+    /// `∇J(z̄)'Δ = 2 Σ ē_k'Q Δx_k + v̄_k'R Δu_k + 2 ē_N'P Δx_N`.
+    fn cost_slope(&self, target: &Target) -> f64 {
+        let (n, m, shape) = (self.n, self.m, &self.shape);
+        let mut slope = 0.0;
+        for k in 0..=self.horizon {
+            let weight = if k == self.horizon {
+                &shape.p
+            } else {
+                &shape.q
+            };
+            for i in 0..n {
+                let e = self.x[k * n + i] - target.x_r[i];
+                for j in 0..n {
+                    slope += 2.0 * e * weight[i * n + j] * self.dx[k * n + j];
+                }
+            }
+            if k < self.horizon {
+                for i in 0..m {
+                    let v = self.u[k * m + i] - target.u_r[i];
+                    for j in 0..m {
+                        slope += 2.0 * v * shape.r[i * m + j] * self.du[k * m + j];
+                    }
+                }
+            }
+        }
+        slope
+    }
+
+    /// `½ Δ'∇²J Δ = Σ Δx_k'Q Δx_k + Δu_k'R Δu_k + Δx_N'P Δx_N`.
+    fn step_curvature(&self) -> f64 {
+        let (n, m, shape) = (self.n, self.m, &self.shape);
+        let mut sum = quad_form(&shape.p, &self.dx[self.horizon * n..]);
+        for k in 0..self.horizon {
+            sum += quad_form(&shape.q, &self.dx[k * n..(k + 1) * n]);
+            sum += quad_form(&shape.r, &self.du[k * m..(k + 1) * m]);
+        }
+        sum
+    }
+
+    /// The converged solve's outcome: `inputs` rolled out on `F` from `x0`, its cost, and
+    /// `optimal` only if that plan passes the plan check.
+    fn finish(
+        &self,
+        x0: &[f64],
+        target: &Target,
+        inputs: Rows,
+        sqp: u32,
+        qp_iterations: u32,
+    ) -> Outcome {
+        let n = self.n;
+        let mut states = Vec::with_capacity((self.horizon + 1) * n);
+        states.extend_from_slice(x0);
+        for (k, u) in inputs.iter().enumerate() {
+            let next = self.dynamics.step::<f64>(&states[k * n..(k + 1) * n], u);
+            states.extend_from_slice(&next);
+        }
+        let cost = self.cost(&states, inputs.row_major(), target);
+        if !cost.is_finite() || states.iter().any(|v| !v.is_finite()) {
+            return Outcome::without_plan(
+                Status::Failed,
+                qp_iterations,
+                Some("the rolled-out plan is not finite".to_owned()),
+            );
+        }
+        let states = Rows::from_row_major(states, n);
+        if let Some(violation) = plan_violation(&self.shape, target, &states) {
+            return Outcome::without_plan(
+                Status::Failed,
+                qp_iterations,
+                Some(format!(
+                    "the converged plan, rolled out on the model, violates {violation}; not \
+                     reported as optimal"
+                )),
+            );
+        }
+        Outcome {
+            status: Status::Optimal,
+            cost: Some(cost),
+            inputs: Some(inputs),
+            states: Some(states),
+            iterations: qp_iterations,
+            message: Some(format!(
+                "SQP: {sqp} iterations, {qp_iterations} QP iterations"
+            )),
+            terminal_inactive: false,
+        }
+    }
+}
+
+/// The defects of an iterate.
+#[derive(Debug, Clone, Copy)]
+struct Defects {
+    max: f64,
+    sum: f64,
+}
+
+/// A stage's cost of the exact-Hessian QP: `H̃ = blkdiag(Q, R) + Σ_i ν_i ∇²F_i` (the
+/// Lagrangian's Hessian in `(e_k, v_k)` for the halved objective; with `convexify`, its
+/// eigenvalues raised to at least `δ = 1e-8 max(1, |λ|max)`), and the linear terms that
+/// make the QP's gradient at the iterate `(ē, v̄)` the objective's:
+/// `[q_k; r_k] = [Q ē; R v̄] - H̃ [ē; v̄]`.
+fn stage_cost(
+    cost: &mut StageCost,
+    (q, r): (&[f64], &[f64]),
+    curvature: &nalgebra::DMatrix<f64>,
+    (e, v): (&[f64], &[f64]),
+    convexify: bool,
+) {
+    let (n, m) = (e.len(), v.len());
+    let mut h = curvature.clone();
+    for i in 0..n {
+        for j in 0..n {
+            h[(i, j)] += q[i * n + j];
+        }
+    }
+    for i in 0..m {
+        for j in 0..m {
+            h[(n + i, n + j)] += r[i * m + j];
+        }
+    }
+    let mut h = (&h + h.transpose()) * 0.5;
+    if convexify {
+        let eigen = nalgebra::SymmetricEigen::new(h);
+        let floor = 1e-8 * eigen.eigenvalues.amax().max(1.0);
+        let clipped = eigen.eigenvalues.map(|l| l.max(floor));
+        h = &eigen.eigenvectors
+            * nalgebra::DMatrix::from_diagonal(&clipped)
+            * eigen.eigenvectors.transpose();
+    }
+    let z: Vec<f64> = e.iter().chain(v).copied().collect();
+    for i in 0..n {
+        for j in 0..n {
+            cost.q[i * n + j] = h[(i, j)];
+        }
+        let grad: f64 = (0..n).map(|j| q[i * n + j] * e[j]).sum();
+        let hz: f64 = (0..n + m).map(|j| h[(i, j)] * z[j]).sum();
+        cost.ql[i] = grad - hz;
+    }
+    for i in 0..m {
+        for j in 0..n {
+            cost.s[i * n + j] = h[(n + i, j)];
+        }
+        for j in 0..m {
+            cost.r[i * m + j] = h[(n + i, n + j)];
+        }
+        let grad: f64 = (0..m).map(|j| r[i * m + j] * v[j]).sum();
+        let hz: f64 = (0..n + m).map(|j| h[(n + i, j)] * z[j]).sum();
+        cost.rl[i] = grad - hz;
+    }
+}

@@ -1,0 +1,223 @@
+//! The nonlinear MPC's SQP (`mpc_function::sqp`) on `ball-and-beam-nonlinear`: it
+//! converges from cold starts far from the reference, a warm start gives the same
+//! answer in fewer iterations, an iteration limit is `failed` (never a wrong `optimal`),
+//! and every `optimal` plan is checked here by a rollout of the ball and beam's
+//! equations written in this file (not the crate's integrator), against the bounds and
+//! the terminal set.
+
+use std::sync::Arc;
+
+use mpc_function::RiccatiSettings;
+use mpc_function::qp::{QpShape, Target};
+use mpc_function::riccati::WarmStart;
+use mpc_function::sqp::{SqpSettings, SqpSolver};
+use mpc_protocol::Status;
+use nalgebra::DVector;
+use plant_model::{Design, catalog};
+
+fn design() -> Design {
+    Design::new(catalog::get("ball-and-beam-nonlinear").unwrap()).unwrap()
+}
+
+fn solver(d: &Design, horizon: usize) -> SqpSolver {
+    let dynamics = Arc::clone(d.spec.dynamics.as_ref().unwrap());
+    SqpSolver::new(
+        &QpShape::new(d),
+        dynamics,
+        horizon,
+        &RiccatiSettings::default(),
+    )
+    .unwrap()
+}
+
+fn target(d: &Design, r: f64) -> Target {
+    QpShape::new(d).target(&d.equilibrium_for_first_state(r).unwrap())
+}
+
+/// `r' = v`, `v' = 5/7 (r adot^2 - g sin a)`, `a' = 0.44 V`: one sample of 50 ms by four
+/// classical Runge-Kutta steps, as the spec says, written out here.
+fn ball_and_beam_step(x: [f64; 3], u: f64) -> [f64; 3] {
+    let g = catalog::GRAVITY_M_S2;
+    let f = |x: [f64; 3]| {
+        let adot = 0.44 * u;
+        [
+            x[1],
+            5.0 / 7.0 * (x[0] * adot * adot - g * x[2].sin()),
+            adot,
+        ]
+    };
+    let h = 0.05 / 4.0;
+    let mut x = x;
+    for _ in 0..4 {
+        let add =
+            |x: [f64; 3], k: [f64; 3], s: f64| [x[0] + s * k[0], x[1] + s * k[1], x[2] + s * k[2]];
+        let k1 = f(x);
+        let k2 = f(add(x, k1, h / 2.0));
+        let k3 = f(add(x, k2, h / 2.0));
+        let k4 = f(add(x, k3, h));
+        for i in 0..3 {
+            x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        }
+    }
+    x
+}
+
+/// Checks an optimal outcome's plan by the rollout above: its states, the input and
+/// state bounds, the terminal set of the reference `r`, and its cost.
+fn check_plan(d: &Design, x0: [f64; 3], r: f64, out: &mpc_function::qp::Outcome) {
+    assert_eq!(out.status, Status::Optimal, "{:?}", out.message);
+    let (inputs, states) = (out.inputs.as_ref().unwrap(), out.states.as_ref().unwrap());
+    let eq = d.equilibrium_for_first_state(r).unwrap();
+    let spec = &d.spec;
+    let mut x = x0;
+    let mut cost = 0.0;
+    let e = |x: [f64; 3]| DVector::from_iterator(3, (0..3).map(|i| x[i] - eq.x[i]));
+    for (k, u) in inputs.iter().enumerate() {
+        assert!(
+            u[0] >= spec.u_min[0] && u[0] <= spec.u_max[0],
+            "u[{k}] = {}",
+            u[0]
+        );
+        let dev = e(x);
+        cost += (dev.transpose() * &spec.q * &dev)[0] + spec.r[(0, 0)] * (u[0] - eq.u[0]).powi(2);
+        x = ball_and_beam_step(x, u[0]);
+        for i in 0..3 {
+            assert!(
+                (states[k + 1][i] - x[i]).abs() <= 1e-12 * (1.0 + x[i].abs()),
+                "states[{}][{i}] = {} but the rollout gives {}",
+                k + 1,
+                states[k + 1][i],
+                x[i]
+            );
+            if k + 1 < inputs.len() {
+                assert!(
+                    x[i] >= spec.x_min[i] - 1e-6 && x[i] <= spec.x_max[i] + 1e-6,
+                    "x[{}][{i}] = {} is outside its bounds",
+                    k + 1,
+                    x[i]
+                );
+            }
+        }
+    }
+    let dev = e(x);
+    cost += (dev.transpose() * &d.p * &dev)[0];
+    let set = d.terminal.as_ref().unwrap();
+    assert!(
+        set.contains(&dev, &eq.theta, 1e-6),
+        "x_N = {x:?} is outside the terminal set"
+    );
+    let claimed = out.cost.unwrap();
+    assert!(
+        (claimed - cost).abs() <= 1e-9 * (1.0 + cost),
+        "cost {claimed} vs {cost}"
+    );
+}
+
+#[test]
+fn converges_from_cold_starts_far_from_the_reference() {
+    let d = design();
+    let settings = SqpSettings::default();
+    for (x0, r, horizon) in [
+        ([0.0, 0.0, 0.0], 0.45, 22),
+        ([0.2, 0.0, 0.0], -0.3, 22),
+        ([0.1, 0.0, 0.0], 0.3, 14),
+        ([-0.2, 0.1, 0.0], 0.2, 18),
+        ([0.3, 0.0, 0.0], 0.0, 22),
+        ([0.45, -0.3, 0.1], 0.1, 20),
+        ([-0.4, 0.2, -0.2], -0.1, 16),
+    ] {
+        let mut s = solver(&d, horizon);
+        let out = s.solve(&x0, &target(&d, r), &settings, None);
+        check_plan(&d, x0, r, &out);
+        assert!(
+            out.message
+                .as_deref()
+                .is_some_and(|m| m.starts_with("SQP: ")),
+            "{:?}",
+            out.message
+        );
+    }
+}
+
+#[test]
+fn a_warm_start_gives_the_same_answer_in_fewer_iterations() {
+    let d = design();
+    let settings = SqpSettings::default();
+    let (x0, r) = ([0.2, 0.0, 0.0], -0.3);
+    let t = target(&d, r);
+    let mut warm = WarmStart::default();
+    let shorter = solver(&d, 21).solve(&x0, &t, &settings, Some(&mut warm));
+    check_plan(&d, x0, r, &shorter);
+    assert!(!warm.is_empty());
+    let mut s = solver(&d, 22);
+    let cold = s.solve(&x0, &t, &settings, None);
+    let warmed = s.solve(&x0, &t, &settings, Some(&mut warm));
+    check_plan(&d, x0, r, &cold);
+    check_plan(&d, x0, r, &warmed);
+    assert!(
+        warmed.iterations < cold.iterations,
+        "warm {} vs cold {} QP iterations",
+        warmed.iterations,
+        cold.iterations
+    );
+    let (a, b) = (cold.inputs.unwrap(), warmed.inputs.unwrap());
+    for (k, (ua, ub)) in a.iter().zip(b.iter()).enumerate() {
+        assert!(
+            (ua[0] - ub[0]).abs() <= 1e-6,
+            "u[{k}]: {} vs {}",
+            ua[0],
+            ub[0]
+        );
+    }
+    assert!((cold.cost.unwrap() - warmed.cost.unwrap()).abs() <= 1e-8 * cold.cost.unwrap());
+}
+
+#[test]
+fn an_iteration_limit_is_failed_never_optimal() {
+    let d = design();
+    let (x0, r) = ([0.0, 0.0, 0.0], 0.45);
+    let full = solver(&d, 22).solve(&x0, &target(&d, r), &SqpSettings::default(), None);
+    check_plan(&d, x0, r, &full);
+    let needed: u32 = full
+        .message
+        .as_deref()
+        .and_then(|m| m.strip_prefix("SQP: "))
+        .and_then(|m| m.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap();
+    assert!(needed >= 2, "{needed}");
+    for max_iter in 1..needed {
+        let limited = SqpSettings {
+            max_iter,
+            ..SqpSettings::default()
+        };
+        let mut warm = WarmStart::default();
+        let out = solver(&d, 22).solve(&x0, &target(&d, r), &limited, Some(&mut warm));
+        assert_eq!(out.status, Status::Failed, "max_iter {max_iter}");
+        assert!(out.inputs.is_none() && out.states.is_none());
+        let message = out.message.unwrap();
+        assert!(
+            message.contains(&format!("not converged in {max_iter} SQP iterations")),
+            "{message}"
+        );
+        assert!(warm.is_empty(), "a failed solve leaves no warm start");
+    }
+}
+
+#[test]
+fn states_outside_the_bounds_are_infeasible_and_bad_settings_fail() {
+    let d = design();
+    let mut s = solver(&d, 10);
+    let t = target(&d, 0.0);
+    let out = s.solve(&[0.6, 0.0, 0.0], &t, &SqpSettings::default(), None);
+    assert_eq!(out.status, Status::Infeasible);
+    let bad = SqpSettings {
+        tol_step: f64::NAN,
+        ..SqpSettings::default()
+    };
+    let out = s.solve(&[0.1, 0.0, 0.0], &t, &bad, None);
+    assert_eq!(out.status, Status::Failed);
+    assert!(out.message.unwrap().contains("tol_step"));
+    let out = s.solve(&[0.1, 0.0], &t, &SqpSettings::default(), None);
+    assert_eq!(out.status, Status::Failed);
+}
