@@ -1,6 +1,7 @@
 //! Evaluating nonlinear dynamics: `f` with both Jacobians at one point (target: at most
 //! 1 us for the ball and beam), one sample of the integrator, and one sample with its
-//! exact Jacobians (what a rollout and a linearization cost per stage).
+//! exact Jacobians (what a rollout and a linearization cost per stage), and one sample
+//! with its Jacobians and the weighted Hessian of the SQP's exact-Hessian QP.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use plant_model::catalog;
@@ -26,6 +27,10 @@ fn bench(c: &mut Criterion) {
     });
     c.bench_function("dynamics/ball-and-beam/step_with_jacobians_rk4x4", |b| {
         b.iter(|| d.step_jacobian(black_box(&x), black_box(&u)))
+    });
+    c.bench_function("dynamics/ball-and-beam/step_with_hessian_rk4x4", |b| {
+        let w = [1.5, -20.0, 3.0];
+        b.iter(|| d.step_hessian(black_box(&x), black_box(&u), black_box(&w)))
     });
 }
 

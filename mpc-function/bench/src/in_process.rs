@@ -11,8 +11,12 @@ use crate::lambda;
 use crate::workload::{self, PROBLEM, percentiles};
 
 pub fn run(engine: &Engine, requests: &[SolveRequest], n: usize) -> anyhow::Result<()> {
-    let dt_s = plant_model::catalog::get(PROBLEM)
-        .with_context(|| format!("{PROBLEM} is not in the catalog"))?
+    let problem = requests
+        .first()
+        .and_then(|r| r.problem.as_deref())
+        .unwrap_or(PROBLEM);
+    let dt_s = plant_model::catalog::get(problem)
+        .with_context(|| format!("{problem} is not in the catalog"))?
         .dt_s;
     // Warm-up: builds one solver per (problem, N) and worker.
     for request in requests.iter().cycle().take(100) {

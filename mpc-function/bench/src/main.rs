@@ -10,7 +10,8 @@
 //! ```
 //!
 //! The request ([`workload`]): `ball-and-beam`, horizons 6..22 (17 QPs), reference 0.52,
-//! from the state [0.1, 0, 0]; `--states mixed` cycles through states near the
+//! from the state [0.1, 0, 0] (`--problem ball-and-beam-nonlinear`: the nonlinear MPC,
+//! references 0.45 or 0.33..0.45); `--states mixed` cycles through states near the
 //! constraints as well, `--states near` through [-0.52, 0, 0], [-0.3, 0.2, 0.05] and
 //! [0.4, 0.1, 0.02] only; `--reference changing` gives every request its own reference
 //! (0.40..0.52, never the same twice in a run). `--solver` and `--threads` configure the
@@ -67,6 +68,10 @@ struct Cli {
     /// The same reference in every request, or a different one in each.
     #[arg(long, value_enum, global = true, default_value_t = Reference::Fixed)]
     reference: Reference,
+    /// The catalog problem of every request: `ball-and-beam` (the linear MPC), or
+    /// `ball-and-beam-nonlinear` (the SQP; references 0.33..0.45 instead of 0.40..0.52).
+    #[arg(long, global = true, default_value = workload::PROBLEM)]
+    problem: String,
 }
 
 #[derive(Debug, Subcommand)]
@@ -147,7 +152,7 @@ fn main() -> anyhow::Result<()> {
         } => (rate * duration_s) as usize + 200,
         Command::Tolerances | Command::ColdStart { .. } => 1,
     };
-    let requests = workload::requests(cli.states, cli.reference, count);
+    let requests = workload::requests(&cli.problem, cli.states, cli.reference, count);
     let mut settings = SolverSettings::default();
     if let Some(tol) = cli.tol {
         settings.tol_gap_abs = tol;
@@ -167,7 +172,8 @@ fn main() -> anyhow::Result<()> {
         )
     };
     println!(
-        "solver {}, {} worker threads, {} warm chains, {}, states {:?}, reference {:?}",
+        "problem {}, solver {}, {} worker threads, {} warm chains, {}, states {:?}, reference {:?}",
+        cli.problem,
         cli.solver,
         if cli.threads == 0 {
             "per-core".to_owned()

@@ -7,8 +7,16 @@ use std::time::Duration;
 use clap::ValueEnum;
 use mpc_protocol::SolveRequest;
 
-/// The catalog problem every request names.
+/// The catalog problem every request names by default (`--problem`).
 pub const PROBLEM: &str = "ball-and-beam";
+
+/// The nonlinear problem of `--problem ball-and-beam-nonlinear`, whose references stay
+/// within [`NONLINEAR_REFERENCE`] (its safe set-points end at +-0.501 m).
+pub const NONLINEAR_PROBLEM: &str = "ball-and-beam-nonlinear";
+
+/// The top of the nonlinear problem's references (0.33..0.45 changing, 0.45 fixed: the
+/// set-points of the report's +-0.45 schedule).
+const NONLINEAR_REFERENCE: f64 = 0.45;
 
 /// The horizons of every request (17 QPs).
 pub const HORIZONS: RangeInclusive<u32> = 6..=22;
@@ -58,7 +66,17 @@ pub fn horizon_count() -> usize {
 /// `count` requests (cycled by the measurements): the states of `--states` in turn, and
 /// with `--reference changing` a reference of its own for each (0.40..0.52 by the golden
 /// ratio, so no two are equal).
-pub fn requests(states: States, reference: Reference, count: usize) -> Vec<SolveRequest> {
+pub fn requests(
+    problem: &str,
+    states: States,
+    reference: Reference,
+    count: usize,
+) -> Vec<SolveRequest> {
+    let top = if problem == NONLINEAR_PROBLEM {
+        NONLINEAR_REFERENCE
+    } else {
+        REFERENCE
+    };
     let states: &[[f64; 3]] = match states {
         States::Nominal => &STATES[..1],
         States::Mixed => &STATES,
@@ -71,13 +89,13 @@ pub fn requests(states: States, reference: Reference, count: usize) -> Vec<Solve
     (0..count)
         .map(|i| {
             let r = match reference {
-                Reference::Fixed => REFERENCE,
+                Reference::Fixed => top,
                 Reference::Changing => {
-                    REFERENCE - REFERENCE_SPREAD * ((i as f64 * 0.618_033_988_749_895) % 1.0)
+                    top - REFERENCE_SPREAD * ((i as f64 * 0.618_033_988_749_895) % 1.0)
                 }
             };
             SolveRequest {
-                problem: Some(PROBLEM.into()),
+                problem: Some(problem.into()),
                 state: states[i % states.len()].to_vec(),
                 reference: Some(vec![r, 0.0, 0.0]),
                 horizons: HORIZONS.collect(),
