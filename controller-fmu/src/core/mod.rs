@@ -44,7 +44,9 @@
 //!
 //! The LQR part (local and transition) tracks the set-point limited to
 //! `|r - x̂_{k+1,1}| <= setpoint_limit` (0 = no limit); the cloud always gets the full
-//! set-point. For a spec with nonlinear dynamics the limited set-point then passes the
+//! set-point (for a spec with a robust terminal set, the nearest set-point of its safe
+//! range, `plant_model::robust::RobustSet::setpoint_range`: beyond it the terminal set is
+//! empty and no plan could be certified). For a spec with nonlinear dynamics the limited set-point then passes the
 //! reference governor of its robust terminal set (`plant_model::Design::governed_setpoint`):
 //! the nearest set-point whose set holds `x̂_{k+1}`, so that the LQR keeps every bound
 //! of the nonlinear model (the argument is in `plant_model::robust`). The output is
@@ -388,7 +390,14 @@ impl Controller {
         if x_pred.iter().any(|v| !v.is_finite()) {
             return Err(StepError::Overflow("the state estimate"));
         }
-        let eq_cloud = self.equilibrium(r)?;
+        // A nonlinear spec's robust design: the function's MPC tracks the nearest set-point
+        // of the safe range (beyond it the terminal set is empty, so no plan could be
+        // certified, and every horizon would be infeasible).
+        let r_cloud = match &self.design.robust {
+            Some(robust) => r.clamp(robust.setpoint_range.0, robust.setpoint_range.1),
+            None => r,
+        };
+        let eq_cloud = self.equilibrium(r_cloud)?;
         let mut r_local = limit_setpoint(r, x_pred[0], self.config.setpoint_limit);
         // A nonlinear spec's robust set: the reference governor of `plant_model::robust`
         // moves the local set-point only to one whose set holds the predicted state.

@@ -36,7 +36,9 @@ pub fn run(
             )
         })?
         .len();
-    let body = serde_json::to_string(&workload::requests(workload::PROBLEM, States::Nominal, Reference::Fixed, 1)[0])?;
+    let body = serde_json::to_string(
+        &workload::requests(workload::PROBLEM, States::Nominal, Reference::Fixed, 1)[0],
+    )?;
     let post = format!(
         "POST /v1/solve HTTP/1.1\r\nhost: x\r\ncontent-type: application/json\r\ncontent-length: {}\r\nconnection: close\r\n\r\n{body}",
         body.len()
