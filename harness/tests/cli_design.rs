@@ -37,11 +37,16 @@ fn paper_example_json_has_the_documented_shape() {
     let hv: Vec<f64> = serde_json::from_value(doc["terminal_set"]["h"].clone()).unwrap();
     assert_eq!(h.len(), 8, "the paper's terminal set has 8 facets");
     assert_eq!(hv.len(), 8);
-    // The paper's vertex (-1.0521, 0.2) is on the boundary: inside, and tight on a row.
+    assert_the_paper_vertex_is_on_the_boundary(&h, &hv);
+}
+
+/// The paper's vertex (-1.0521, 0.2) is on the boundary of `{x : H x <= h}`: inside, and
+/// tight on a row.
+fn assert_the_paper_vertex_is_on_the_boundary(h: &[Vec<f64>], hv: &[f64]) {
     let v = [-1.0521, 0.2];
     let slack: Vec<f64> = h
         .iter()
-        .zip(&hv)
+        .zip(hv)
         .map(|(r, b)| b - r[0] * v[0] - r[1] * v[1])
         .collect();
     assert!(slack.iter().all(|s| *s > -1e-3), "{slack:?}");
@@ -77,14 +82,7 @@ fn the_tracking_design_gives_equilibria_and_the_set_of_every_reference() {
     let hv: Vec<f64> = serde_json::from_value(t["h"].clone()).unwrap();
     assert_eq!((h.len(), g.len()), (hv.len(), hv.len()));
     assert!(g.iter().all(|row| row.len() == p));
-    let v = [-1.0521, 0.2];
-    let slack: Vec<f64> = h
-        .iter()
-        .zip(&hv)
-        .map(|(r, b)| b - r[0] * v[0] - r[1] * v[1])
-        .collect();
-    assert!(slack.iter().all(|s| *s > -1e-3), "{slack:?}");
-    assert!(slack.iter().any(|s| s.abs() < 1e-3), "{slack:?}");
+    assert_the_paper_vertex_is_on_the_boundary(&h, &hv);
 }
 
 #[test]

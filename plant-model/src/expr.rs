@@ -81,43 +81,35 @@ impl Real for f64 {
     }
 }
 
-impl Real for Dual64 {
-    fn cst(x: f64) -> Self {
-        Dual64::from_re(x)
-    }
-    fn re(self) -> f64 {
-        self.re
-    }
-    fn call(self, func: Func) -> Self {
-        // d|x|/dx = sign(x); at 0 the derivative of the right side.
-        elementary(self, func, |x| if x.re < 0.0 { -x } else { x })
-    }
-    fn powi(self, k: i32) -> Self {
-        DualNum::powi(&self, k)
-    }
-    fn powf(self, c: f64) -> Self {
-        DualNum::powf(&self, c)
-    }
+/// The dual numbers of `num-dual`: first order (`Dual64`, one direction per pass, the
+/// exact Jacobians) and second order of `N` variables (`Dual2SVec64`, value, gradient and
+/// Hessian in one pass, the exact Hessians of [`crate::Dynamics::step_hessian`]).
+macro_rules! real_for_dual {
+    ($(impl$(<const $n:ident: usize>)? for $t:ty;)*) => {$(
+        impl$(<const $n: usize>)? Real for $t {
+            fn cst(x: f64) -> Self {
+                <$t>::from_re(x)
+            }
+            fn re(self) -> f64 {
+                self.re
+            }
+            fn call(self, func: Func) -> Self {
+                // d|x|/dx = sign(x); at 0 the derivative of the right side.
+                elementary(self, func, |x| if x.re < 0.0 { -x } else { x })
+            }
+            fn powi(self, k: i32) -> Self {
+                DualNum::powi(&self, k)
+            }
+            fn powf(self, c: f64) -> Self {
+                DualNum::powf(&self, c)
+            }
+        }
+    )*};
 }
 
-/// Second-order dual numbers of `N` variables (value, gradient and Hessian), for the
-/// exact Hessians of [`crate::Dynamics::step_hessian`].
-impl<const N: usize> Real for Dual2SVec64<N> {
-    fn cst(x: f64) -> Self {
-        Dual2SVec64::from_re(x)
-    }
-    fn re(self) -> f64 {
-        self.re
-    }
-    fn call(self, func: Func) -> Self {
-        elementary(self, func, |x| if x.re < 0.0 { -x } else { x })
-    }
-    fn powi(self, k: i32) -> Self {
-        DualNum::powi(&self, k)
-    }
-    fn powf(self, c: f64) -> Self {
-        DualNum::powf(&self, c)
-    }
+real_for_dual! {
+    impl for Dual64;
+    impl<const N: usize> for Dual2SVec64<N>;
 }
 
 /// `func` at `x` for the number types of `num-dual` (`f64` and its dual numbers, whose
