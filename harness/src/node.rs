@@ -31,7 +31,10 @@ use crate::wrong::{WrongAnswers, WrongKind};
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum ExecModel {
     /// The paper's eq. (exectime): `ms_at_n20 x iterations x N / 20` per horizon (the
-    /// paper measured 1 ms per iteration at N = 20 with quadprog on a laptop).
+    /// paper measured 1 ms per iteration at N = 20 with quadprog on a laptop). For the
+    /// nonlinear MPC (`mpc_function::sqp`) `iterations` is the sum of the interior-point
+    /// iterations of every QP of the SQP, so a horizon costs what its QP solves together
+    /// would cost (the stage derivatives between them are not counted).
     Paper {
         /// Time per iteration at N = 20, ms (default 1).
         #[serde(default = "default_ms_at_n20")]

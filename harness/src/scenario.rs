@@ -72,14 +72,19 @@ pub const EXTRA_SCENARIOS: [&str; 1] = ["assisted-wrong-cloud"];
 
 /// Scenarios on the ball and beam's nonlinear physics (`ball-and-beam-nonlinear`), which
 /// `harness paper` runs in a section of their own beside the paper's.
-pub const NONLINEAR_SCENARIOS: [&str; 2] =
-    ["nonlinear-lqr-limited", "nonlinear-assisted-linear-mpc"];
+pub const NONLINEAR_SCENARIOS: [&str; 5] = [
+    "nonlinear-lqr-limited",
+    "nonlinear-assisted-linear-mpc",
+    "nonlinear-assisted-shortest",
+    "nonlinear-assisted-badnet-b",
+    "nonlinear-assisted-wrong-cloud",
+];
 
 /// The section IV.E connection-loss scenarios (Fig. openloop and finale).
 pub const EXAMPLE_SCENARIOS: [&str; 3] =
     ["example-continuous", "example-gradual", "example-open-loop"];
 
-const BUILTIN: [(&str, &str); 14] = [
+const BUILTIN: [(&str, &str); 17] = [
     ("lqr-full", include_str!("../scenarios/lqr-full.toml")),
     ("lqr-limited", include_str!("../scenarios/lqr-limited.toml")),
     (
@@ -129,6 +134,18 @@ const BUILTIN: [(&str, &str); 14] = [
     (
         "nonlinear-assisted-linear-mpc",
         include_str!("../scenarios/nonlinear-assisted-linear-mpc.toml"),
+    ),
+    (
+        "nonlinear-assisted-shortest",
+        include_str!("../scenarios/nonlinear-assisted-shortest.toml"),
+    ),
+    (
+        "nonlinear-assisted-badnet-b",
+        include_str!("../scenarios/nonlinear-assisted-badnet-b.toml"),
+    ),
+    (
+        "nonlinear-assisted-wrong-cloud",
+        include_str!("../scenarios/nonlinear-assisted-wrong-cloud.toml"),
     ),
 ];
 

@@ -159,8 +159,11 @@ impl WrongFunction {
         let mut no_terminal = spec.clone();
         no_terminal.terminal = TerminalKind::None;
         no_terminal.plant = None;
+        // The skewed model: the actuator gain times `skew_gain`; for a nonlinear spec, its
+        // linearization (`A`, `B`) so skewed, as a linear spec.
         let mut skewed = spec.clone();
         skewed.b *= config.skew_gain;
+        skewed.dynamics = None;
         skewed.plant = None;
         Ok(Self {
             spec: spec.clone(),
@@ -207,7 +210,8 @@ impl WrongFunction {
         states.push(state);
         for _ in 0..horizon {
             if kind == WrongKind::Bound {
-                x = &spec.a * &x + &spec.b * &u_vec;
+                // Rolled out honestly, on the controller's own model.
+                x = spec.model_step(&x, &u_vec);
             }
             states.push(x.as_slice());
         }

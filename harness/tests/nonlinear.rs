@@ -143,9 +143,47 @@ fn the_nonlinear_section_leaves_the_papers_outputs_unchanged() {
         [
             "nonlinear-lqr-limited",
             ASSISTED,
-            "nonlinear-assisted-linear-mpc-nominal"
+            "nonlinear-assisted-linear-mpc-nominal",
+            "nonlinear-assisted-shortest",
+            "nonlinear-assisted-badnet-b",
+            "nonlinear-assisted-wrong-cloud",
         ]
     );
+    // The nonlinear MPC keeps the ball on the beam where the linear one throws it off,
+    // tracks, and discards every wrong answer kind it is sent.
+    let run = |name: &str| {
+        with.nonlinear
+            .iter()
+            .find(|o| o.run.name() == name)
+            .unwrap()
+    };
+    for name in [
+        "nonlinear-assisted-shortest",
+        "nonlinear-assisted-badnet-b",
+        "nonlinear-assisted-wrong-cloud",
+    ] {
+        let o = run(name);
+        assert!(
+            !o.metrics.leaves_x1_bounds,
+            "{name}: max |x1| {}",
+            o.metrics.max_abs_x1
+        );
+        assert_eq!(harness::nonlinear::facts(o).samples_outside_x1, 0, "{name}");
+        assert!(
+            o.metrics.closed_loop_pct > 20.0,
+            "{name}: {}",
+            o.metrics.closed_loop_pct
+        );
+    }
+    assert!(run(ASSISTED).metrics.leaves_x1_bounds);
+    // Every kind of wrong answer is discarded, each for its own reason: the skewed
+    // linear model by its fingerprint, lying states by the model, inputs at the bound by
+    // the state bounds, the MPC without terminal constraint by the terminal set.
+    let wrong = &run("nonlinear-assisted-wrong-cloud").metrics.results;
+    for reason in ["fingerprint", "model", "state_bound", "terminal"] {
+        let count = wrong.discarded_by_reason.get(reason).copied().unwrap_or(0);
+        assert!(count > 0, "{reason}: {:?}", wrong.discarded_by_reason);
+    }
     let mut without = with.clone();
     without.nonlinear.clear();
     let (a, b) = (temp_dir("with"), temp_dir("without"));

@@ -189,7 +189,7 @@ fn table1_and_trajectories_have_the_documented_shape() {
 }
 
 #[test]
-fn the_report_has_a_nonlinear_section_with_both_scenarios() {
+fn the_report_has_a_nonlinear_section_with_its_scenarios() {
     let dir = paper_dir();
     let html = std::fs::read_to_string(dir.join("report.html")).unwrap();
     let start = html
@@ -213,6 +213,15 @@ fn the_report_has_a_nonlinear_section_with_both_scenarios() {
     }
     assert!(section.contains("nonlinear_ball_position.png"));
     assert!(section.contains("+-0.55 m ends of the beam"));
+    // The nonlinear MPC's runs say what the execution-time model counts.
+    let sqp = section
+        .lines()
+        .find(|l| l.starts_with("<li>nonlinear-assisted-shortest: "))
+        .unwrap();
+    assert!(
+        sqp.contains("counts the interior-point iterations of every QP of the SQP"),
+        "{sqp}"
+    );
     // The true plant is named, not as matrix entries.
     assert!(section.contains("<td>the nonlinear dynamics of ball-and-beam-nonlinear</td>"));
     for ext in ["svg", "png"] {
@@ -275,7 +284,10 @@ fn the_report_has_a_nonlinear_section_with_both_scenarios() {
         [
             scenarios[0],
             scenarios[1],
-            "nonlinear-assisted-linear-mpc-nominal"
+            "nonlinear-assisted-linear-mpc-nominal",
+            scenarios[2],
+            scenarios[3],
+            scenarios[4],
         ]
     );
     // Table I is the paper's alone.

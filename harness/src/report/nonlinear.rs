@@ -160,6 +160,22 @@ fn nonlinear_text(o: &Outcome, result: &PaperResult) -> Option<String> {
                 value_text(robust.setpoint_range.1),
             );
         }
+        if m.invocations.total > 0 {
+            let _ = write!(
+                text,
+                "The cloud solves the nonlinear MPC of the same spec (sequential quadratic                  programming on the Riccati solver, the exact Hessian, mpc_function::sqp)                  towards the nearest set-point of that range; the execution-time model ({})                  counts the interior-point iterations of every QP of the SQP, and {} of {}                  answers arrived too late. ",
+                esc(&o
+                    .run
+                    .prepared
+                    .scenario
+                    .file
+                    .cloud
+                    .as_ref()
+                    .map_or_else(String::new, |c| c.exec.describe())),
+                m.invocations.late,
+                m.invocations.total
+            );
+        }
     } else {
         let linearization =
             (&spec.a - &plant.a).amax() < 1e-9 && (&spec.b - &plant.b).amax() < 1e-9;
