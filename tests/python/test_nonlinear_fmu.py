@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 
-from conftest import DT, GRAVITY, U_MAX, X_MAX, Fmu, callbacks, package_fmu
+from conftest import (DT, GRAVITY, U_MAX, X_MAX, Fmu, LogCapture, callbacks, harness_design,
+                      package_fmu)
 
 
 class NonlinearBallAndBeam:
@@ -234,3 +235,63 @@ def test_the_nonlinear_mpc_assists_safely_and_tracks_better(packaged, mpc_functi
     share = np.mean(assisted["mode"] == 1)
     assert share >= 0.5, f"only {share:.0%} of the samples assisted"
     assert assisted["iae"] < local["iae"], (assisted["iae"], local["iae"])
+
+
+def controllers_model(x, u):
+    """One sample of the FMU's own model: the spec's RK4 with 4 sub-steps."""
+    h = DT / 4
+    u = float(u[0])
+    for _ in range(4):
+        k1 = NonlinearBallAndBeam.f(x, u)
+        k2 = NonlinearBallAndBeam.f(x + h / 2 * k1, u)
+        k3 = NonlinearBallAndBeam.f(x + h / 2 * k2, u)
+        k4 = NonlinearBallAndBeam.f(x + h * k3, u)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+# kind -> the reason the nonlinear FMU must name (issue 8's wrong cloud, on the nonlinear
+# spec; the skewed model is its linearization with the actuator gain 30 % high, which
+# the controller's nonlinear roll-out tells apart from its own model).
+NONLINEAR_KINDS = {
+    "bound": "state_bound",
+    "lying_states": "model",
+    "skewed_model": "model",
+    "fingerprint": "fingerprint",
+    "no_terminal": "terminal",
+}
+
+
+@pytest.mark.parametrize("kind", list(NONLINEAR_KINDS))
+def test_a_wrong_cloud_never_moves_the_ball_off_the_nonlinear_beam(packaged, mpc_function, kind):
+    from test_wrong_cloud import WrongCloud, discards_logged
+
+    wrong = WrongCloud(mpc_function, kind, harness_design("ball-and-beam-nonlinear"),
+                       model=controllers_model)
+    path, md, unzipped = packaged["ball-and-beam-nonlinear"]
+    name = f"nonlinear-wrong-{kind}"
+    log = LogCapture(name)
+    fmu = Fmu(md, unzipped, name=name, logger=callbacks())
+    try:
+        fmu.slave.setDebugLogging(True, ["logStatusWarning"])
+        fmu.init(strings={"cloud_url": wrong.url, "horizons": "6-9"})
+        plant = NonlinearBallAndBeam()
+        schedule = square_wave(0.45)
+        positions, modes = [], []
+        for _ in range(int(round(6.0 / DT))):
+            u = fmu.real("u[1]")
+            fmu.step(plant.measure(), schedule(fmu.t))
+            plant.step(u)
+            positions.append(plant.x[0])
+            modes.append(fmu.integer("mode"))
+    finally:
+        fmu.free()
+        wrong.close()
+    assert wrong.answered > 0
+    assert np.max(np.abs(positions)) <= X_MAX[0], np.max(np.abs(positions))
+    messages = discards_logged(log)
+    assert any(f"({NONLINEAR_KINDS[kind]})" in m for m in messages), messages
+    if kind != "no_terminal":
+        # Never assisted by a plan of these kinds (the MPC without terminal constraint
+        # may end inside the set, and such a plan is correct).
+        assert all(m != 1 for m in modes[20:]), modes

@@ -30,14 +30,21 @@ class WrongCloud:
     fingerprint   the honest answer, with the fingerprint of another spec
     """
 
-    def __init__(self, upstream, kind, doc):
+    def __init__(self, upstream, kind, doc, model=None):
+        """`doc` is the spec's `harness design --json`; `model(x, u)` the controller's
+        one-sample model for the honest roll-out of `bound` (default: the design's
+        `A x + B u`). For a spec with nonlinear dynamics the skewed model is its
+        linearization with the gain skewed, as a linear spec."""
         self.upstream = upstream
         self.kind = kind
-        self.a = np.array(doc["A"])
-        self.b = np.array(doc["B"])
+        a, b = np.array(doc["A"]), np.array(doc["B"])
+        self.model = model or (lambda x, u: a @ x + b @ u)
         self.u_max = doc["spec"]["u_max"]
         self.no_terminal = dict(doc["spec"], terminal="none")
         skewed = copy.deepcopy(doc["spec"])
+        if "dynamics" in skewed:
+            del skewed["dynamics"]
+            skewed["A"], skewed["B"] = doc["A"], doc["B"]
         skewed["B"] = [[1.3 * v for v in row] for row in skewed["B"]]
         self.skewed = skewed
         self.answered = 0
@@ -99,7 +106,7 @@ class WrongCloud:
                 states = [x.tolist()]
                 for _ in range(n):
                     if self.kind == "bound":
-                        x = self.a @ x + self.b @ np.array(self.u_max)
+                        x = self.model(x, np.array(self.u_max))
                     states.append(x.tolist())
                 result.update(
                     status="optimal",
