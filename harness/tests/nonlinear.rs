@@ -170,12 +170,20 @@ fn the_nonlinear_section_leaves_the_papers_outputs_unchanged() {
         );
         assert_eq!(harness::nonlinear::facts(o).samples_outside_x1, 0, "{name}");
         assert!(
-            o.metrics.closed_loop_pct > 20.0,
+            o.metrics.closed_loop_pct > 90.0,
             "{name}: {}",
             o.metrics.closed_loop_pct
         );
     }
     assert!(run(ASSISTED).metrics.leaves_x1_bounds);
+    // On the same schedule, the nonlinear MPC tracks better than the linear one.
+    let (nonlinear, linear) = (run("nonlinear-assisted-shortest"), run(ASSISTED));
+    assert!(
+        nonlinear.metrics.iae < linear.metrics.iae,
+        "{} {}",
+        nonlinear.metrics.iae,
+        linear.metrics.iae
+    );
     // Every kind of wrong answer is discarded, each for its own reason: the skewed
     // linear model by its fingerprint, lying states by the model, inputs at the bound by
     // the state bounds, the MPC without terminal constraint by the terminal set.
@@ -274,4 +282,45 @@ fn the_governed_lqr_keeps_the_ball_on_the_beam_over_100_noisy_seeds() {
     assert!(worst <= 0.55, "a seed leaves the beam: max |x1| {worst}");
     // The noise does move the ball: the seeds differ.
     assert!(maxima.iter().any(|m| (m - maxima[0]).abs() > 1e-6));
+}
+
+#[test]
+fn the_nonlinear_mpc_over_a_bad_network_keeps_every_seed_on_the_beam() {
+    // nonlinear-assisted-badnet-b over 10 seeds (the README's figure is for 100: the
+    // same check, 2 minutes on two cores).
+    let dir = temp_dir("sweep-badnet");
+    std::fs::create_dir_all(&dir).unwrap();
+    let out_dir = dir.join("out");
+    harness_ok(&[
+        "sweep",
+        "nonlinear-assisted-badnet-b",
+        "--seeds",
+        "10",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    let csv = std::fs::read_to_string(out_dir.join("sweep.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let column = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (x1, outside, share) = (
+        column("max_abs_x1"),
+        column("time_outside_s"),
+        column("closed_loop_pct"),
+    );
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| {
+            l.split(',')
+                .skip(2)
+                .map(|v| v.parse().unwrap_or(f64::NAN))
+                .collect()
+        })
+        .collect();
+    assert_eq!(rows.len(), 10);
+    for row in &rows {
+        assert!(row[x1 - 2] <= 0.55, "a seed leaves the beam: {row:?}");
+        assert_eq!(row[outside - 2], 0.0, "a seed leaves a bound: {row:?}");
+        assert!(row[share - 2] > 90.0, "{row:?}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -220,20 +220,20 @@ def closed_loop_on_the_physics(packaged, schedule, seconds=12.0, strings=None):
 def test_the_nonlinear_mpc_assists_safely_and_tracks_better(packaged, mpc_function, amplitude):
     # The real function on loopback solves the nonlinear MPC (SQP) for the FMU's
     # requests; the FMU certifies each plan on its own nonlinear model. The MPC tracks
-    # the nearest set-point of the safe range (+-0.501 m). After each set-point step the
-    # nonlinear program is infeasible at every horizon for a while (the ball cannot
-    # cross the beam into the small robust terminal set within 22 samples; IPOPT agrees)
-    # and the FMU walks the last plan, then runs its governed LQR: measured 2026-12-21,
-    # 63 % (+-0.52) and 79 % (+-0.45) of the samples assisted, IAE 6.57 against 6.74 and
-    # 4.45 against 5.85 in local mode, the ball at most 0.503 and 0.453 m from the centre.
+    # the nearest set-point of the safe range (+-0.501 m), over horizons 10-40: the
+    # nonlinear spec's terminal set is robust to the linearization error, hence small,
+    # and with the paper's 6-22 no plan reaches it from the other end of the beam for
+    # about 0.8 s after each step (IPOPT agrees; 63 % and 79 % of the samples assisted).
+    # Measured 2026-12-21: 99.2 % (+-0.52) and 100 % (+-0.45) assisted, IAE 3.11 against
+    # 6.74 and 2.51 against 5.85 in local mode, the ball at most 0.509 and 0.460 m out.
     schedule = square_wave(amplitude)
     local = closed_loop_on_the_physics(packaged, schedule)
     assisted = closed_loop_on_the_physics(packaged, schedule,
-                                          strings={"cloud_url": mpc_function})
+                                          strings={"cloud_url": mpc_function, "horizons": "10-40"})
     assert np.all(np.abs(assisted["r"]) <= X_MAX[0]), np.max(np.abs(assisted["r"]))
     assert np.all(np.abs(assisted["u"]) <= U_MAX)
     share = np.mean(assisted["mode"] == 1)
-    assert share >= 0.5, f"only {share:.0%} of the samples assisted"
+    assert share >= 0.9, f"only {share:.0%} of the samples assisted"
     assert assisted["iae"] < local["iae"], (assisted["iae"], local["iae"])
 
 
