@@ -48,7 +48,9 @@ def step(x, u):
 class Reference:
     """The nonlinear MPC of one horizon in CasADi, solved by IPOPT."""
 
-    def __init__(self, doc, horizon):
+    def __init__(self, doc, horizon, tol=1e-12):
+        """The program of `horizon` stages for the design `doc`; IPOPT's `tol` (1e-12
+        for the reference test, its default 1e-8 for the benchmark)."""
         spec = doc["spec"]
         q = np.array(spec["Q"])
         r = np.array(spec["R"])
@@ -81,7 +83,7 @@ class Reference:
         opti.subject_to(ca.mtimes(h_e, e_n) <= h_v - ca.mtimes(g_t, self.theta))
         opti.minimize(cost)
         opti.solver("ipopt", {"print_time": False},
-                    {"print_level": 0, "tol": 1e-12, "acceptable_iter": 0,
+                    {"print_level": 0, "tol": tol, "acceptable_iter": 0,
                      "max_iter": 500, "sb": "yes"})
         self.opti, self.xs, self.us, self.cost = opti, xs, us, cost
 
