@@ -65,12 +65,13 @@ impl Problem {
         summary_of(&self.design.spec)
     }
 
-    /// Solves one horizon with a pooled solver set, warm-started from (and leaving its
-    /// solution in) `warm` if given. `horizon` is in `1..=max_horizon`.
+    /// Solves one horizon from `x0` with a pooled solver set, warm-started from (and
+    /// leaving its solution in) `warm` if given; a nonlinear problem's SQP starts from
+    /// `guess` (input rows) when it has no warm start. `horizon` is in `1..=max_horizon`.
     pub(crate) fn solve(
         &self,
         horizon: u32,
-        x0: &[f64],
+        (x0, guess): (&[f64], Option<&mpc_protocol::Rows>),
         target: &Target,
         config: &EngineConfig,
         warm: Option<&mut WarmStart>,
@@ -94,7 +95,8 @@ impl Problem {
         let outcome = match &self.design.spec.dynamics {
             Some(dynamics) => {
                 let settings = (&config.riccati, &config.sqp);
-                set.solve_nonlinear(&self.shape, dynamics, x0, target, settings, warm)
+                let start = (warm, guess);
+                set.solve_nonlinear(&self.shape, dynamics, x0, target, settings, start)
             }
             None => {
                 let settings = (&config.riccati, &config.clarabel);

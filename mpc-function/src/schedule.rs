@@ -68,7 +68,8 @@ pub(crate) fn solve_horizons(
         }
         let start = Instant::now();
         let warm = warm_start.then_some(warm);
-        let outcome = problem.solve(horizon, valid.state(), target, config, warm);
+        let guess = valid.initial_inputs();
+        let outcome = problem.solve(horizon, (valid.state(), guess), target, config, warm);
         if outcome.terminal_inactive {
             inactive_at.fetch_min(horizon, Ordering::AcqRel);
         }

@@ -93,7 +93,8 @@ impl SolverSet {
     }
 
     /// Solves the horizon of a nonlinear problem (`dynamics`, its spec's) with the SQP of
-    /// [`crate::sqp`], warm-started from (and leaving its solution in) `warm` if given.
+    /// [`crate::sqp`], warm-started from (and leaving its solution in) `warm` if given,
+    /// else from the input rows `guess` if given ([`SqpSolver::solve`]).
     pub fn solve_nonlinear(
         &mut self,
         shape: &QpShape,
@@ -101,7 +102,7 @@ impl SolverSet {
         x0: &[f64],
         target: &Target,
         settings: (&RiccatiSettings, &SqpSettings),
-        warm: Option<&mut WarmStart>,
+        (warm, guess): (Option<&mut WarmStart>, Option<&mpc_protocol::Rows>),
     ) -> Outcome {
         if self.sqp.is_none() {
             match SqpSolver::new(shape, dynamics.clone(), self.horizon, settings.0) {
@@ -110,7 +111,7 @@ impl SolverSet {
             }
         }
         match self.sqp.as_mut() {
-            Some(solver) => solver.solve(x0, target, settings.1, warm),
+            Some(solver) => solver.solve(x0, target, settings.1, (warm, guess)),
             None => Outcome::without_plan(Status::Failed, 0, None),
         }
     }

@@ -231,9 +231,11 @@ impl SqpSolver {
             .map(|_| stage())
             .collect::<Result<Vec<_>, _>>()?;
         let linear_shape = shape.clone();
-        let linear = RiccatiSolver::new(&linear_shape, horizon, riccati)?;
+        let mut linear = RiccatiSolver::new(&linear_shape, horizon, riccati)?;
+        linear.keep_costates();
         let shape = shape.clone().with_stages(stages)?;
-        let qp = RiccatiSolver::new(&shape, horizon, riccati)?;
+        let mut qp = RiccatiSolver::new(&shape, horizon, riccati)?;
+        qp.keep_costates();
         let states = (horizon + 1) * n;
         let inputs = horizon * m;
         Ok(Self {
@@ -266,13 +268,16 @@ impl SqpSolver {
     /// Solves the nonlinear MPC from `x0` towards `target` (of the design's
     /// [`QpShape`]), starting from the solution in `warm` if it holds one (another
     /// horizon's, of the same request) and leaving this solve's last QP solution in it
-    /// when optimal (else emptying it). Statuses as in the module docs.
+    /// when optimal (else emptying it); without one, from the absolute input rows
+    /// `guess` if given (for the stages they cover, the LQR after them; e.g. the
+    /// client's last plan, shifted), else from the linear MPC's plan. Statuses as in the
+    /// module docs, whatever the start.
     pub fn solve(
         &mut self,
         x0: &[f64],
         target: &Target,
         settings: &SqpSettings,
-        warm: Option<&mut WarmStart>,
+        (warm, guess): (Option<&mut WarmStart>, Option<&Rows>),
     ) -> Outcome {
         if let Some(outcome) = before_solve(&self.shape, x0, target) {
             return outcome;
@@ -281,11 +286,11 @@ impl SqpSolver {
             return Outcome::without_plan(Status::Failed, 0, Some(e));
         }
         match warm {
-            Some(warm) => self.run(x0, target, settings, warm),
+            Some(warm) => self.run(x0, target, settings, (warm, guess)),
             None => {
                 let mut own = std::mem::take(&mut self.own_warm);
                 own.clear();
-                let outcome = self.run(x0, target, settings, &mut own);
+                let outcome = self.run(x0, target, settings, (&mut own, guess));
                 self.own_warm = own;
                 outcome
             }
@@ -297,11 +302,16 @@ impl SqpSolver {
         x0: &[f64],
         target: &Target,
         settings: &SqpSettings,
-        warm: &mut WarmStart,
+        (warm, guess): (&mut WarmStart, Option<&Rows>),
     ) -> Outcome {
         let mut qp_iterations = 0u32;
         self.nu.fill(0.0);
-        if warm.is_empty() {
+        let guess = guess.filter(|rows| rows.width() == Some(self.m));
+        if let (true, Some(rows)) = (warm.is_empty(), guess) {
+            // From the guess (the first QP then has the Gauss-Newton Hessian: no
+            // multipliers yet).
+            self.start(x0, target, rows.row_major());
+        } else if warm.is_empty() {
             // Cold: the linear MPC's plan (the design's model), or the LQR policy if it
             // has none, and the linear MPC's multipliers for the first QP.
             let linear = self.linear.solve_warm(&self.linear_shape, x0, target, warm);
@@ -309,8 +319,10 @@ impl SqpSolver {
             if linear.status == Status::Optimal {
                 self.nu.copy_from_slice(self.linear.costates());
             }
+            self.start(x0, target, warm.inputs());
+        } else {
+            self.start(x0, target, warm.inputs());
         }
-        self.start(x0, target, warm.inputs());
         let mut rho = 0.0;
         let fail = |iterations: u32, why: String| {
             Outcome::without_plan(Status::Failed, iterations, Some(why))

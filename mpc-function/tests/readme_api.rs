@@ -183,6 +183,7 @@ fn the_field_tables_list_exactly_the_wire_fields() {
         request_id: Some(String::new()),
         seq: Some(0),
         fingerprint: Some(String::new()),
+        initial_inputs: Some(Rows::new()),
     };
     assert_eq!(
         rows("### `POST /v1/solve`: the request"),

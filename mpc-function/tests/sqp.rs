@@ -11,7 +11,7 @@ use mpc_function::RiccatiSettings;
 use mpc_function::qp::{QpShape, Target};
 use mpc_function::riccati::WarmStart;
 use mpc_function::sqp::{SqpSettings, SqpSolver};
-use mpc_protocol::Status;
+use mpc_protocol::{Rows, Status};
 use nalgebra::DVector;
 use plant_model::{Design, catalog};
 
@@ -127,7 +127,7 @@ fn converges_from_cold_starts_far_from_the_reference() {
         ([-0.4, 0.2, -0.2], -0.1, 16),
     ] {
         let mut s = solver(&d, horizon);
-        let out = s.solve(&x0, &target(&d, r), &settings, None);
+        let out = s.solve(&x0, &target(&d, r), &settings, (None, None));
         check_plan(&d, x0, r, &out);
         assert!(
             out.message
@@ -146,12 +146,12 @@ fn a_warm_start_gives_the_same_answer_in_fewer_iterations() {
     let (x0, r) = ([0.2, 0.0, 0.0], -0.3);
     let t = target(&d, r);
     let mut warm = WarmStart::default();
-    let shorter = solver(&d, 21).solve(&x0, &t, &settings, Some(&mut warm));
+    let shorter = solver(&d, 21).solve(&x0, &t, &settings, (Some(&mut warm), None));
     check_plan(&d, x0, r, &shorter);
     assert!(!warm.is_empty());
     let mut s = solver(&d, 22);
-    let cold = s.solve(&x0, &t, &settings, None);
-    let warmed = s.solve(&x0, &t, &settings, Some(&mut warm));
+    let cold = s.solve(&x0, &t, &settings, (None, None));
+    let warmed = s.solve(&x0, &t, &settings, (Some(&mut warm), None));
     check_plan(&d, x0, r, &cold);
     check_plan(&d, x0, r, &warmed);
     assert!(
@@ -176,7 +176,7 @@ fn a_warm_start_gives_the_same_answer_in_fewer_iterations() {
 fn an_iteration_limit_is_failed_never_optimal() {
     let d = design();
     let (x0, r) = ([0.0, 0.0, 0.0], 0.45);
-    let full = solver(&d, 22).solve(&x0, &target(&d, r), &SqpSettings::default(), None);
+    let full = solver(&d, 22).solve(&x0, &target(&d, r), &SqpSettings::default(), (None, None));
     check_plan(&d, x0, r, &full);
     let needed: u32 = full
         .message
@@ -192,7 +192,7 @@ fn an_iteration_limit_is_failed_never_optimal() {
             ..SqpSettings::default()
         };
         let mut warm = WarmStart::default();
-        let out = solver(&d, 22).solve(&x0, &target(&d, r), &limited, Some(&mut warm));
+        let out = solver(&d, 22).solve(&x0, &target(&d, r), &limited, (Some(&mut warm), None));
         assert_eq!(out.status, Status::Failed, "max_iter {max_iter}");
         assert!(out.inputs.is_none() && out.states.is_none());
         let message = out.message.unwrap();
@@ -209,15 +209,65 @@ fn states_outside_the_bounds_are_infeasible_and_bad_settings_fail() {
     let d = design();
     let mut s = solver(&d, 10);
     let t = target(&d, 0.0);
-    let out = s.solve(&[0.6, 0.0, 0.0], &t, &SqpSettings::default(), None);
+    let out = s.solve(&[0.6, 0.0, 0.0], &t, &SqpSettings::default(), (None, None));
     assert_eq!(out.status, Status::Infeasible);
     let bad = SqpSettings {
         tol_step: f64::NAN,
         ..SqpSettings::default()
     };
-    let out = s.solve(&[0.1, 0.0, 0.0], &t, &bad, None);
+    let out = s.solve(&[0.1, 0.0, 0.0], &t, &bad, (None, None));
     assert_eq!(out.status, Status::Failed);
     assert!(out.message.unwrap().contains("tol_step"));
-    let out = s.solve(&[0.1, 0.0], &t, &SqpSettings::default(), None);
+    let out = s.solve(&[0.1, 0.0], &t, &SqpSettings::default(), (None, None));
     assert_eq!(out.status, Status::Failed);
+}
+
+#[test]
+fn an_initial_guess_gives_the_same_answer_in_fewer_iterations() {
+    // The controller's use: the plan of the sample before, shifted by one, as the guess
+    // for the next sample's state (here: its first predicted state).
+    let d = design();
+    let settings = SqpSettings::default();
+    let (x0, r) = ([0.2, 0.0, 0.0], -0.3);
+    let t = target(&d, r);
+    let mut s = solver(&d, 22);
+    let before = s.solve(&x0, &t, &settings, (None, None));
+    check_plan(&d, x0, r, &before);
+    let states = before.states.as_ref().unwrap();
+    let next = [states[1][0], states[1][1], states[1][2]];
+    let shifted = Rows::from(
+        before
+            .inputs
+            .as_ref()
+            .unwrap()
+            .iter()
+            .skip(1)
+            .map(<[f64]>::to_vec)
+            .collect::<Vec<_>>(),
+    );
+    let cold = s.solve(&next, &t, &settings, (None, None));
+    let guessed = s.solve(&next, &t, &settings, (None, Some(&shifted)));
+    check_plan(&d, next, r, &cold);
+    check_plan(&d, next, r, &guessed);
+    assert!(
+        guessed.iterations < cold.iterations,
+        "guess {} vs cold {} QP iterations",
+        guessed.iterations,
+        cold.iterations
+    );
+    let (a, b) = (
+        cold.inputs.as_ref().unwrap(),
+        guessed.inputs.as_ref().unwrap(),
+    );
+    for (k, (ua, ub)) in a.iter().zip(b.iter()).enumerate() {
+        assert!(
+            (ua[0] - ub[0]).abs() <= 1e-6,
+            "u[{k}]: {} vs {}",
+            ua[0],
+            ub[0]
+        );
+    }
+    // A guess of the wrong width is ignored, not an error: the cold start's answer.
+    let wide = Rows::from(vec![vec![0.0, 0.0]; 3]);
+    assert_eq!(s.solve(&next, &t, &settings, (None, Some(&wide))), cold);
 }

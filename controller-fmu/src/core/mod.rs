@@ -55,7 +55,10 @@
 //! # Requests
 //!
 //! With `cloud`, every configured horizon is asked each sample, one request per
-//! horizon ([`Fanout::PerHorizon`]) or one for all ([`Fanout::Batch`]). With `edge`, the
+//! horizon ([`Fanout::PerHorizon`]) or one for all ([`Fanout::Batch`]). For a spec with
+//! nonlinear dynamics every request carries the rest of the plan in use, shifted, as
+//! the SQP's start (`initial_inputs`); the answers do not depend on it beyond the
+//! solver's tolerance. With `edge`, the
 //! edge node gets one request per sample: the horizon in use while assisted, the
 //! longest configured horizon otherwise (transition, local, start), because the edge
 //! is the fallback that must stay feasible when the cloud is gone.
@@ -453,6 +456,18 @@ impl Controller {
         Ok(eq)
     }
 
+    /// For a spec with nonlinear dynamics, the start the function's SQP gets for sample
+    /// `seq`: the rest of the plan in use (its inputs from `seq` on, the plan shifted),
+    /// if it has any left. `None` for a linear spec, whose QP needs no start.
+    fn initial_inputs(&self, seq: u64) -> Option<mpc_protocol::Rows> {
+        self.design.spec.dynamics.as_ref()?;
+        let plan = self.plan.as_ref()?;
+        let m = self.dims.inputs;
+        let j = usize::try_from(seq.checked_sub(plan.first_seq)?).ok()?;
+        let rest = plan.inputs.get(j * m..).filter(|rest| !rest.is_empty())?;
+        Some(mpc_protocol::Rows::from_row_major(rest.to_vec(), m))
+    }
+
     fn requests(
         &self,
         seq: u64,
@@ -461,6 +476,7 @@ impl Controller {
         edge_horizon: u32,
     ) -> Vec<Outgoing> {
         let mut outgoing = Vec::new();
+        let initial_inputs = self.initial_inputs(seq);
         let make = |horizons: Vec<u32>, tag: &str| SolveRequest {
             problem: self
                 .spec_json
@@ -478,6 +494,7 @@ impl Controller {
             request_id: Some(format!("{seq}-{tag}")),
             seq: Some(seq),
             fingerprint: Some(self.fingerprint.clone()),
+            initial_inputs: initial_inputs.clone(),
         };
         if self.config.cloud {
             match self.config.fanout {

@@ -17,9 +17,11 @@ use super::*;
 fn design(name: &str) -> Arc<Design> {
     static PAPER: OnceLock<Arc<Design>> = OnceLock::new();
     static BALL: OnceLock<Arc<Design>> = OnceLock::new();
+    static NONLINEAR: OnceLock<Arc<Design>> = OnceLock::new();
     let cell = match name {
         "paper-example" => &PAPER,
         "ball-and-beam" => &BALL,
+        "ball-and-beam-nonlinear" => &NONLINEAR,
         _ => panic!("no test design {name}"),
     };
     cell.get_or_init(|| Arc::new(Design::new(catalog::get(name).unwrap()).unwrap()))
@@ -901,4 +903,44 @@ fn edit_rows(rows: &mut Rows, edit: impl FnOnce(&mut Vec<Vec<f64>>)) {
     let mut vecs = rows.to_vecs();
     edit(&mut vecs);
     *rows = vecs.into();
+}
+
+#[test]
+fn nonlinear_requests_carry_the_rest_of_the_plan_in_use_and_linear_ones_none() {
+    let d = design("ball-and-beam-nonlinear");
+    let config = Config {
+        cloud: true,
+        horizons: vec![22],
+        // The first request designs the problem in the engine: no deadline.
+        deadline_ms: 600_000.0,
+        ..Config::new("ball-and-beam-nonlinear")
+    };
+    let mut c = Controller::new(d.clone(), config).unwrap();
+    let y = [0.1, 0.0];
+    let out = c.begin_step(&y, 0.2).unwrap();
+    assert!(out[0].request.initial_inputs.is_none(), "no plan yet");
+    let arrived = mpc_answer_all(&out);
+    let result = &arrived[0].response.results[0];
+    let plan = result
+        .inputs
+        .clone()
+        .unwrap_or_else(|| panic!("{result:?}"));
+    assert_eq!(c.finish_step(arrived).mode, Mode::Assisted);
+    // Next sample: the plan's inputs from its second on; the sample after, from its third.
+    for shift in 1..=2 {
+        let out = c.begin_step(&y, 0.2).unwrap();
+        let guess = out[0].request.initial_inputs.clone().unwrap();
+        assert_eq!(guess.len(), plan.len() - shift);
+        for (k, u) in guess.iter().enumerate() {
+            assert_eq!(u, &plan[k + shift], "shift {shift}, row {k}");
+        }
+        c.finish_step(Vec::new());
+    }
+    // A linear spec's requests never carry one.
+    let mut linear = paper(|c| c.horizons = vec![10]);
+    let out = linear.begin_step(&[3.0, 0.15], 0.0).unwrap();
+    linear.finish_step(mpc_answer_all(&out));
+    assert_eq!(linear.output().mode, Mode::Assisted);
+    let out = linear.begin_step(&[3.0, 0.15], 0.0).unwrap();
+    assert!(out[0].request.initial_inputs.is_none());
 }

@@ -2,7 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{ProtocolError, check_finite, check_len};
+use crate::Rows;
+use crate::error::{ProtocolError, check_finite, check_len, check_matrix};
 
 /// Body of `POST /v1/solve`, as it arrives: parsed, not yet checked.
 ///
@@ -42,6 +43,14 @@ pub struct SolveRequest {
     /// Optional, so that clients that predate it keep working.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fingerprint: Option<String>,
+    /// An initial guess for the nonlinear MPC of a spec with `dynamics`: absolute input
+    /// rows, `m` each, 1 to `max_horizon` of them (e.g. the client's last plan shifted
+    /// by one sample). Each horizon's SQP starts from its rows for the stages they cover
+    /// (the LQR after them) instead of the linear MPC's plan; the answer is the same
+    /// without it, to the SQP's tolerance (a different start can in principle find
+    /// another local optimum). Ignored for a linear spec.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub initial_inputs: Option<Rows>,
 }
 
 /// Which problem a [`SolveRequest`] is for.
@@ -74,7 +83,7 @@ impl SolveRequest {
     /// # Errors
     ///
     /// The first [`ProtocolError`] found, checking in this order: `problem`/`spec`,
-    /// `state`, `reference`, `horizons`, `deadline_ms`.
+    /// `state`, `reference`, `horizons`, `deadline_ms`, `initial_inputs`.
     pub fn validate(
         &self,
         dims: ProblemDims,
@@ -132,6 +141,7 @@ pub struct ValidSolveRequest {
     deadline_ms: Option<f64>,
     request_id: Option<String>,
     seq: Option<u64>,
+    initial_inputs: Option<Rows>,
 }
 
 impl ValidSolveRequest {
@@ -169,6 +179,12 @@ impl ValidSolveRequest {
     #[must_use]
     pub fn seq(&self) -> Option<u64> {
         self.seq
+    }
+
+    /// The initial guess of input rows, 1 to `max_horizon` rows of `m` finite entries.
+    #[must_use]
+    pub fn initial_inputs(&self) -> Option<&Rows> {
+        self.initial_inputs.as_ref()
     }
 }
 
@@ -217,6 +233,11 @@ impl TryFrom<(&SolveRequest, ProblemDims, Limits)> for ValidSolveRequest {
             }
         }
 
+        if let Some(rows) = &request.initial_inputs {
+            let count = rows.len().clamp(1, limits.max_horizon as usize);
+            check_matrix("initial_inputs", rows, count, dims.inputs)?;
+        }
+
         Ok(Self {
             state: request.state.clone(),
             reference: request.reference.clone(),
@@ -224,6 +245,7 @@ impl TryFrom<(&SolveRequest, ProblemDims, Limits)> for ValidSolveRequest {
             deadline_ms: request.deadline_ms,
             request_id: request.request_id.clone(),
             seq: request.seq,
+            initial_inputs: request.initial_inputs.clone(),
         })
     }
 }
@@ -478,6 +500,45 @@ mod tests {
             };
             assert!(ok.validate(DIMS, Limits::default()).is_ok());
         }
+    }
+
+    #[test]
+    fn initial_inputs_are_rows_of_m_finite_inputs_up_to_the_longest_horizon() {
+        let with = |rows: Vec<Vec<f64>>| SolveRequest {
+            initial_inputs: Some(Rows::from(rows)),
+            ..request()
+        };
+        let ok = with(vec![vec![1.0], vec![-2.0]]).validate(DIMS, Limits::default());
+        assert_eq!(ok.unwrap().initial_inputs().map(Rows::len), Some(2));
+        for (rows, field) in [
+            (
+                vec![vec![1.0, 2.0]],
+                "initial_inputs[0] has length 2, expected 1",
+            ),
+            (
+                vec![vec![0.0], vec![f64::NAN]],
+                "initial_inputs[1][0] is not finite",
+            ),
+            (vec![], "initial_inputs has length 0, expected 1"),
+        ] {
+            let (message, _) = rejection(&with(rows));
+            assert_eq!(message, field);
+        }
+        let limits = Limits {
+            max_horizon: 3,
+            ..Limits::default()
+        };
+        let short = |rows| SolveRequest {
+            horizons: vec![1, 3],
+            ..with(rows)
+        };
+        let err = short(vec![vec![0.0]; 4])
+            .validate(DIMS, limits)
+            .unwrap_err();
+        assert_eq!(err.to_string(), "initial_inputs has length 4, expected 3");
+        assert!(short(vec![vec![0.0]; 3]).validate(DIMS, limits).is_ok());
+        let none = request().validate(DIMS, Limits::default()).unwrap();
+        assert!(none.initial_inputs().is_none());
     }
 
     #[test]

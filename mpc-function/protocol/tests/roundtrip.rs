@@ -45,6 +45,7 @@ fn valid_request(dims: ProblemDims) -> impl Strategy<Value = SolveRequest> {
         prop::option::of(any::<String>()),
         prop::option::of(any::<u64>()),
         prop::option::of("sha256:[0-9a-f]{64}"),
+        prop::option::of((1..=8usize).prop_flat_map(move |rows| matrix(rows, dims.inputs))),
     )
         .prop_map(
             |(
@@ -56,6 +57,7 @@ fn valid_request(dims: ProblemDims) -> impl Strategy<Value = SolveRequest> {
                 request_id,
                 seq,
                 fingerprint,
+                initial_inputs,
             )| {
                 SolveRequest {
                     problem,
@@ -67,6 +69,7 @@ fn valid_request(dims: ProblemDims) -> impl Strategy<Value = SolveRequest> {
                     request_id,
                     seq,
                     fingerprint,
+                    initial_inputs: initial_inputs.map(Rows::from),
                 }
             },
         )

@@ -72,8 +72,10 @@ pub struct RiccatiSolver {
     pub(super) sol_p2: Vec<f64>,
     pub(super) vec_m: Vec<f64>,
     /// The costates `ν_k` of the last dual sweep, `ν_k` at `k n` (N n): the multipliers
-    /// of the dynamics of stage k (in the halved objective's units).
+    /// of the dynamics of stage k (in the halved objective's units); kept only when
+    /// `keep_costates` (a sequential QP's solver).
     pub(super) costates: Vec<f64>,
+    pub(super) keep_costates: bool,
     /// The certificate's costate and its scratch (n each).
     pub(super) cert_mu: Vec<f64>,
     pub(super) cert_next: Vec<f64>,
@@ -214,6 +216,7 @@ impl RiccatiSolver {
             sol_p2: z(n),
             vec_m: z(m),
             costates: z(horizon * n),
+            keep_costates: false,
             cert_mu: z(n),
             cert_next: z(n),
         })
@@ -225,7 +228,13 @@ impl RiccatiSolver {
         self.horizon
     }
 
-    /// The costates `ν_k` (`k n` onwards, N n) of the last solve's final iterate: the
+    /// Keeps the costates of every solve from now on ([`Self::costates`]).
+    pub(crate) fn keep_costates(&mut self) {
+        self.keep_costates = true;
+    }
+
+    /// The costates `ν_k` (`k n` onwards, N n) of the last solve's final iterate, when
+    /// kept ([`Self::keep_costates`]; zeros otherwise): the
     /// multipliers of stage k's dynamics `e_{k+1} = A_k e_k + B_k v_k + c_k` for the halved
     /// objective (so the Lagrangian's Hessian in `(e_k, v_k)` is the stage cost's plus
     /// `Σ_i ν_{k,i} ∇²` of the dynamics' row i).

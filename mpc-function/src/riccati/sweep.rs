@@ -403,6 +403,23 @@ impl RiccatiSolver {
         target: &Target,
         sweep: Sweep,
     ) -> (DualSums, bool) {
+        // Stage costs of their own (a sequential QP's) are a separate instance of the
+        // sweep, so that a design's QP runs the loops without their terms.
+        if shape.stages.has_costs() {
+            self.sweep_with::<D, true>(d, shape, target, sweep)
+        } else {
+            self.sweep_with::<D, false>(d, shape, target, sweep)
+        }
+    }
+
+    /// [`Self::sweep`], with stage costs of their own read only when `COSTS`.
+    fn sweep_with<D: Dims, const COSTS: bool>(
+        &mut self,
+        d: D,
+        shape: &QpShape,
+        target: &Target,
+        sweep: Sweep,
+    ) -> (DualSums, bool) {
         let (n, m, horizon) = (d.n(), d.m(), self.horizon);
         let (nbox, niu, nix) = (self.nbox, self.niu, self.nix);
         let first_state_row = horizon * niu;
@@ -439,14 +456,16 @@ impl RiccatiSolver {
             w,
             terminal_hh,
             costates: costates_out,
+            keep_costates,
             ..
         } = &mut *self;
+        let keep_costates = *keep_costates;
         let (q, r) = (&shape.q[..n * n], &shape.r[..m * m]);
         let model = |k: usize| {
             let stage = shape.stages.at(k);
             let (q, r, s, ql, rl) = match &stage.cost {
-                Some(c) => (&c.q[..], &c.r[..], &c.s[..], &c.ql[..], &c.rl[..]),
-                None => (q, r, &[][..], &[][..], &[][..]),
+                Some(c) if COSTS => (&c.q[..], &c.r[..], &c.s[..], &c.ql[..], &c.rl[..]),
+                _ => (q, r, &[][..], &[][..], &[][..]),
             };
             Model {
                 a: &stage.a[..n * n],
@@ -504,7 +523,9 @@ impl RiccatiSolver {
             let (um, un) = (k * m..(k + 1) * m, k * n..(k + 1) * n);
             if dual {
                 let (rv_k, lin_k) = (&mut rv[um.clone()], &mut lin_u[um.clone()]);
-                costates_out[un.clone()].copy_from_slice(costates.nu);
+                if keep_costates {
+                    costates_out[un.clone()].copy_from_slice(costates.nu);
+                }
                 let vk_ek = (&v[um.clone()], &e[un.clone()]);
                 costates.residual(d, model, vk_ek, &glam_v[um.clone()], rv_k, lin_k);
                 if let Some(c) = certificate.as_mut() {
