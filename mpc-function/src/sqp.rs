@@ -270,8 +270,9 @@ impl SqpSolver {
     /// horizon's, of the same request) and leaving this solve's last QP solution in it
     /// when optimal (else emptying it); without one, from the absolute input rows
     /// `guess` if given (for the stages they cover, the LQR after them; e.g. the
-    /// client's last plan, shifted), else from the linear MPC's plan. Statuses as in the
-    /// module docs, whatever the start.
+    /// client's last plan, shifted), and again from the cold start if that does not end
+    /// `optimal`, else from the linear MPC's plan. Statuses as in the module docs,
+    /// whatever the start.
     pub fn solve(
         &mut self,
         x0: &[f64],
@@ -286,15 +287,42 @@ impl SqpSolver {
             return Outcome::without_plan(Status::Failed, 0, Some(e));
         }
         match warm {
-            Some(warm) => self.run(x0, target, settings, (warm, guess)),
+            Some(warm) => self.run_or_cold(x0, target, settings, (warm, guess)),
             None => {
                 let mut own = std::mem::take(&mut self.own_warm);
                 own.clear();
-                let outcome = self.run(x0, target, settings, (&mut own, guess));
+                let outcome = self.run_or_cold(x0, target, settings, (&mut own, guess));
                 self.own_warm = own;
                 outcome
             }
         }
+    }
+
+    /// [`Self::run`]; a solve from a `guess` that does not end `optimal` is solved again
+    /// from the cold start, so that a guess can save iterations but never cost an
+    /// answer the cold start finds (measured: from the controller's shifted plans alone,
+    /// 16 % of `nonlinear-assisted-shortest`'s horizons failed, against none from cold).
+    fn run_or_cold(
+        &mut self,
+        x0: &[f64],
+        target: &Target,
+        settings: &SqpSettings,
+        (warm, guess): (&mut WarmStart, Option<&Rows>),
+    ) -> Outcome {
+        let guessed = warm.is_empty() && guess.is_some_and(|rows| rows.width() == Some(self.m));
+        let first = self.run(x0, target, settings, (warm, guess));
+        if !guessed || first.status == Status::Optimal {
+            return first;
+        }
+        warm.clear();
+        let mut second = self.run(x0, target, settings, (warm, None));
+        second.iterations = second.iterations.saturating_add(first.iterations);
+        let why = first.message.unwrap_or_default();
+        second.message = Some(match second.message {
+            Some(m) => format!("{m}, from the cold start after the guess failed ({why})"),
+            None => format!("from the cold start after the guess failed ({why})"),
+        });
+        second
     }
 
     fn run(
