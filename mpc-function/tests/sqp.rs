@@ -8,7 +8,7 @@
 use std::sync::Arc;
 
 use mpc_function::RiccatiSettings;
-use mpc_function::qp::{QpShape, Target};
+use mpc_function::qp::{Outcome, QpShape, Target};
 use mpc_function::riccati::WarmStart;
 use mpc_function::sqp::{SqpSettings, SqpSolver};
 use mpc_protocol::{Rows, Status};
@@ -64,7 +64,7 @@ fn ball_and_beam_step(x: [f64; 3], u: f64) -> [f64; 3] {
 
 /// Checks an optimal outcome's plan by the rollout above: its states, the input and
 /// state bounds, the terminal set of the reference `r`, and its cost.
-fn check_plan(d: &Design, x0: [f64; 3], r: f64, out: &mpc_function::qp::Outcome) {
+fn check_plan(d: &Design, x0: [f64; 3], r: f64, out: &Outcome) {
     assert_eq!(out.status, Status::Optimal, "{:?}", out.message);
     let (inputs, states) = (out.inputs.as_ref().unwrap(), out.states.as_ref().unwrap());
     let eq = d.equilibrium_for_first_state(r).unwrap();
@@ -154,13 +154,22 @@ fn a_warm_start_gives_the_same_answer_in_fewer_iterations() {
     let warmed = s.solve(&x0, &t, &settings, (Some(&mut warm), None));
     check_plan(&d, x0, r, &cold);
     check_plan(&d, x0, r, &warmed);
+    assert_same_answer_in_fewer_iterations(&cold, &warmed);
+}
+
+/// `started` (from a warm start or a guess) has `cold`'s inputs to 1e-6 and cost to 1e-8
+/// relative, in fewer QP iterations.
+fn assert_same_answer_in_fewer_iterations(cold: &Outcome, started: &Outcome) {
     assert!(
-        warmed.iterations < cold.iterations,
-        "warm {} vs cold {} QP iterations",
-        warmed.iterations,
+        started.iterations < cold.iterations,
+        "started {} vs cold {} QP iterations",
+        started.iterations,
         cold.iterations
     );
-    let (a, b) = (cold.inputs.unwrap(), warmed.inputs.unwrap());
+    let (a, b) = (
+        cold.inputs.as_ref().unwrap(),
+        started.inputs.as_ref().unwrap(),
+    );
     for (k, (ua, ub)) in a.iter().zip(b.iter()).enumerate() {
         assert!(
             (ua[0] - ub[0]).abs() <= 1e-6,
@@ -169,7 +178,8 @@ fn a_warm_start_gives_the_same_answer_in_fewer_iterations() {
             ub[0]
         );
     }
-    assert!((cold.cost.unwrap() - warmed.cost.unwrap()).abs() <= 1e-8 * cold.cost.unwrap());
+    let (ca, cb) = (cold.cost.unwrap(), started.cost.unwrap());
+    assert!((ca - cb).abs() <= 1e-8 * ca, "cost {ca} vs {cb}");
 }
 
 #[test]
@@ -249,24 +259,7 @@ fn an_initial_guess_gives_the_same_answer_in_fewer_iterations() {
     let guessed = s.solve(&next, &t, &settings, (None, Some(&shifted)));
     check_plan(&d, next, r, &cold);
     check_plan(&d, next, r, &guessed);
-    assert!(
-        guessed.iterations < cold.iterations,
-        "guess {} vs cold {} QP iterations",
-        guessed.iterations,
-        cold.iterations
-    );
-    let (a, b) = (
-        cold.inputs.as_ref().unwrap(),
-        guessed.inputs.as_ref().unwrap(),
-    );
-    for (k, (ua, ub)) in a.iter().zip(b.iter()).enumerate() {
-        assert!(
-            (ua[0] - ub[0]).abs() <= 1e-6,
-            "u[{k}]: {} vs {}",
-            ua[0],
-            ub[0]
-        );
-    }
+    assert_same_answer_in_fewer_iterations(&cold, &guessed);
     // A guess of the wrong width is ignored, not an error: the cold start's answer.
     let wide = Rows::from(vec![vec![0.0, 0.0]; 3]);
     assert_eq!(s.solve(&next, &t, &settings, (None, Some(&wide))), cold);
