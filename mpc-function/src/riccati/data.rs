@@ -234,8 +234,7 @@ impl RiccatiSolver {
     }
 
     /// The costates `ν_k` (`k n` onwards, N n) of the last solve's final iterate, when
-    /// kept ([`Self::keep_costates`]; zeros otherwise): the
-    /// multipliers of stage k's dynamics `e_{k+1} = A_k e_k + B_k v_k + c_k` for the halved
+    /// kept (the SQP asks for them; zeros otherwise): the multipliers of stage k's dynamics `e_{k+1} = A_k e_k + B_k v_k + c_k` for the halved
     /// objective (so the Lagrangian's Hessian in `(e_k, v_k)` is the stage cost's plus
     /// `Σ_i ν_{k,i} ∇²` of the dynamics' row i).
     #[must_use]
