@@ -491,9 +491,10 @@ impl QpShape {
         &self.stages
     }
 
-    /// The stages' dynamics, to be updated in place (a sequential QP's relinearization).
-    pub(crate) fn stages_mut(&mut self) -> &mut [Stage] {
-        &mut self.stages.0
+    /// The stages' dynamics, to be updated in place (a sequential QP's relinearization),
+    /// with the costs `Q` and `R` beside them.
+    pub(crate) fn stages_mut_with_costs(&mut self) -> (&mut [Stage], &[f64], &[f64]) {
+        (&mut self.stages.0, &self.q, &self.r)
     }
 }
 

@@ -109,7 +109,7 @@
 use std::sync::Arc;
 
 use mpc_protocol::{Rows, Status};
-use plant_model::Dynamics;
+use plant_model::{Dynamics, Workspace};
 
 use crate::qp::{
     Outcome, QpShape, Stage, StageCost, Target, before_solve, plan_violation, quad_form,
@@ -194,6 +194,10 @@ pub struct SqpSolver {
     exact_hessian: bool,
     /// The QP's own warm start when the caller gives none.
     own_warm: WarmStart,
+    /// The buffers of the dynamics' fast path ([`Dynamics::linearize_in`]) and a stage's
+    /// Hessian of the Lagrangian ((n + m)², row-major).
+    ws: Workspace,
+    hessian: Vec<f64>,
 }
 
 impl SqpSolver {
@@ -242,7 +246,6 @@ impl SqpSolver {
             horizon,
             n,
             m,
-            dynamics,
             shape,
             qp,
             linear_shape,
@@ -256,6 +259,9 @@ impl SqpSolver {
             nu: vec![0.0; horizon * n],
             exact_hessian: n + m <= Dynamics::MAX_HESSIAN_VARIABLES,
             own_warm: WarmStart::default(),
+            ws: dynamics.workspace(),
+            hessian: vec![0.0; (n + m) * (n + m)],
+            dynamics,
         })
     }
 
@@ -428,8 +434,12 @@ impl SqpSolver {
                 }
                 let trial = self.cost(&self.x_try, &self.u_try, target)
                     + rho
-                        * (self.defect_sum(&self.x_try, &self.u_try)
-                            + self.bound_violation(&self.x_try, target));
+                        * (Self::defect_sum(
+                            &self.dynamics,
+                            &mut self.ws,
+                            &self.x_try,
+                            &self.u_try,
+                        ) + self.bound_violation(&self.x_try, target));
                 // Near the solution the decrease is below the rounding of `φ` itself
                 // (`J` is about 1e3 on the ball and beam); allow that rounding.
                 let rounding = 16.0 * f64::EPSILON * merit.abs();
@@ -484,7 +494,7 @@ impl SqpSolver {
                 }
                 uk[j] = v.clamp(shape.u_min[j], shape.u_max[j]);
             }
-            next[..n].copy_from_slice(&self.dynamics.step::<f64>(xk, uk));
+            next[..n].copy_from_slice(self.dynamics.step_in(&mut self.ws, xk, uk));
         }
         if self.x.iter().any(|v| !v.is_finite()) {
             for k in 1..=self.horizon {
@@ -498,32 +508,22 @@ impl SqpSolver {
     /// defects `F(x̄_k, ū_k) - x̄_{k+1}` (largest and ℓ1 sum).
     fn linearize(&mut self, target: &Target, convexify: bool) -> Defects {
         let (n, m) = (self.n, self.m);
+        let p = n + m;
         let mut defects = Defects { max: 0.0, sum: 0.0 };
-        let (q, r) = (self.shape.q.clone(), self.shape.r.clone());
         let exact = self.exact_hessian;
-        let stages = self.shape.stages_mut();
+        let (stages, q, r) = self.shape.stages_mut_with_costs();
         for (k, stage) in stages.iter_mut().enumerate() {
             let xk = &self.x[k * n..(k + 1) * n];
             let uk = &self.u[k * m..(k + 1) * m];
-            let nu = &self.nu[k * n..(k + 1) * n];
-            let (f, a, b, curvature) = match exact.then(|| self.dynamics.step_hessian(xk, uk, nu)) {
-                Some(Some(so)) => (so.f, so.a, so.b, Some(so.weighted_hessian)),
-                _ => {
-                    let (f, a, b) = self.dynamics.step_jacobian(xk, uk);
-                    (f, a, b, None)
-                }
-            };
+            let nu = exact.then(|| &self.nu[k * n..(k + 1) * n]);
+            let lin = self.dynamics.linearize_in(&mut self.ws, xk, uk, nu);
             for i in 0..n {
-                for j in 0..n {
-                    stage.a[i * n + j] = a[(i, j)];
-                }
-                for j in 0..m {
-                    stage.b[i * m + j] = b[(i, j)];
-                }
+                stage.a[i * n..(i + 1) * n].copy_from_slice(&lin.ab[i * p..i * p + n]);
+                stage.b[i * m..(i + 1) * m].copy_from_slice(&lin.ab[i * p + n..(i + 1) * p]);
             }
             // c_k = F_k - x_r - A_k ē_k - B_k v̄_k
             for i in 0..n {
-                let mut c = f[i] - target.x_r[i];
+                let mut c = lin.f[i] - target.x_r[i];
                 for j in 0..n {
                     c -= stage.a[i * n + j] * (xk[j] - target.x_r[j]);
                 }
@@ -531,27 +531,25 @@ impl SqpSolver {
                     c -= stage.b[i * m + j] * (uk[j] - target.u_r[j]);
                 }
                 stage.c[i] = c;
-                let d = (f[i] - self.x[(k + 1) * n + i]).abs();
+                let d = (lin.f[i] - self.x[(k + 1) * n + i]).abs();
                 defects.max = defects.max.max(d);
                 defects.sum += d;
             }
-            if let (Some(cost), Some(curvature)) = (stage.cost.as_mut(), curvature) {
-                let ev: Vec<f64> = (0..n).map(|i| xk[i] - target.x_r[i]).collect();
-                let vv: Vec<f64> = (0..m).map(|j| uk[j] - target.u_r[j]).collect();
-                stage_cost(cost, (&q, &r), &curvature, (&ev, &vv), convexify);
+            if let (Some(cost), Some(curvature)) = (stage.cost.as_mut(), lin.weighted_hessian) {
+                self.hessian.copy_from_slice(curvature);
+                stage_cost(cost, (q, r), &mut self.hessian, (xk, uk, target), convexify);
             }
         }
         defects
     }
 
     /// `Σ_k ‖F(x_k, u_k) - x_{k+1}‖₁` of a point.
-    fn defect_sum(&self, x: &[f64], u: &[f64]) -> f64 {
-        let (n, m) = (self.n, self.m);
-        (0..self.horizon)
+    fn defect_sum(dynamics: &Dynamics, ws: &mut Workspace, x: &[f64], u: &[f64]) -> f64 {
+        let (n, m) = (dynamics.states(), dynamics.inputs());
+        let horizon = u.len() / m;
+        (0..horizon)
             .map(|k| {
-                let f = self
-                    .dynamics
-                    .step::<f64>(&x[k * n..(k + 1) * n], &u[k * m..(k + 1) * m]);
+                let f = dynamics.step_in(ws, &x[k * n..(k + 1) * n], &u[k * m..(k + 1) * m]);
                 f.iter()
                     .zip(&x[(k + 1) * n..(k + 2) * n])
                     .map(|(a, b)| (a - b).abs())
@@ -707,49 +705,62 @@ struct Defects {
 fn stage_cost(
     cost: &mut StageCost,
     (q, r): (&[f64], &[f64]),
-    curvature: &nalgebra::DMatrix<f64>,
-    (e, v): (&[f64], &[f64]),
+    h: &mut [f64],
+    (x, u, target): (&[f64], &[f64], &Target),
     convexify: bool,
 ) {
-    let (n, m) = (e.len(), v.len());
-    let mut h = curvature.clone();
+    let (n, m) = (x.len(), u.len());
+    let p = n + m;
     for i in 0..n {
         for j in 0..n {
-            h[(i, j)] += q[i * n + j];
+            h[i * p + j] += q[i * n + j];
         }
     }
     for i in 0..m {
         for j in 0..m {
-            h[(n + i, n + j)] += r[i * m + j];
+            h[(n + i) * p + n + j] += r[i * m + j];
         }
     }
-    let mut h = (&h + h.transpose()) * 0.5;
+    for i in 0..p {
+        for j in 0..i {
+            let mean = 0.5 * (h[i * p + j] + h[j * p + i]);
+            h[i * p + j] = mean;
+            h[j * p + i] = mean;
+        }
+    }
     if convexify {
-        let eigen = nalgebra::SymmetricEigen::new(h);
+        let eigen = nalgebra::SymmetricEigen::new(nalgebra::DMatrix::from_row_slice(p, p, h));
         let floor = 1e-8 * eigen.eigenvalues.amax().max(1.0);
         let clipped = eigen.eigenvalues.map(|l| l.max(floor));
-        h = &eigen.eigenvectors
+        let floored = &eigen.eigenvectors
             * nalgebra::DMatrix::from_diagonal(&clipped)
             * eigen.eigenvectors.transpose();
-    }
-    let z: Vec<f64> = e.iter().chain(v).copied().collect();
-    for i in 0..n {
-        for j in 0..n {
-            cost.q[i * n + j] = h[(i, j)];
+        for i in 0..p {
+            for j in 0..p {
+                h[i * p + j] = floored[(i, j)];
+            }
         }
-        let grad: f64 = (0..n).map(|j| q[i * n + j] * e[j]).sum();
-        let hz: f64 = (0..n + m).map(|j| h[(i, j)] * z[j]).sum();
+    }
+    // z = [ē; v̄]
+    let z = |j: usize| {
+        if j < n {
+            x[j] - target.x_r[j]
+        } else {
+            u[j - n] - target.u_r[j - n]
+        }
+    };
+    for i in 0..n {
+        cost.q[i * n..(i + 1) * n].copy_from_slice(&h[i * p..i * p + n]);
+        let grad: f64 = (0..n).map(|j| q[i * n + j] * z(j)).sum();
+        let hz: f64 = (0..p).map(|j| h[i * p + j] * z(j)).sum();
         cost.ql[i] = grad - hz;
     }
     for i in 0..m {
-        for j in 0..n {
-            cost.s[i * n + j] = h[(n + i, j)];
-        }
-        for j in 0..m {
-            cost.r[i * m + j] = h[(n + i, n + j)];
-        }
-        let grad: f64 = (0..m).map(|j| r[i * m + j] * v[j]).sum();
-        let hz: f64 = (0..n + m).map(|j| h[(n + i, j)] * z[j]).sum();
+        let row = (n + i) * p;
+        cost.s[i * n..(i + 1) * n].copy_from_slice(&h[row..row + n]);
+        cost.r[i * m..(i + 1) * m].copy_from_slice(&h[row + n..row + p]);
+        let grad: f64 = (0..m).map(|j| r[i * m + j] * z(n + j)).sum();
+        let hz: f64 = (0..p).map(|j| h[row + j] * z(j)).sum();
         cost.rl[i] = grad - hz;
     }
 }

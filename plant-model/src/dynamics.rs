@@ -42,6 +42,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::SpecError;
 use crate::expr::{Expr, Real, Symbols};
+use crate::linearize::Compiled;
 
 /// Largest `|f_i|` (per second) at an operating point that counts as an equilibrium,
 /// relative to `1 + max(|x_op|, |u_op|)`: rounding of typed-in decimals, not a
@@ -125,6 +126,7 @@ pub struct Dynamics {
     u_op: Vec<f64>,
     integrator: Integrator,
     dt: f64,
+    compiled: Compiled,
 }
 
 fn field(name: impl Into<String>, message: impl Into<String>) -> SpecError {
@@ -262,12 +264,13 @@ impl Dynamics {
             states: raw.states.clone(),
             inputs: raw.inputs.clone(),
             parameters,
-            f,
+            f: f.clone(),
             f_text: raw.f.clone(),
             x_op,
             u_op,
             integrator: Integrator { method, substeps },
             dt,
+            compiled: Compiled::new(&f, n + m, n + m <= Self::MAX_HESSIAN_VARIABLES),
         };
         // The operating point: finite, an equilibrium, with finite derivatives.
         let vars: Vec<f64> = dynamics
@@ -393,6 +396,11 @@ impl Dynamics {
             .collect()
     }
 
+    /// The tapes of `f` and its derivatives ([`crate::linearize`]).
+    pub(crate) fn compiled(&self) -> &Compiled {
+        &self.compiled
+    }
+
     /// `f` at physical `vars = [x..., u...]`, into `out`.
     pub fn rhs<T: Real>(&self, vars: &[T], out: &mut [T]) {
         for (o, e) in out.iter_mut().zip(&self.f) {
@@ -492,11 +500,32 @@ impl Dynamics {
     pub const MAX_HESSIAN_VARIABLES: usize = 8;
 
     /// `F(x, u)`, `A`, `B` and `Σ_i w_i ∇²F_i` (the curvature of `w'F`, e.g. a Lagrangian's
-    /// dynamics term with the multipliers `w`), exact: one pass of second-order dual
-    /// numbers through the integrator's arithmetic. `None` when `n + m` exceeds
-    /// [`Self::MAX_HESSIAN_VARIABLES`] or `w` does not have `n` entries.
+    /// dynamics term with the multipliers `w`), exact, from the tapes of `f` and its
+    /// derivatives ([`crate::linearize`]; [`Self::linearize_in`] without allocating).
+    /// `None` when `n + m` exceeds [`Self::MAX_HESSIAN_VARIABLES`] or `w` does not have
+    /// `n` entries.
     #[must_use]
     pub fn step_hessian(&self, x: &[f64], u: &[f64], w: &[f64]) -> Option<SecondOrder> {
+        let (n, m) = (self.states(), self.inputs());
+        if w.len() != n || x.len() != n || u.len() != m {
+            return None;
+        }
+        let mut ws = self.workspace();
+        let lin = self.linearize_in(&mut ws, x, u, Some(w));
+        let p = n + m;
+        Some(SecondOrder {
+            f: lin.f.to_vec(),
+            a: DMatrix::from_fn(n, n, |i, j| lin.ab[i * p + j]),
+            b: DMatrix::from_fn(n, m, |i, j| lin.ab[i * p + n + j]),
+            weighted_hessian: DMatrix::from_row_slice(p, p, lin.weighted_hessian?),
+        })
+    }
+
+    /// [`Self::step_hessian`] by one pass of second-order dual numbers through the
+    /// integrator's arithmetic ([`Self::step`] over [`num_dual::Dual2SVec64`]): the
+    /// reference the tapes are tested against, about ten times slower.
+    #[must_use]
+    pub fn step_hessian_dual(&self, x: &[f64], u: &[f64], w: &[f64]) -> Option<SecondOrder> {
         if w.len() != self.states() {
             return None;
         }

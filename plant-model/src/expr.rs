@@ -568,6 +568,53 @@ impl Expr {
         }
     }
 
+    /// This expression on a tape being built ([`crate::tape`]): the same operations as
+    /// [`Self::eval`], in the same order.
+    pub(crate) fn lower(&self, b: &mut crate::tape::Builder) -> crate::tape::Slot {
+        match &self.node {
+            Node::Num(v) | Node::Param(_, v) => b.konst(*v),
+            Node::Var(i) => b.var(*i),
+            Node::Neg(e) => {
+                let a = e.lower(b);
+                b.neg(a)
+            }
+            Node::Add(l, r) => {
+                let (l, r) = (l.lower(b), r.lower(b));
+                b.add(l, r)
+            }
+            Node::Sub(l, r) => {
+                let (l, r) = (l.lower(b), r.lower(b));
+                b.sub(l, r)
+            }
+            Node::Mul(l, r) => {
+                let (l, r) = (l.lower(b), r.lower(b));
+                b.mul(l, r)
+            }
+            Node::Div(l, r) => {
+                let (l, r) = (l.lower(b), r.lower(b));
+                b.div(l, r)
+            }
+            Node::PowI(e, k) => {
+                let a = e.lower(b);
+                b.powi(a, *k)
+            }
+            Node::PowF(e, c) => {
+                let a = e.lower(b);
+                b.powf(a, *c)
+            }
+            Node::Pow(base, ex) => {
+                let (base, ex) = (base.lower(b), ex.lower(b));
+                let ln = b.call(Func::Ln, base);
+                let product = b.mul(ex, ln);
+                b.call(Func::Exp, product)
+            }
+            Node::Call(f, e) => {
+                let a = e.lower(b);
+                b.call(*f, a)
+            }
+        }
+    }
+
     /// The column of the innermost subexpression whose value at `vars` is not finite
     /// (where a `sqrt` of a negative number or a division by zero happens), if any.
     pub fn first_non_finite(&self, vars: &[f64]) -> Option<usize> {

@@ -40,14 +40,17 @@ pub mod expr;
 pub mod fingerprint;
 pub mod interval;
 pub mod linalg;
+pub mod linearize;
 pub mod plant;
 pub mod polytope;
 pub mod robust;
 pub mod spec;
+pub mod tape;
 pub mod tolerance;
 
 pub use design::{Design, DesignError, Equilibrium, ReferenceError, TerminalSet};
 pub use dynamics::{Dynamics, RawDynamics, SecondOrder};
+pub use linearize::{Linearization, Workspace};
 pub use plant::{Plant, PlantConfig, PlantError};
 pub use polytope::Polytope;
 pub use spec::{Names, ProblemSpec, RawSpec, SpecError, TerminalKind, TruePlant};
