@@ -22,8 +22,9 @@
 //!
 //! # One iteration
 //!
-//! At the iterate `z̄ = (x̄, ū)` (`x̄_0 = x_0`) each stage is linearized exactly (dual
-//! numbers through the integrator's arithmetic, [`plant_model::Dynamics::step_jacobian`]):
+//! At the iterate `z̄ = (x̄, ū)` (`x̄_0 = x_0`) each stage is linearized exactly (the
+//! compiled derivatives of `f` through the integrator's chain rule,
+//! [`plant_model::Dynamics::linearize_in`]):
 //! `F(x, u) ≈ F_k + A_k (x - x̄_k) + B_k (u - ū_k)`, which in the QP's deviations is
 //! `e_{k+1} = A_k e_k + B_k v_k + c_k` with `c_k = F_k - x_r - A_k ē_k - B_k v̄_k`. The QP
 //! with these stages and the cost, bounds and terminal rows above (all of them linear in
@@ -36,8 +37,8 @@
 //! and for the halved objective, `H_k = blkdiag(Q, R) + Σ_i ν_{k,i} ∇²F_i(x̄_k, ū_k)`,
 //! with `ν_k` the multipliers of stage k's dynamics from the QP before (the Riccati
 //! solver's costates, [`RiccatiSolver::costates`]; the linear MPC's for the first QP of
-//! a cold start) and `∇²F_i` exact (second-order dual numbers,
-//! [`plant_model::Dynamics::step_hessian`]), and the terminal block `P`. Its linear
+//! a cold start) and `Σ_i ν_{k,i} ∇²F_i` exact (from the same pass,
+//! [`plant_model::Dynamics::linearize_in`]), and the terminal block `P`. Its linear
 //! terms make the QP's gradient at `z̄` the objective's ([`crate::qp::StageCost`]). The
 //! stage blocks may be indefinite (on the ball and beam, the first stages of a step
 //! towards a far reference have an eigenvalue near -4); the Riccati factorization only
