@@ -624,6 +624,30 @@ mod tests {
         Dynamics::from_raw(&raw, 0.05, "dynamics").unwrap()
     }
 
+    /// `(g(z + ε e_j) - g(z - ε e_j)) / 2ε` at `z = (x, u)`, ε = 1e-6.
+    fn central_difference(
+        x: &[f64],
+        u: &[f64],
+        j: usize,
+        g: impl Fn(&[f64], &[f64]) -> Vec<f64>,
+    ) -> Vec<f64> {
+        let eps = 1e-6;
+        let at = |sign: f64| {
+            let (mut x, mut u) = (x.to_vec(), u.to_vec());
+            if j < x.len() {
+                x[j] += sign * eps;
+            } else {
+                u[j - x.len()] += sign * eps;
+            }
+            g(&x, &u)
+        };
+        let (plus, minus) = (at(1.0), at(-1.0));
+        plus.iter()
+            .zip(&minus)
+            .map(|(p, m)| (p - m) / (2.0 * eps))
+            .collect()
+    }
+
     #[test]
     fn the_step_jacobian_is_the_derivative_of_the_step() {
         // Against central differences of the f64 step (a check of the dual-number
@@ -633,22 +657,9 @@ mod tests {
         let u = [3.0];
         let (value, a, b) = d.step_jacobian(&x, &u);
         assert_eq!(value, d.step::<f64>(&x, &u));
-        let eps = 1e-6;
         for j in 0..4 {
-            let mut xp = x.to_vec();
-            let mut up = u.to_vec();
-            let mut xm = x.to_vec();
-            let mut um = u.to_vec();
-            if j < 3 {
-                xp[j] += eps;
-                xm[j] -= eps;
-            } else {
-                up[0] += eps;
-                um[0] -= eps;
-            }
-            let (fp, fm) = (d.step::<f64>(&xp, &up), d.step::<f64>(&xm, &um));
-            for i in 0..3 {
-                let fd = (fp[i] - fm[i]) / (2.0 * eps);
+            let fds = central_difference(&x, &u, j, |x, u| d.step::<f64>(x, u));
+            for (i, &fd) in fds.iter().enumerate() {
                 let exact = if j < 3 { a[(i, j)] } else { b[(i, 0)] };
                 assert!(
                     (fd - exact).abs() < 1e-8,
@@ -668,7 +679,6 @@ mod tests {
         let (f, a, b) = d.step_jacobian(&x, &u);
         assert_eq!(so.f, f);
         assert!((&so.a - &a).amax() < 1e-14 && (&so.b - &b).amax() < 1e-14);
-        let eps = 1e-6;
         let grad = |x: &[f64], u: &[f64]| {
             let (_, a, b) = d.step_jacobian(x, u);
             // w'[A B], the gradient of w'F.
@@ -681,17 +691,8 @@ mod tests {
                 .collect::<Vec<f64>>()
         };
         for j in 0..4 {
-            let (mut xp, mut up, mut xm, mut um) = (x.to_vec(), u.to_vec(), x.to_vec(), u.to_vec());
-            if j < 3 {
-                xp[j] += eps;
-                xm[j] -= eps;
-            } else {
-                up[0] += eps;
-                um[0] -= eps;
-            }
-            let (gp, gm) = (grad(&xp, &up), grad(&xm, &um));
-            for i in 0..4 {
-                let fd = (gp[i] - gm[i]) / (2.0 * eps);
+            let fds = central_difference(&x, &u, j, grad);
+            for (i, &fd) in fds.iter().enumerate() {
                 let exact = so.weighted_hessian[(i, j)];
                 assert!((fd - exact).abs() < 1e-7, "H[{i}][{j}]: {fd} vs {exact}");
             }
