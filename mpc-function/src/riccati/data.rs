@@ -86,6 +86,9 @@ pub struct RiccatiSolver {
 ///
 /// Empty until a solve leaves an optimal solution in it; a solve that ends otherwise
 /// empties it, so a chain of warm starts never starts from a failed or infeasible solve.
+/// The SQP may leave the inputs of its last iterate alone in it after a failure
+/// ([`crate::sqp`], "Start"): a start for its next horizon's iterate, whose QPs
+/// start cold.
 #[derive(Debug, Clone, Default)]
 pub struct WarmStart {
     /// Horizon of the solution; 0 when empty.
@@ -111,6 +114,21 @@ impl WarmStart {
     /// The solution's absolute inputs (`N m`, row-major), empty when there is none.
     pub(crate) fn inputs(&self) -> &[f64] {
         if self.is_empty() { &[] } else { &self.inputs }
+    }
+
+    /// Holds only `inputs` (absolute, `horizon m`, row-major) and no multipliers: a start
+    /// for a sequential QP's next iterate; a QP solver given it starts cold.
+    pub(crate) fn set_inputs_only(&mut self, horizon: usize, inputs: &[f64]) {
+        self.horizon = horizon;
+        self.layout = (0, 0, 0, 0, 0);
+        self.inputs.clear();
+        self.inputs.extend_from_slice(inputs);
+        self.lam.clear();
+    }
+
+    /// Whether it holds inputs only ([`Self::set_inputs_only`]).
+    pub(crate) fn is_inputs_only(&self) -> bool {
+        !self.is_empty() && self.layout.0 == 0
     }
 
     /// Forgets the solution.
