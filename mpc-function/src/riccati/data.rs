@@ -102,6 +102,9 @@ pub struct WarmStart {
     pub(super) inputs: Vec<f64>,
     /// Multipliers in the solver's row order (input rows, state rows, terminal rows).
     pub(super) lam: Vec<f64>,
+    /// The SQP's multipliers of the dynamics at its solution (`N n`), empty unless an
+    /// SQP left them ([`Self::set_costates`]).
+    costates: Vec<f64>,
 }
 
 impl WarmStart {
@@ -124,6 +127,19 @@ impl WarmStart {
         self.inputs.clear();
         self.inputs.extend_from_slice(inputs);
         self.lam.clear();
+        self.costates.clear();
+    }
+
+    /// Keeps an SQP's multipliers of the dynamics beside its solution, to weigh the
+    /// curvature of the next horizon's first QP.
+    pub(crate) fn set_costates(&mut self, costates: &[f64]) {
+        self.costates.clear();
+        self.costates.extend_from_slice(costates);
+    }
+
+    /// The SQP's multipliers of the dynamics kept with the solution (empty if none).
+    pub(crate) fn costates(&self) -> &[f64] {
+        if self.is_empty() { &[] } else { &self.costates }
     }
 
     /// Whether it holds inputs only ([`Self::set_inputs_only`]).
