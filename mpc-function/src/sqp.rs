@@ -64,7 +64,11 @@
 //! the QP and `Δ` minimizes its convex model, so `∇J'Δ <= -½ Δ'∇²JΔ <= 0` already. The
 //! step `α ∈ {1, ½, ¼, ...}` is the first with `φ_ρ(z̄ + αΔ) <= φ_ρ(z̄) + 10⁻⁴ α D`
 //! (`D` the bound on the directional derivative above, and an allowance of 16 ulp of
-//! `φ_ρ` for its rounding); none down to `2⁻³⁰` is `failed`.
+//! `φ_ρ` for its rounding); none down to `2⁻³⁰` is `failed`. Each trial point is
+//! linearized as the next iteration would linearize it (the same multipliers), its
+//! defects from that pass (the same bits as one sample alone); the accepted one's stages
+//! are the next QP's, so no point is evaluated twice (about nine trials in ten are the
+//! first, `α = 1`).
 //!
 //! # Start
 //!
@@ -381,8 +385,13 @@ impl SqpSolver {
         let fail = |iterations: u32, why: String| {
             Outcome::without_plan(Status::Failed, iterations, Some(why))
         };
+        // The linearization at the iterate when the line search left it in the stages.
+        let mut pending: Option<Defects> = None;
         for sqp in 1..=settings.max_iter {
-            let defects = self.linearize(target, false);
+            let defects = match pending.take() {
+                Some(defects) => defects,
+                None => self.linearize(target, false, false),
+            };
             if !defects.sum.is_finite() {
                 warm.clear();
                 return fail(
@@ -395,7 +404,7 @@ impl SqpSolver {
             if qp.status == Status::Failed && self.exact_hessian {
                 // The exact Hessian's reduced Hessian is not positive definite here (a
                 // Riccati pivot, or no convergence): the same iteration, convexified.
-                self.linearize(target, true);
+                self.linearize(target, true, false);
                 qp = self.qp.solve_warm(&self.shape, x0, target, warm);
                 qp_iterations = qp_iterations.saturating_add(qp.iterations);
             }
@@ -454,20 +463,18 @@ impl SqpSolver {
                 for ((t, &u), &d) in self.u_try.iter_mut().zip(&self.u).zip(&self.du) {
                     *t = u + alpha * d;
                 }
+                // The trial point linearized as the next iteration would (the same `ν`):
+                // its defects for the merit, its stages kept if it is accepted.
+                let at_trial = self.linearize(target, false, true);
                 let trial = self.cost(&self.x_try, &self.u_try, target)
-                    + rho
-                        * (Self::defect_sum(
-                            &self.dynamics,
-                            &mut self.ws,
-                            &self.x_try,
-                            &self.u_try,
-                        ) + self.bound_violation(&self.x_try, target));
+                    + rho * (at_trial.staged + self.bound_violation(&self.x_try, target));
                 // Near the solution the decrease is below the rounding of `φ` itself
                 // (`J` is about 1e3 on the ball and beam); allow that rounding.
                 let rounding = 16.0 * f64::EPSILON * merit.abs();
                 if trial.is_finite()
                     && trial <= merit + ARMIJO * alpha * derivative.min(0.0) + rounding
                 {
+                    pending = Some(at_trial);
                     break;
                 }
                 alpha *= 0.5;
@@ -525,18 +532,27 @@ impl SqpSolver {
         }
     }
 
-    /// Linearizes every stage at the iterate into the QP's stages (with the exact
-    /// Hessian, also each stage's cost: module docs, "The Hessian"), and returns the
-    /// defects `F(x̄_k, ū_k) - x̄_{k+1}` (largest and ℓ1 sum).
-    fn linearize(&mut self, target: &Target, convexify: bool) -> Defects {
+    /// Linearizes every stage at the iterate (or, with `trial`, at the line search's trial
+    /// point) into the QP's stages (with the exact Hessian, also each stage's cost: module
+    /// docs, "The Hessian"), and returns the defects `F(x̄_k, ū_k) - x̄_{k+1}`.
+    fn linearize(&mut self, target: &Target, convexify: bool, trial: bool) -> Defects {
         let (n, m) = (self.n, self.m);
         let p = n + m;
-        let mut defects = Defects { max: 0.0, sum: 0.0 };
+        let mut defects = Defects {
+            max: 0.0,
+            sum: 0.0,
+            staged: 0.0,
+        };
         let exact = self.exact_hessian;
+        let (x, u) = if trial {
+            (&self.x_try, &self.u_try)
+        } else {
+            (&self.x, &self.u)
+        };
         let (stages, q, r) = self.shape.stages_mut_with_costs();
         for (k, stage) in stages.iter_mut().enumerate() {
-            let xk = &self.x[k * n..(k + 1) * n];
-            let uk = &self.u[k * m..(k + 1) * m];
+            let xk = &x[k * n..(k + 1) * n];
+            let uk = &u[k * m..(k + 1) * m];
             let nu = exact.then(|| &self.nu[k * n..(k + 1) * n]);
             let lin = self.dynamics.linearize_in(&mut self.ws, xk, uk, nu);
             for i in 0..n {
@@ -544,6 +560,7 @@ impl SqpSolver {
                 stage.b[i * m..(i + 1) * m].copy_from_slice(&lin.ab[i * p + n..(i + 1) * p]);
             }
             // c_k = F_k - x_r - A_k ē_k - B_k v̄_k
+            let mut stage_sum = 0.0;
             for i in 0..n {
                 let mut c = lin.f[i] - target.x_r[i];
                 for j in 0..n {
@@ -553,31 +570,18 @@ impl SqpSolver {
                     c -= stage.b[i * m + j] * (uk[j] - target.u_r[j]);
                 }
                 stage.c[i] = c;
-                let d = (lin.f[i] - self.x[(k + 1) * n + i]).abs();
+                let d = (lin.f[i] - x[(k + 1) * n + i]).abs();
                 defects.max = defects.max.max(d);
                 defects.sum += d;
+                stage_sum += d;
             }
+            defects.staged += stage_sum;
             if let (Some(cost), Some(curvature)) = (stage.cost.as_mut(), lin.weighted_hessian) {
                 self.hessian.copy_from_slice(curvature);
                 stage_cost(cost, (q, r), &mut self.hessian, (xk, uk, target), convexify);
             }
         }
         defects
-    }
-
-    /// `Σ_k ‖F(x_k, u_k) - x_{k+1}‖₁` of a point.
-    fn defect_sum(dynamics: &Dynamics, ws: &mut Workspace, x: &[f64], u: &[f64]) -> f64 {
-        let (n, m) = (dynamics.states(), dynamics.inputs());
-        let horizon = u.len() / m;
-        (0..horizon)
-            .map(|k| {
-                let f = dynamics.step_in(ws, &x[k * n..(k + 1) * n], &u[k * m..(k + 1) * m]);
-                f.iter()
-                    .zip(&x[(k + 1) * n..(k + 2) * n])
-                    .map(|(a, b)| (a - b).abs())
-                    .sum::<f64>()
-            })
-            .sum()
     }
 
     /// The ℓ1 violation of the state bounds (k = 1..N-1) and terminal rows of a point's
@@ -717,6 +721,8 @@ impl SqpSolver {
 struct Defects {
     max: f64,
     sum: f64,
+    /// The same ℓ1 sum, stage by stage (the merit function's rounding).
+    staged: f64,
 }
 
 /// A stage's cost of the exact-Hessian QP: `H̃ = blkdiag(Q, R) + Σ_i ν_i ∇²F_i` (the
