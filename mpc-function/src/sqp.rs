@@ -84,13 +84,11 @@
 //! first QP's curvature for the stages both have, so that the first step is a Newton
 //! step too (measured: about 10 % less time near the constraints). The
 //! QPs of later iterations start from the QP before them (the Riccati solver's own warm
-//! start). A solve that fails after its start leaves its last iterate's inputs (and no
-//! multipliers) in the warm start, so that the next horizon of the chain starts there
-//! rather than cold: near the constraints most horizons fail, and a cold start spends
-//! about three SQP iterations reaching the point where the linearization has no
-//! solution again (measured: 18 % fewer SQP iterations on `mpc-bench --states near`,
-//! the same statuses); a request's guess goes before such a start. A start changes the
-//! path, never the tests that end the solve.
+//! start). A start changes the path, never the tests that end the solve. (A failed
+//! horizon's last iterate as the next horizon's start was tried: 18 % fewer SQP
+//! iterations on `mpc-bench --states near`, but 10 of 77 random problems that IPOPT and
+//! a cold start solve failed from it, `tests/python/test_nonlinear_mpc_reference.py`; a
+//! failed solve empties the warm start.)
 //!
 //! # Statuses
 //!
@@ -329,12 +327,7 @@ impl SqpSolver {
         settings: &SqpSettings,
         (warm, guess): (&mut WarmStart, Option<&Rows>),
     ) -> Outcome {
-        let guess_fits = guess.is_some_and(|rows| rows.width() == Some(self.m));
-        if guess_fits && warm.is_inputs_only() {
-            // The request's guess before a failed horizon's iterate.
-            warm.clear();
-        }
-        let guessed = warm.is_empty() && guess_fits;
+        let guessed = warm.is_empty() && guess.is_some_and(|rows| rows.width() == Some(self.m));
         let first = self.run(x0, target, settings, (warm, guess));
         if !guessed || first.status == Status::Optimal {
             return first;
@@ -422,7 +415,7 @@ impl SqpSolver {
                         qp.message.as_deref().unwrap_or("no message")
                     ),
                 };
-                warm.set_inputs_only(self.horizon, &self.u);
+                warm.clear();
                 return fail(
                     qp_iterations,
                     format!("the QP of SQP iteration {sqp} is {what}"),
@@ -479,7 +472,7 @@ impl SqpSolver {
                 }
                 alpha *= 0.5;
                 if alpha < MIN_STEP {
-                    warm.set_inputs_only(self.horizon, &self.u);
+                    warm.clear();
                     return fail(
                         qp_iterations,
                         format!(
@@ -492,7 +485,7 @@ impl SqpSolver {
             std::mem::swap(&mut self.x, &mut self.x_try);
             std::mem::swap(&mut self.u, &mut self.u_try);
         }
-        warm.set_inputs_only(self.horizon, &self.u);
+        warm.clear();
         fail(
             qp_iterations,
             format!(

@@ -210,20 +210,7 @@ fn an_iteration_limit_is_failed_never_optimal() {
             message.contains(&format!("not converged in {max_iter} SQP iterations")),
             "{message}"
         );
-        // The failed solve leaves its last iterate's inputs as the next horizon's start:
-        // from there the full solve reaches the same answer, in fewer iterations.
-        assert!(
-            !warm.is_empty(),
-            "a failed solve leaves its iterate as a start"
-        );
-        let resumed = solver(&d, 22).solve(
-            &x0,
-            &target(&d, r),
-            &SqpSettings::default(),
-            (Some(&mut warm), None),
-        );
-        check_plan(&d, x0, r, &resumed);
-        assert_same_answer_in_fewer_iterations(&full, &resumed);
+        assert!(warm.is_empty(), "a failed solve leaves no warm start");
     }
 }
 

@@ -427,6 +427,7 @@ impl Tape {
     }
 
     /// Runs the tape at `vars = [x..., u...]` into `slots` (from [`Self::new_slots`]).
+    #[inline]
     pub(crate) fn eval(&self, vars: &[f64], slots: &mut [f64]) {
         for (slot, &v) in slots.iter_mut().zip(&self.loads) {
             *slot = vars[v as usize];

@@ -86,9 +86,6 @@ pub struct RiccatiSolver {
 ///
 /// Empty until a solve leaves an optimal solution in it; a solve that ends otherwise
 /// empties it, so a chain of warm starts never starts from a failed or infeasible solve.
-/// The SQP may leave the inputs of its last iterate alone in it after a failure
-/// ([`crate::sqp`], "Start"): a start for its next horizon's iterate, whose QPs
-/// start cold.
 #[derive(Debug, Clone, Default)]
 pub struct WarmStart {
     /// Horizon of the solution; 0 when empty.
@@ -119,17 +116,6 @@ impl WarmStart {
         if self.is_empty() { &[] } else { &self.inputs }
     }
 
-    /// Holds only `inputs` (absolute, `horizon m`, row-major) and no multipliers: a start
-    /// for a sequential QP's next iterate; a QP solver given it starts cold.
-    pub(crate) fn set_inputs_only(&mut self, horizon: usize, inputs: &[f64]) {
-        self.horizon = horizon;
-        self.layout = (0, 0, 0, 0, 0);
-        self.inputs.clear();
-        self.inputs.extend_from_slice(inputs);
-        self.lam.clear();
-        self.costates.clear();
-    }
-
     /// Keeps an SQP's multipliers of the dynamics beside its solution, to weigh the
     /// curvature of the next horizon's first QP.
     pub(crate) fn set_costates(&mut self, costates: &[f64]) {
@@ -140,11 +126,6 @@ impl WarmStart {
     /// The SQP's multipliers of the dynamics kept with the solution (empty if none).
     pub(crate) fn costates(&self) -> &[f64] {
         if self.is_empty() { &[] } else { &self.costates }
-    }
-
-    /// Whether it holds inputs only ([`Self::set_inputs_only`]).
-    pub(crate) fn is_inputs_only(&self) -> bool {
-        !self.is_empty() && self.layout.0 == 0
     }
 
     /// Forgets the solution.
