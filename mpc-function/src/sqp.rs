@@ -82,7 +82,8 @@
 //! have, then the LQR policy, rolled out on `F`; its multipliers start the first QP, and
 //! its multipliers of the dynamics (kept with it by the SQP that solved it) weigh the
 //! first QP's curvature for the stages both have, so that the first step is a Newton
-//! step too (measured: about 10 % less time near the constraints). The
+//! step too (with the trial-point linearization below, about 7 % less time on nominal
+//! and mixed states). The
 //! QPs of later iterations start from the QP before them (the Riccati solver's own warm
 //! start). A start changes the path, never the tests that end the solve. (A failed
 //! horizon's last iterate as the next horizon's start was tried: 18 % fewer SQP
