@@ -74,6 +74,7 @@ pub mod node;
 pub mod nonlinear;
 pub mod output;
 pub mod paper;
+pub mod plant_fmu;
 pub mod plots;
 pub mod probe;
 pub mod progress;

@@ -196,7 +196,7 @@ fn bad_scenario_is_usage(e: anyhow::Error) -> anyhow::Error {
     let bad_input = e
         .chain()
         .filter_map(|c| c.downcast_ref::<harness::sim::SimError>())
-        .any(|s| !matches!(s, harness::sim::SimError::Controller { .. }));
+        .any(harness::sim::SimError::is_bad_input);
     if bad_input {
         usage(format!("{e:#}"))
     } else {
@@ -276,8 +276,28 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             };
             let prepared = Prepared::new(&scenario, &s.problems)
                 .map_err(|e| bad_scenario_is_usage(e.into()))?;
-            let outcome = Outcome::run(Arc::new(prepared), &options)
-                .map_err(|e| bad_scenario_is_usage(e.into()))?;
+            let outcome = match Outcome::run(Arc::new(prepared), &options) {
+                Ok(outcome) => outcome,
+                Err(e) => {
+                    // A run that stopped part-way: what it simulated is written all the same.
+                    if let harness::sim::SimError::Stopped { partial, .. } = &e {
+                        let partial = Outcome::of((**partial).clone());
+                        harness::files::write_run(&partial, &out)?;
+                        let written = format!(
+                            "; wrote its {} samples before the failure to {}",
+                            partial.run.rows.len(),
+                            out.display()
+                        );
+                        let message = format!("{e}{written}");
+                        return Err(if e.is_bad_input() {
+                            usage(message)
+                        } else {
+                            anyhow::anyhow!(message)
+                        });
+                    }
+                    return Err(bad_scenario_is_usage(e.into()));
+                }
+            };
             harness::files::write_run(&outcome, &out)?;
             if let Some(w) = outcome.endpoint_warning() {
                 eprintln!("{w}");

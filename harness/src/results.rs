@@ -25,9 +25,13 @@ pub struct Outcome {
 impl Outcome {
     /// Runs a prepared scenario and computes its metrics.
     pub fn run(prepared: Arc<Prepared>, options: &RunOptions) -> Result<Outcome, SimError> {
-        let run = prepared.run(options)?;
+        Ok(Outcome::of(prepared.run(options)?))
+    }
+
+    /// A run with its metrics.
+    pub fn of(run: RunResult) -> Outcome {
         let metrics = metrics::compute(&run);
-        Ok(Outcome { run, metrics })
+        Outcome { run, metrics }
     }
 
     /// A one-line warning when invocations were rejected by, or could not reach, a real

@@ -15,6 +15,13 @@
 //! noise_std = []                   # per measured output
 //! input_disturbance = []           # constant, per input
 //! input_noise_std = []             # white, per input
+//! # fmu = "plant.fmu"              # an FMI 2.0 Co-Simulation FMU as the true plant
+//! #                                # (relative to this file; see `plant_fmu`), with
+//! # step_s = 0.01                  # its communication step (default: the spec's dt),
+//! # inputs = ["u[1]"]              # variables (default: the spec's names, else u[j],
+//! # outputs = ["y[1]", "y[2]"]     # y[i], x[i]; states optional), and start values:
+//! # states = ["x[1]", "x[2]", "x[3]"]
+//! # start = { "x0[1]" = 0.1 }
 //!
 //! [reference]                      # set-point of the first state
 //! initial = 0.0
@@ -178,6 +185,26 @@ pub struct PlantSection {
     /// White input disturbance standard deviation per input.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub input_noise_std: Vec<f64>,
+    /// A plant FMU as the true plant (FMI 2.0 Co-Simulation), relative to the scenario
+    /// file; see [`crate::plant_fmu`]. Excludes `problem` and `x0`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fmu: Option<String>,
+    /// The FMU's communication step, s (default: the spec's `dt`; must divide it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub step_s: Option<f64>,
+    /// The FMU's variables for the spec's inputs (default: `input_names`, else `u[j]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inputs: Option<Vec<String>>,
+    /// The FMU's variables for the measured outputs (default: `output_names`, else `y[i]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub outputs: Option<Vec<String>>,
+    /// The FMU's variables for the true states (default: `state_names`, else `x[i]`,
+    /// when the FMU has all of them; else the outputs stand in for the states).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub states: Option<Vec<String>>,
+    /// Start values of the FMU's variables (parameters, initial states), by name.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub start: std::collections::BTreeMap<String, f64>,
 }
 
 /// One reference step.

@@ -51,6 +51,6 @@ pub mod tolerance;
 pub use design::{Design, DesignError, Equilibrium, ReferenceError, TerminalSet};
 pub use dynamics::{Dynamics, RawDynamics, SecondOrder};
 pub use linearize::{Linearization, Workspace};
-pub use plant::{Plant, PlantConfig, PlantError};
+pub use plant::{Disturbances, Plant, PlantConfig, PlantError};
 pub use polytope::Polytope;
 pub use spec::{Names, ProblemSpec, RawSpec, SpecError, TerminalKind, TruePlant};

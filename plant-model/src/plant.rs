@@ -75,20 +75,101 @@ pub enum PlantError {
     },
 }
 
-/// A simulated plant.
+/// What happens between the controller and the physics, whatever the physics are: the
+/// actuator's saturation at the spec's input bounds, the input disturbance (constant
+/// and white) and the measurement noise, all drawn from one seeded generator.
+///
+/// [`Plant`] applies it around the spec's own model; a plant of another kind (the
+/// harness's plant FMU) applies the same to its own physics, so the same seed gives the
+/// same noise whatever the plant is.
+#[derive(Debug, Clone)]
+pub struct Disturbances {
+    u_min: DVector<f64>,
+    u_max: DVector<f64>,
+    noise: Vec<Option<Normal<f64>>>,
+    input_noise: Vec<Option<Normal<f64>>>,
+    disturbance: DVector<f64>,
+    rng: ChaCha8Rng,
+}
+
+impl Disturbances {
+    /// The disturbances of `config` at the input bounds of `spec`.
+    ///
+    /// # Errors
+    ///
+    /// A vector of `config` with the wrong length or a non-finite entry.
+    pub fn new(spec: &ProblemSpec, config: &PlantConfig) -> Result<Disturbances, PlantError> {
+        let m = spec.inputs();
+        check_len("input_disturbance", &config.input_disturbance, m, true)?;
+        let disturbance = if config.input_disturbance.is_empty() {
+            DVector::zeros(m)
+        } else {
+            DVector::from_column_slice(&config.input_disturbance)
+        };
+        Ok(Disturbances {
+            u_min: spec.u_min.clone(),
+            u_max: spec.u_max.clone(),
+            noise: normals("noise_std", &config.noise_std, spec.outputs())?,
+            input_noise: normals("input_noise_std", &config.input_noise_std, m)?,
+            disturbance,
+            rng: ChaCha8Rng::seed_from_u64(config.seed),
+        })
+    }
+
+    /// The input the actuator applies for command `u` (saturated; non-finite
+    /// commands are treated as zero, as a real actuator would ignore them).
+    pub fn actuate(&self, u: &DVector<f64>) -> DVector<f64> {
+        DVector::from_fn(u.len(), |i, _| {
+            let v = if u[i].is_finite() { u[i] } else { 0.0 };
+            v.clamp(self.u_min[i], self.u_max[i])
+        })
+    }
+
+    /// The input that reaches the physics for command `u`: saturated, plus the
+    /// constant and the white input disturbance.
+    ///
+    /// # Errors
+    ///
+    /// `u` has the wrong length.
+    pub fn applied(&mut self, u: &DVector<f64>) -> Result<DVector<f64>, PlantError> {
+        if u.len() != self.u_min.len() {
+            return Err(PlantError::Dimension {
+                field: "u",
+                got: u.len(),
+                want: self.u_min.len(),
+            });
+        }
+        let mut applied = self.actuate(u);
+        applied += &self.disturbance;
+        for (i, dist) in self.input_noise.iter().enumerate() {
+            if let Some(d) = dist {
+                applied[i] += d.sample(&mut self.rng);
+            }
+        }
+        Ok(applied)
+    }
+
+    /// The measured outputs for the noiseless outputs `y`: `y + v`.
+    pub fn measured(&mut self, mut y: DVector<f64>) -> DVector<f64> {
+        for (i, dist) in self.noise.iter().enumerate() {
+            if let Some(d) = dist {
+                y[i] += d.sample(&mut self.rng);
+            }
+        }
+        y
+    }
+}
+
+/// A simulated plant: the spec's model (its `plant` override when present) with
+/// [`Disturbances`].
 #[derive(Debug, Clone)]
 pub struct Plant {
     a: DMatrix<f64>,
     b: DMatrix<f64>,
     dynamics: Option<Arc<Dynamics>>,
     c: DMatrix<f64>,
-    u_min: DVector<f64>,
-    u_max: DVector<f64>,
     x: DVector<f64>,
-    noise: Vec<Option<Normal<f64>>>,
-    input_noise: Vec<Option<Normal<f64>>>,
-    disturbance: DVector<f64>,
-    rng: ChaCha8Rng,
+    disturbances: Disturbances,
 }
 
 fn check_len(
@@ -131,29 +212,20 @@ fn normals(
 
 impl Plant {
     /// The true plant of `spec` (its `plant` override when present).
+    ///
+    /// # Errors
+    ///
+    /// A vector of `config` with the wrong length or a non-finite entry.
     pub fn new(spec: &ProblemSpec, config: &PlantConfig) -> Result<Plant, PlantError> {
         let (a, b) = spec.plant_model();
-        let n = spec.states();
-        let m = spec.inputs();
-        check_len("x0", &config.x0, n, false)?;
-        check_len("input_disturbance", &config.input_disturbance, m, true)?;
-        let disturbance = if config.input_disturbance.is_empty() {
-            DVector::zeros(m)
-        } else {
-            DVector::from_column_slice(&config.input_disturbance)
-        };
+        check_len("x0", &config.x0, spec.states(), false)?;
         Ok(Plant {
             a: a.clone(),
             b: b.clone(),
             dynamics: spec.plant_dynamics().cloned(),
             c: spec.c.clone(),
-            u_min: spec.u_min.clone(),
-            u_max: spec.u_max.clone(),
             x: DVector::from_column_slice(&config.x0),
-            noise: normals("noise_std", &config.noise_std, spec.outputs())?,
-            input_noise: normals("input_noise_std", &config.input_noise_std, m)?,
-            disturbance,
-            rng: ChaCha8Rng::seed_from_u64(config.seed),
+            disturbances: Disturbances::new(spec, config)?,
         })
     }
 
@@ -169,40 +241,22 @@ impl Plant {
 
     /// Measured outputs `C x + v`.
     pub fn measure(&mut self) -> DVector<f64> {
-        let mut y = &self.c * &self.x;
-        for (i, dist) in self.noise.iter().enumerate() {
-            if let Some(d) = dist {
-                y[i] += d.sample(&mut self.rng);
-            }
-        }
-        y
+        let y = &self.c * &self.x;
+        self.disturbances.measured(y)
     }
 
-    /// The input the actuator applies for command `u` (saturated; non-finite
-    /// commands are treated as zero, as a real actuator would ignore them).
+    /// The input the actuator applies for command `u` (see [`Disturbances::actuate`]).
     pub fn actuate(&self, u: &DVector<f64>) -> DVector<f64> {
-        DVector::from_fn(u.len(), |i, _| {
-            let v = if u[i].is_finite() { u[i] } else { 0.0 };
-            v.clamp(self.u_min[i], self.u_max[i])
-        })
+        self.disturbances.actuate(u)
     }
 
     /// Advances one sample with command `u`; returns the input actually applied.
+    ///
+    /// # Errors
+    ///
+    /// `u` has the wrong length.
     pub fn step(&mut self, u: &DVector<f64>) -> Result<DVector<f64>, PlantError> {
-        if u.len() != self.b.ncols() {
-            return Err(PlantError::Dimension {
-                field: "u",
-                got: u.len(),
-                want: self.b.ncols(),
-            });
-        }
-        let mut applied = self.actuate(u);
-        applied += &self.disturbance;
-        for (i, dist) in self.input_noise.iter().enumerate() {
-            if let Some(d) = dist {
-                applied[i] += d.sample(&mut self.rng);
-            }
-        }
+        let applied = self.disturbances.applied(u)?;
         self.x = match &self.dynamics {
             Some(d) => {
                 let steps = d.integrator().substeps * PLANT_REFINEMENT;

@@ -7,8 +7,9 @@ use std::time::{Duration, Instant};
 use controller_fmu::core::{Arrived, Controller, Node, Outgoing};
 use mpc_protocol::SolveRequest;
 use nalgebra::DVector;
-use plant_model::{Plant, PlantConfig};
+use plant_model::PlantConfig;
 
+use super::plant::TruePlant;
 use super::prepared::{Prepared, RunOptions, SimError};
 use super::problems::Problems;
 use super::queue::{EventKind, Queue, ms_to_ns, ns};
@@ -32,7 +33,17 @@ impl Prepared {
                     invocation,
                     response,
                 } => sim.on_arrival(event.t_ns, invocation, *response),
-                EventKind::Sample(k) => sim.on_sample(k)?,
+                EventKind::Sample(k) => {
+                    if let Err(cause) = sim.on_sample(k) {
+                        let t_s = k as f64 * sim.dt_ns as f64 / 1e9;
+                        sim.drop_in_flight();
+                        return Err(SimError::Stopped {
+                            cause: Box::new(cause),
+                            t_s,
+                            partial: Box::new(sim.finish()),
+                        });
+                    }
+                }
             }
         }
         Ok(sim.finish())
@@ -73,7 +84,7 @@ struct Simulation<'a> {
     seed: u64,
     realtime: bool,
     controller: Controller,
-    plant: Plant,
+    plant: TruePlant,
     nodes: [Option<LiveNode>; 2],
     queue: Queue,
     dt_ns: i64,
@@ -114,10 +125,11 @@ impl<'a> Simulation<'a> {
             input_noise_std: file.plant.input_noise_std.clone(),
             seed: crate::rng::seed_for(options.seed, name, "plant"),
         };
-        let plant = Plant::new(&prepared.plant, &plant_config).map_err(|e| SimError::Plant {
-            scenario: name.to_string(),
-            message: e.to_string(),
-        })?;
+        let plant =
+            TruePlant::start(prepared, &plant_config).map_err(|message| SimError::Plant {
+                scenario: name.to_string(),
+                message,
+            })?;
         let dt_ns = ns(spec.dt_s).max(1);
         let samples = (ns(file.duration_s) / dt_ns) as u64 + 1;
         let mut nodes: [Option<LiveNode>; 2] = [None, None];
@@ -227,8 +239,18 @@ impl<'a> Simulation<'a> {
             beta: output.beta,
         });
         let last = k + 1 >= self.samples;
+        let plant_error = |message: String| SimError::Plant {
+            scenario: self.prepared.name().to_string(),
+            message,
+        };
         if !last {
-            let y: Vec<f64> = self.plant.measure().iter().copied().collect();
+            let y: Vec<f64> = self
+                .plant
+                .measure()
+                .map_err(plant_error)?
+                .iter()
+                .copied()
+                .collect();
             let r_next = file.reference.at((t_ns + self.dt_ns) as f64 / 1e9);
             let outgoing =
                 self.controller
@@ -241,10 +263,7 @@ impl<'a> Simulation<'a> {
         }
         self.plant
             .step(&DVector::from_column_slice(&output.u))
-            .map_err(|e| SimError::Plant {
-                scenario: self.prepared.name().to_string(),
-                message: e.to_string(),
-            })?;
+            .map_err(plant_error)?;
         if last {
             self.drop_in_flight();
         } else {

@@ -39,11 +39,14 @@
 //! * [`records`]: what a run records: a trajectory [`Row`] per sample and an
 //!   [`Invocation`] per request, with its [`Fate`].
 //! * `queue`: the event queue and its order.
+//! * `plant`: the true plant of a run, the spec's model or a plant FMU
+//!   ([`crate::plant_fmu`]).
 //! * `event_loop`: the loop, one handler per kind of event ([`Prepared::run`], [`run`]).
 //!
 //! The run's result, [`RunResult`](crate::results::RunResult), is in [`crate::results`].
 
 mod event_loop;
+mod plant;
 pub mod prepared;
 pub mod problems;
 mod queue;

@@ -11,6 +11,8 @@ use plant_model::{Design, ProblemSpec, catalog};
 use super::problems::Problems;
 use crate::backend::Backend;
 use crate::node::NodeModel;
+use crate::plant_fmu::{FmuPlantSettings, FmuPlantSpec, PlantSource};
+use crate::results::run::RunResult;
 use crate::scenario::Scenario;
 use crate::wrong::WrongFunction;
 
@@ -46,6 +48,29 @@ pub enum SimError {
         /// Why.
         message: String,
     },
+    /// The run stopped part-way (a plant FMU refused a call, the controller a sample):
+    /// the samples before the failure are in `partial`, to be written all the same.
+    #[error("{cause} (the run stopped at t = {t_s} s)")]
+    Stopped {
+        /// Why: a [`SimError::Plant`] or [`SimError::Controller`].
+        cause: Box<SimError>,
+        /// Simulated time of the failed sample, s.
+        t_s: f64,
+        /// The run up to the failure.
+        partial: Box<RunResult>,
+    },
+}
+
+impl SimError {
+    /// Whether the scenario (its problem, plant or settings) is at fault, not the
+    /// controller: bad input.
+    pub fn is_bad_input(&self) -> bool {
+        match self {
+            SimError::Controller { .. } => false,
+            SimError::Stopped { cause, .. } => cause.is_bad_input(),
+            _ => true,
+        }
+    }
 }
 
 /// How a scenario is run.
@@ -98,8 +123,11 @@ pub struct Prepared {
     pub design: Arc<Design>,
     /// The controller's configuration.
     pub config: Config,
-    /// The true plant.
+    /// The true plant's spec (with a plant FMU: the controller's spec, for the
+    /// dimensions, input bounds and noise).
     pub plant: ProblemSpec,
+    /// The plant FMU that is the true plant, when `[plant] fmu` names one.
+    pub plant_fmu: Option<FmuPlantSpec>,
     /// Acceptance window of a response after its request, ms.
     pub accept_ms: f64,
     /// The configured nodes, cloud first.
@@ -146,6 +174,63 @@ impl Prepared {
                 }
             })?,
         };
+        let plant_fmu = match &file.plant.fmu {
+            None => None,
+            Some(path) => {
+                let section = &file.plant;
+                for (given, key) in [
+                    (section.problem.is_some(), "problem"),
+                    (section.x0.is_some(), "x0"),
+                ] {
+                    if given {
+                        return Err(field(
+                            &format!("plant.{key}"),
+                            format!(
+                                "cannot be given with plant.fmu: the FMU is the plant{}",
+                                if key == "x0" {
+                                    "; set its initial state in plant.start"
+                                } else {
+                                    ""
+                                }
+                            ),
+                        )
+                        .into());
+                    }
+                }
+                let settings = FmuPlantSettings {
+                    path: scenario.base_dir.join(path),
+                    step_s: section.step_s,
+                    inputs: section.inputs.clone(),
+                    outputs: section.outputs.clone(),
+                    states: section.states.clone(),
+                    start: section.start.clone(),
+                };
+                Some(
+                    FmuPlantSpec::resolve(spec, &settings).map_err(|e| SimError::Plant {
+                        scenario: name.to_string(),
+                        message: e.to_string(),
+                    })?,
+                )
+            }
+        };
+        if file.plant.fmu.is_none() {
+            let section = &file.plant;
+            for (given, key) in [
+                (section.step_s.is_some(), "step_s"),
+                (section.inputs.is_some(), "inputs"),
+                (section.outputs.is_some(), "outputs"),
+                (section.states.is_some(), "states"),
+                (!section.start.is_empty(), "start"),
+            ] {
+                if given {
+                    return Err(field(
+                        &format!("plant.{key}"),
+                        "is a key of a plant FMU; it needs plant.fmu".into(),
+                    )
+                    .into());
+                }
+            }
+        }
         if plant.states() != spec.states()
             || plant.inputs() != spec.inputs()
             || plant.outputs() != spec.outputs()
@@ -205,9 +290,21 @@ impl Prepared {
             design,
             config,
             plant,
+            plant_fmu,
             accept_ms,
             nodes,
         })
+    }
+
+    /// Where the true plant comes from, as the report names it.
+    pub fn plant_source(&self) -> PlantSource {
+        match &self.plant_fmu {
+            Some(fmu) => PlantSource::Fmu(fmu.info.clone()),
+            None => PlantSource::Model {
+                spec: self.plant.name.clone(),
+                nonlinear: self.plant.plant_dynamics().is_some(),
+            },
+        }
     }
 
     /// The scenario's name.
