@@ -2,6 +2,7 @@
 """A closed loop of the controller FMU and a simulated plant, from Python.
 
     python closed_loop.py AssistedController.fmu [my-plant.toml | CATALOG-NAME] [--function-url URL]
+    python closed_loop.py AssistedController.fmu --plant-fmu Plant.fmu [--function-url URL]
 
 Steps the controller FMU with fmpy against a numpy simulation of the spec's plant (the
 zero-order hold of its model; for a spec with nonlinear `dynamics`, its expressions
@@ -17,6 +18,12 @@ The plant's spec is by default the FMU's own (`resources/problem.json` inside it
 the spec file given, else the catalog name given: the FMU's own spec when it has that
 name, any other through `harness design NAME --json` ($HARNESS_BIN, else
 target/release/harness of this repository, else `harness` on the PATH).
+
+With --plant-fmu the plant is an FMU too (`fmu-package --plant --problem SPEC --out
+Plant.fmu` makes the spec's own; any FMI 2.0 Co-Simulation FMU with inputs u[j],
+outputs y[i] and x[i] and parameters x0[i] will do): two FMUs stepped by fmpy in one
+process, wired y -> y and u -> u. Its spec (for the bounds and names) is the plant
+FMU's resources/plant.json, else the controller's.
 
 Timing, as the FMU's documentation says: `doStep(t, h)` reads y(t) and r(t) and sets
 the output for the next interval, so the input the FMU gives after doStep(t, h) is
@@ -196,6 +203,59 @@ class Plant:
             self.x = self.A @ self.x + self.B @ u
 
 
+class PlantFmu(Plant):
+    """A plant FMU as the plant, through fmpy's FMU2Slave: u[j] in, y[i] and x[i] out,
+    one fmi2DoStep per sample. The master saturates u at the spec's bounds, as the
+    built-in plant does (a plant FMU applies its input as given)."""
+
+    def __init__(self, fmu_path, spec, x0=None, instance_name="plant"):
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+
+        super().__init__(spec, x0)
+        md = read_model_description(fmu_path)
+        self.vr = {v.name: v.valueReference for v in md.modelVariables}
+        self.dir = tempfile.mkdtemp(prefix="plant-fmu-")
+        extract(fmu_path, self.dir)
+        self.slave = FMU2Slave(guid=md.guid, unzipDirectory=self.dir,
+                               modelIdentifier=md.coSimulation.modelIdentifier,
+                               instanceName=instance_name)
+        n, m = self.B.shape
+        self.refs_u = [self.vr[f"u[{j + 1}]"] for j in range(m)]
+        self.refs_y = [self.vr[f"y[{i + 1}]"] for i in range(self.C.shape[0])]
+        self.refs_x = [self.vr[f"x[{i + 1}]"] for i in range(n)]
+        self.slave.instantiate()
+        self.slave.setupExperiment(startTime=0.0)
+        self.slave.enterInitializationMode()
+        self.slave.setReal([self.vr[f"x0[{i + 1}]"] for i in range(n)], list(map(float, self.x)))
+        self.slave.exitInitializationMode()
+        self.t = 0.0
+        self.x = np.array(self.slave.getReal(self.refs_x))
+
+    def measure(self):
+        return np.array(self.slave.getReal(self.refs_y))
+
+    def step(self, u):
+        u = np.clip(u, self.u_min, self.u_max)
+        self.slave.setReal(self.refs_u, list(map(float, u)))
+        self.slave.doStep(currentCommunicationPoint=self.t, communicationStepSize=self.dt)
+        self.t += self.dt
+        self.x = np.array(self.slave.getReal(self.refs_x))
+
+    def close(self):
+        self.slave.terminate()
+        self.slave.freeInstance()
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def plant_fmu_spec(plant_fmu_path, fallback):
+    """The spec inside a plant FMU (`resources/plant.json`), else `fallback`."""
+    with zipfile.ZipFile(plant_fmu_path) as z:
+        if "resources/plant.json" in z.namelist():
+            return json.loads(z.read("resources/plant.json"))
+    return fallback
+
+
 def square_wave(amplitude, period_s, start_s=0.5):
     """0 until start_s, then +amplitude and -amplitude for half a period each."""
 
@@ -257,11 +317,17 @@ class ControllerFmu:
 
 
 def run(fmu_path, spec_path=None, function_url=None, duration_s=8.0, amplitude=None,
-        period_s=4.0, setpoint_limit=0.0, problem=None):
+        period_s=4.0, setpoint_limit=0.0, problem=None, plant_fmu=None, horizons=None):
     """The closed loop of the plant of `spec_path` (None: the FMU's own spec; else a
-    spec file or a catalog name); returns the trace as arrays per sample and a summary."""
+    spec file or a catalog name), or of the plant FMU `plant_fmu`; returns the trace as
+    arrays per sample and a summary."""
     spec, spec_path = resolve_spec(fmu_path, spec_path)
-    plant = Plant(spec)
+    if plant_fmu:
+        spec = plant_fmu_spec(plant_fmu, spec)
+        spec_path = f"{plant_fmu}:resources/plant.json"
+        plant = PlantFmu(plant_fmu, spec)
+    else:
+        plant = Plant(spec)
     fmu = ControllerFmu(fmu_path)
     n, m = plant.B.shape
     if (fmu.n, fmu.m, fmu.p) != (n, m, plant.C.shape[0]):
@@ -280,6 +346,8 @@ def run(fmu_path, spec_path=None, function_url=None, duration_s=8.0, amplitude=N
         strings["cloud_url"] = function_url
     if problem:
         strings["problem"] = problem
+    if horizons:
+        strings["horizons"] = horizons
     fmu.start(strings=strings, reals={"setpoint_limit": setpoint_limit})
     h = plant.dt
     t_s, x, u, mode, r = [], [], [], [], []
@@ -296,6 +364,8 @@ def run(fmu_path, spec_path=None, function_url=None, duration_s=8.0, amplitude=N
             plant.step(u_now)
     finally:
         fmu.close()
+        if plant_fmu:
+            plant.close()
     trace = {
         "t": np.array(t_s),
         "x": np.array(x),
@@ -313,6 +383,7 @@ def run(fmu_path, spec_path=None, function_url=None, duration_s=8.0, amplitude=N
         "outputs": int(plant.C.shape[0]),
         "samples": len(t_s),
         "assisted": bool(function_url),
+        "plant": "fmu" if plant_fmu else "numpy",
         "mode_shares": {str(k): float(np.mean(stepped == k)) for k in (0, 1, 2)},
         "max_state_violation": float(max(0.0, over.max())),
         "max_state_violation_per_state": [float(max(0.0, v)) for v in over.max(axis=0)],
@@ -332,7 +403,7 @@ def plot(trace, plant, spec, path, title=None):
     fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True,
                              gridspec_kw={"height_ratios": [3, 2, 2, 1]})
     t = trace["t"]
-    names = spec.get("state_names") or [f"x{i + 1}" for i in range(plant.A.shape[0])]
+    names = spec.get("state_names") or [f"x{i + 1}" for i in range(plant.B.shape[0])]
     inputs = spec.get("input_names") or [f"u{j + 1}" for j in range(plant.B.shape[1])]
     ax = axes[0]
     ax.plot(t, trace["x"][:, 0], label=names[0])
@@ -386,12 +457,15 @@ def main(argv=None):
     ap.add_argument("--setpoint-limit", type=float, default=0.0,
                     help="the FMU's setpoint_limit parameter (0: none)")
     ap.add_argument("--problem", help="the FMU's problem parameter (default: its own spec)")
+    ap.add_argument("--horizons", help="the FMU's horizons parameter, e.g. 10-40 (default: its own)")
+    ap.add_argument("--plant-fmu", help="a plant FMU (fmu-package --plant) as the plant, "
+                    "instead of the numpy simulation of the spec")
     ap.add_argument("--png", default="closed_loop.png", help="where to write the plot")
     ap.add_argument("--summary", help="also write the summary as JSON to this file")
     args = ap.parse_args(argv)
     trace, summary, plant, spec = run(
         args.fmu, args.spec, args.function_url, args.duration, args.amplitude, args.period,
-        args.setpoint_limit, args.problem,
+        args.setpoint_limit, args.problem, args.plant_fmu, args.horizons,
     )
     how = "assisted" if args.function_url else "local LQR"
     plot(trace, plant, spec, args.png, title=f"{spec['name']} ({how})")

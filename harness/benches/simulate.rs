@@ -1,5 +1,8 @@
-//! How long the harness takes: one scenario simulated in process, and the samplers.
-//! `harness paper` and `harness sweep` report their own wall times too.
+//! How long the harness takes: one scenario simulated in process, the same 12 s
+//! scenarios with the spec's plant as a plant FMU (`[plant] fmu`, packaged here from
+//! the release `libcontroller_fmu.so`: build it first with
+//! `cargo build --release -p controller-fmu`, or name it in `CONTROLLER_FMU_LIB`), and
+//! the samplers. `harness paper` and `harness sweep` report their own wall times too.
 
 use std::hint::black_box;
 use std::path::Path;
@@ -33,6 +36,62 @@ fn scenarios(c: &mut Criterion) {
     group.finish();
 }
 
+/// The plant FMU of `problem`, packaged into `dir` from the release cdylib.
+fn plant_fmu(problem: &str, dir: &Path) -> std::path::PathBuf {
+    let lib = std::env::var_os("CONTROLLER_FMU_LIB").map_or_else(
+        || Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/release/libcontroller_fmu.so"),
+        std::path::PathBuf::from,
+    );
+    let binary = std::fs::read(&lib).unwrap_or_else(|e| {
+        panic!(
+            "{}: {e}; build it with `cargo build --release -p controller-fmu` or set CONTROLLER_FMU_LIB",
+            lib.display()
+        )
+    });
+    let spec = plant_model::catalog::get(problem).unwrap();
+    let fmu = controller_fmu::fmi::plant::PlantFmuSpec::new(&spec);
+    let path = dir.join(format!("{problem}.fmu"));
+    let file = std::fs::File::create(&path).unwrap();
+    controller_fmu::fmi::package::write_plant_fmu(&binary, &fmu, "Plant", file).unwrap();
+    path
+}
+
+/// A 12 s scenario with the built-in plant against the same with the plant FMU of its
+/// spec (the target: at most 1.5 times the time).
+fn plant_fmus(c: &mut Criterion) {
+    let engine = mpc_function::Engine::with_catalog(Default::default()).unwrap();
+    let problems = Problems::new(engine.clone());
+    let function: Arc<dyn Backend> = Arc::new(InProcess::new(engine));
+    let options = RunOptions {
+        seed: 1,
+        realtime: false,
+        cloud: Arc::clone(&function),
+        edge: function,
+    };
+    let dir = std::env::temp_dir().join(format!("harness-bench-plant-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut group = c.benchmark_group("plant");
+    group.sample_size(10);
+    for name in [
+        "lqr-limited",
+        "assisted-badnet-b",
+        "nonlinear-assisted-badnet-b",
+    ] {
+        let builtin = Scenario::builtin(name).unwrap();
+        let fmu = plant_fmu(&builtin.file.problem, &dir);
+        let with_fmu = builtin
+            .with_override("plant.fmu", toml::Value::String(fmu.display().to_string()))
+            .unwrap();
+        for (plant, scenario) in [("built-in", &builtin), ("fmu", &with_fmu)] {
+            group.bench_function(format!("{name}/{plant}"), |b| {
+                b.iter(|| black_box(sim::run(scenario, &problems, &options).unwrap().rows.len()))
+            });
+        }
+    }
+    group.finish();
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 fn samplers(c: &mut Criterion) {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let mut b = LatencyModel::Lognormal(Lognormal::PAPER_B)
@@ -49,5 +108,5 @@ fn samplers(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, scenarios, samplers);
+criterion_group!(benches, scenarios, plant_fmus, samplers);
 criterion_main!(benches);

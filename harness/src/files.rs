@@ -20,6 +20,7 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::plant_fmu::PlantSource;
 use anyhow::Context;
 use serde_json::{Value, json};
 
@@ -103,6 +104,7 @@ pub fn outcome_json(o: &Outcome) -> Value {
         "transport": o.run.transport,
         "reproducible": o.run.reproducible,
         "accept_ms": o.run.prepared.accept_ms,
+        "plant_source": plant_source_json(&o.run.prepared.plant_source()),
         "metrics": o.metrics,
         "controller_stats": {
             "steps": o.run.controller_stats.steps,
@@ -113,6 +115,29 @@ pub fn outcome_json(o: &Outcome) -> Value {
             "transition": o.run.controller_stats.transition,
         },
     })
+}
+
+/// Where a run's true plant comes from: `kind` (`model` or `fmu`), a one-line
+/// `description`, and for an FMU its file, model name, GUID, generation tool and
+/// whether its states were recorded (else its outputs stand in for them).
+pub fn plant_source_json(source: &PlantSource) -> Value {
+    match source {
+        PlantSource::Model { spec, nonlinear } => json!({
+            "kind": "model",
+            "spec": spec,
+            "nonlinear": nonlinear,
+            "description": source.describe(),
+        }),
+        PlantSource::Fmu(info) => json!({
+            "kind": "fmu",
+            "file": info.file,
+            "model_name": info.model_name,
+            "guid": info.guid,
+            "generation_tool": info.generation_tool,
+            "states_recorded": info.states,
+            "description": source.describe(),
+        }),
+    }
 }
 
 /// One run of the nonlinear section in `summary.json`: its [`outcome_json`] entry with

@@ -306,6 +306,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             println!("{}", harness::output::TABLE1_HEADER);
             println!("{}", harness::output::table1_line(m));
             eprintln!(
+                "harness: {}: plant: {}",
+                m.scenario,
+                outcome.run.prepared.plant_source().describe()
+            );
+            eprintln!(
                 "harness: {}: max |x1| {:.4}, IAE {:.3}, {} invocations ({} delivered, {} late); wrote {}",
                 m.scenario,
                 m.max_abs_x1,
@@ -365,6 +370,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             .map_err(bad_scenario_is_usage)?;
             progress.finish();
             result.write(&out)?;
+            for f in &result.failed {
+                eprintln!(
+                    "harness: sweep: {}={} seed {} failed: {}",
+                    result.parameter, f.value, f.seed, f.message
+                );
+            }
             print!("{}", result.summary_csv());
             if !quiet {
                 eprintln!(

@@ -240,6 +240,7 @@ pub fn compute(run: &RunResult) -> Metrics {
         .collect();
 
     let x1_bound = run.x1_bounds().1;
+    let bounds = run.recorded_bounds();
     let mut max_abs_x1: f64 = 0.0;
     let mut outside = 0usize;
     let mut max_violation: f64 = 0.0;
@@ -249,7 +250,7 @@ pub fn compute(run: &RunResult) -> Metrics {
         max_abs_x1 = max_abs_x1.max(x1.abs());
         let mut out = false;
         for (i, &x) in row.x.iter().enumerate() {
-            let (lo, hi) = (run.spec().x_min[i], run.spec().x_max[i]);
+            let (lo, hi) = bounds[i];
             if !within(x, lo, hi, BOUND_TOL) {
                 let v = (x - hi).max(lo - x);
                 out = true;

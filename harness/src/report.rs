@@ -682,9 +682,10 @@ pub fn paper_html(result: &PaperResult) -> String {
 fn file_item(out: &mut String, o: &Outcome) {
     let _ = writeln!(
         out,
-        "<li><a href=\"{0}.csv\">{0}.csv</a> (trajectory), <a href=\"invocations/{0}.csv\">invocations/{0}.csv</a>: {1}</li>",
+        "<li><a href=\"{0}.csv\">{0}.csv</a> (trajectory), <a href=\"invocations/{0}.csv\">invocations/{0}.csv</a>: {1} (plant: {2})</li>",
         esc(o.run.name()),
-        esc(&o.run.prepared.scenario.file.description)
+        esc(&o.run.prepared.scenario.file.description),
+        esc(&o.run.prepared.plant_source().describe())
     );
 }
 

@@ -12,7 +12,12 @@
 //! (mean and 95% interval) against the value; over seeds alone, the distribution of
 //! each metric over the seeds (a histogram with the mean and its 95% interval marked).
 //!
-//! Each variant is resolved once ([`Prepared`]) and run for every seed.
+//! Each variant is resolved once ([`Prepared`]) and run for every seed. A variant
+//! that cannot be resolved (a typo in `--param`, a plant FMU without the variables
+//! named) fails the sweep before any run. A run that stops part-way (a plant FMU that
+//! refuses a step or gives a non-finite output) is a failed point: reported on stderr
+//! and in `sweep_failed.csv`, while the others go on; the summary is over the points
+//! that ran. When no run finishes, the sweep fails.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -130,6 +135,17 @@ pub struct SweepRow {
     pub metrics: Metrics,
 }
 
+/// A point of a sweep that failed, with the one-line reason.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FailedPoint {
+    /// The parameter value as text.
+    pub value: String,
+    /// Seed.
+    pub seed: u64,
+    /// Why (the run's error, one line).
+    pub message: String,
+}
+
 /// Metrics summarized per value.
 pub const SWEEP_METRICS: [&str; 6] = [
     "closed_loop_pct",
@@ -164,8 +180,11 @@ pub struct SweepResult {
     pub parameter: String,
     /// Parameter values as text.
     pub values: Vec<String>,
-    /// Every run, in (value, seed) order.
+    /// Every run that finished, in (value, seed) order.
     pub rows: Vec<SweepRow>,
+    /// Every point that could not be run or stopped part-way (a plant FMU that refused
+    /// a call, say), in (value, seed) order; the others ran all the same.
+    pub failed: Vec<FailedPoint>,
     /// Wall time, s.
     pub elapsed_s: f64,
 }
@@ -196,7 +215,8 @@ pub fn run(
             })
             .collect::<anyhow::Result<_>>()?,
     };
-    // Every variant resolved before any run: one that cannot be fails at once.
+    // Every variant resolved before any run: one that cannot be (a typo in --param, a
+    // plant FMU without the variables named) fails at once, before the long run.
     let prepared: Vec<Arc<Prepared>> = variants
         .iter()
         .map(|(_, v)| Prepared::new(v, problems).map(Arc::new))
@@ -204,11 +224,17 @@ pub fn run(
     let jobs: Vec<(usize, u64)> = (0..variants.len())
         .flat_map(|i| seeds.iter().map(move |&s| (i, s)))
         .collect();
-    let rows: Vec<anyhow::Result<SweepRow>> = jobs
+    let results: Vec<Result<SweepRow, FailedPoint>> = jobs
         .par_iter()
         .map(|&(i, seed)| {
+            let failed = |message: String| FailedPoint {
+                value: variants[i].0.clone(),
+                seed,
+                message,
+            };
             let options = base.with_seed(seed);
-            let outcome = Outcome::run(Arc::clone(&prepared[i]), &options)?;
+            let outcome = Outcome::run(Arc::clone(&prepared[i]), &options)
+                .map_err(|e| failed(e.to_string().replace('\n', " ")))?;
             progress.step(&match param {
                 Some(p) => format!("{}={} seed {seed}", p.path, variants[i].0),
                 None => format!("seed {seed}"),
@@ -221,12 +247,23 @@ pub fn run(
             })
         })
         .collect();
-    let rows = rows.into_iter().collect::<anyhow::Result<Vec<_>>>()?;
+    let (mut rows, mut failed) = (Vec::new(), Vec::new());
+    for r in results {
+        match r {
+            Ok(row) => rows.push(row),
+            Err(point) => failed.push(point),
+        }
+    }
+    if rows.is_empty() {
+        let first = failed.first().map_or(String::new(), |f| f.message.clone());
+        return Err(anyhow::anyhow!("{first}").context("every run of the sweep failed"));
+    }
     Ok(SweepResult {
         scenario: scenario.name().to_string(),
         parameter: param.map_or("seed".to_string(), |p| p.path.clone()),
         values: variants.into_iter().map(|(v, _)| v).collect(),
         rows,
+        failed,
         elapsed_s: start.elapsed().as_secs_f64(),
     })
 }
@@ -260,6 +297,22 @@ impl SweepResult {
         out
     }
 
+    /// `sweep_failed.csv`: `parameter,value,seed,error`, one row per failed point.
+    pub fn failed_csv(&self) -> String {
+        let mut out = String::from("parameter,value,seed,error\n");
+        for f in &self.failed {
+            let _ = writeln!(
+                out,
+                "{},{},{},{}",
+                self.parameter,
+                csv_cell(&f.value),
+                f.seed,
+                csv_cell(&f.message)
+            );
+        }
+        out
+    }
+
     /// `sweep_summary.csv`.
     pub fn summary_csv(&self) -> String {
         let mut out = String::from("parameter,value,n");
@@ -289,6 +342,9 @@ impl SweepResult {
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
         crate::output::write(out, "sweep.csv", &self.rows_csv())?;
         crate::output::write(out, "sweep_summary.csv", &self.summary_csv())?;
+        if !self.failed.is_empty() {
+            crate::output::write(out, "sweep_failed.csv", &self.failed_csv())?;
+        }
         if self.parameter == "seed" {
             let plot = SeedSweepPlot {
                 scenario: self.scenario.clone(),

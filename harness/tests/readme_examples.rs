@@ -180,6 +180,12 @@ fn full_file() -> ScenarioFile {
             noise_std: vec![0.0],
             input_disturbance: vec![0.0],
             input_noise_std: vec![0.0],
+            fmu: Some("plant.fmu".into()),
+            step_s: Some(0.01),
+            inputs: Some(vec!["u[1]".into()]),
+            outputs: Some(vec!["y[1]".into()]),
+            states: Some(vec!["x[1]".into()]),
+            start: [("x0[1]".to_string(), 0.0)].into(),
         },
         reference: ReferenceSection {
             initial: 0.0,
@@ -492,4 +498,16 @@ fn the_documented_summary_json_keys_are_the_ones_written() {
             "the run's summary.json row does not name {key}"
         );
     }
+}
+
+#[test]
+fn the_plant_fmu_example_is_a_valid_scenario() {
+    let blocks = test_support::fenced_blocks(&section("## Your own plant as an FMU"), "toml");
+    assert_eq!(blocks.len(), 1);
+    let scenario = Scenario::from_toml(&blocks[0], "harness/README.md", Path::new("."))
+        .unwrap_or_else(|e| panic!("{e}\n{}", blocks[0]));
+    let plant = &scenario.file.plant;
+    assert_eq!(plant.fmu.as_deref(), Some("MyProcess.fmu"));
+    assert_eq!(plant.states.as_ref().map(Vec::len), Some(3));
+    assert_eq!(plant.start.get("r0"), Some(&0.1));
 }

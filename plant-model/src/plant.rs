@@ -257,6 +257,17 @@ impl Plant {
     /// `u` has the wrong length.
     pub fn step(&mut self, u: &DVector<f64>) -> Result<DVector<f64>, PlantError> {
         let applied = self.disturbances.applied(u)?;
+        self.advance(&applied);
+        Ok(applied)
+    }
+
+    /// Advances one sample with `applied` reaching the physics as it is: no
+    /// saturation, no disturbance (what [`Plant::step`] does after them).
+    ///
+    /// # Panics
+    ///
+    /// `applied` has not one entry per input.
+    pub fn advance(&mut self, applied: &DVector<f64>) {
         self.x = match &self.dynamics {
             Some(d) => {
                 let steps = d.integrator().substeps * PLANT_REFINEMENT;
@@ -267,9 +278,8 @@ impl Plant {
                     steps,
                 ))
             }
-            None => &self.a * &self.x + &self.b * &applied,
+            None => &self.a * &self.x + &self.b * applied,
         };
-        Ok(applied)
     }
 }
 

@@ -5,7 +5,13 @@
 //! cargo run --release -p controller-fmu --bin fmu-package
 //! cargo run --release -p controller-fmu --bin fmu-package -- --problem my-plant.toml --out MyPlant.fmu --model-identifier MyPlant
 //! cargo run --release -p controller-fmu --bin fmu-package -- --problem my-plant.toml --variables-md
+//! cargo run --release -p controller-fmu --bin fmu-package -- --plant --problem ball-and-beam-nonlinear --out BallBeam.fmu
 //! ```
+//!
+//! `--plant` writes the spec's true plant as an FMU instead (model identifier `Plant`
+//! by default): inputs `u[1..m]`, outputs `y[1..p]` and `x[1..n]`, parameters
+//! `x0[1..n]`, one sample per step (see `controller_fmu::fmi::plant`). It is the same
+//! library; `resources/plant.json` makes its instances plants.
 //!
 //! `--variables-md` prints the FMU's variables and parameters as a Markdown table
 //! instead of packaging (for the default FMU it is `controller-fmu/docs/variables.md`).
@@ -30,6 +36,7 @@ use std::process::Command;
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use controller_fmu::fmi::package::{self, binary_path};
+use controller_fmu::fmi::plant::{PLANT_MODEL_IDENTIFIER, PlantFmuSpec};
 use controller_fmu::fmi::{FmuSpec, MODEL_IDENTIFIER};
 
 /// Packages the FMI 2.0 Co-Simulation FMU of the assisted controller.
@@ -45,9 +52,14 @@ struct Args {
     /// Where to write the FMU [default: TARGET_DIR/fmu/<MODEL_IDENTIFIER>.fmu].
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
-    /// The model identifier: the FMU's modelName and the name of its shared library.
-    #[arg(long, value_name = "ID", default_value = MODEL_IDENTIFIER)]
-    model_identifier: String,
+    /// The model identifier: the FMU's modelName and the name of its shared library
+    /// [default: AssistedController, with --plant: Plant].
+    #[arg(long, value_name = "ID")]
+    model_identifier: Option<String>,
+    /// Package the spec's true plant (its `plant` section, else its model) as an FMU
+    /// instead of the controller.
+    #[arg(long)]
+    plant: bool,
     /// Do not run cargo to build the library first.
     #[arg(long)]
     no_build: bool,
@@ -123,21 +135,41 @@ fn cargo_run_variables(names: impl Iterator<Item = OsString>) -> Vec<OsString> {
         .collect()
 }
 
+/// What is packaged: the controller or the plant of a spec.
+enum Made {
+    Controller(FmuSpec),
+    Plant(PlantFmuSpec),
+}
+
 fn main() -> Result<()> {
     let args = Args::parse();
-    package::check_model_identifier(&args.model_identifier)?;
+    let model_identifier = args.model_identifier.clone().unwrap_or_else(|| {
+        if args.plant {
+            PLANT_MODEL_IDENTIFIER
+        } else {
+            MODEL_IDENTIFIER
+        }
+        .to_owned()
+    });
+    package::check_model_identifier(&model_identifier)?;
     let spec = plant_model::catalog::resolve(&args.problem)
         .map_err(|e| anyhow::anyhow!("--problem: {e}"))?;
-    // The design must exist (stabilizable, a terminal set), or the FMU would only fail
-    // at initialization.
-    plant_model::Design::new(spec.clone())
-        .map_err(|e| anyhow::anyhow!("--problem {}: {e}", args.problem))?;
-    let fmu = FmuSpec::new(&spec);
-    if args.variables_md {
-        print!(
-            "{}",
-            package::variables_markdown(&fmu, &args.model_identifier)
-        );
+    let made = if args.plant {
+        if args.variables_md {
+            bail!(
+                "--variables-md describes the controller FMU; the plant FMU's variables are in its documentation/index.html"
+            );
+        }
+        Made::Plant(PlantFmuSpec::new(&spec))
+    } else {
+        // The design must exist (stabilizable, a terminal set), or the FMU would only
+        // fail at initialization.
+        plant_model::Design::new(spec.clone())
+            .map_err(|e| anyhow::anyhow!("--problem {}: {e}", args.problem))?;
+        Made::Controller(FmuSpec::new(&spec))
+    };
+    if let (true, Made::Controller(fmu)) = (args.variables_md, &made) {
+        print!("{}", package::variables_markdown(fmu, &model_identifier));
         return Ok(());
     }
     let exe = std::env::current_exe().context("cannot locate this program")?;
@@ -169,7 +201,7 @@ fn main() -> Result<()> {
             .parent()
             .context("this program is not inside a cargo target directory")?
             .join("fmu")
-            .join(format!("{}.fmu", args.model_identifier)),
+            .join(format!("{model_identifier}.fmu")),
     };
     let binary = fs::read(&lib).with_context(|| format!("cannot read {}", lib.display()))?;
     if let Some(dir) = out.parent() {
@@ -179,18 +211,39 @@ fn main() -> Result<()> {
     let partial = out.with_extension("fmu.partial");
     let file = fs::File::create(&partial)
         .with_context(|| format!("cannot create {}", partial.display()))?;
-    package::write_fmu(&binary, &fmu, &args.model_identifier, BufWriter::new(file))
-        .with_context(|| format!("cannot package {}", lib.display()))?;
+    let writer = BufWriter::new(file);
+    match &made {
+        Made::Controller(fmu) => {
+            package::write_fmu(&binary, fmu, &model_identifier, writer).map(drop)
+        }
+        Made::Plant(fmu) => {
+            package::write_plant_fmu(&binary, fmu, &model_identifier, writer).map(drop)
+        }
+    }
+    .with_context(|| format!("cannot package {}", lib.display()))?;
     fs::rename(&partial, &out).with_context(|| format!("cannot write {}", out.display()))?;
     let size = fs::metadata(&out).map(|m| m.len()).unwrap_or(0);
+    let (what, guid) = match &made {
+        Made::Controller(fmu) => (
+            format!("problem {:?} ({})", spec.name, fmu.table().dims()),
+            fmu.guid(),
+        ),
+        Made::Plant(fmu) => (
+            format!(
+                "the true plant of {:?} ({} states, {} inputs, {} measured outputs)",
+                spec.name,
+                spec.states(),
+                spec.inputs(),
+                spec.outputs()
+            ),
+            fmu.guid(),
+        ),
+    };
     println!(
-        "wrote {} ({:.1} MB) for problem {:?} ({}), GUID {}, {} from {}",
+        "wrote {} ({:.1} MB) for {what}, GUID {guid}, {} from {}",
         out.display(),
         size as f64 / 1e6,
-        spec.name,
-        fmu.table().dims(),
-        fmu.guid(),
-        binary_path(&args.model_identifier),
+        binary_path(&model_identifier),
         lib.display()
     );
     Ok(())

@@ -3,9 +3,11 @@
 //!
 //! Each function is a thin `extern "C"` shim: it checks its pointers, turns C arrays
 //! into slices and C strings into `&CStr`, and calls one method of the safe
-//! [`Instance`] inside `catch_unwind`, so that a panic becomes a logged `fmi2Error`
-//! (and the error state), never an unwind into C. An instance handle is a
-//! `Box<Instance>`; an FMU state handle is a small integer id, never dereferenced, so
+//! [`Component`] (the controller's [`Instance`](super::Instance) or a plant's
+//! [`PlantInstance`](super::plant::PlantInstance), see [`component`]) inside
+//! `catch_unwind`, so that a panic becomes a logged `fmi2Error` (and the error state),
+//! never an unwind into C. An instance handle is a `Box<Box<dyn Component>>`; an FMU
+//! state handle is a small integer id, never dereferenced, so
 //! a stale or foreign handle is an error, not undefined behaviour.
 //!
 //! All 44 shims stay in this one file (about 1,300 lines, over the workspace's ~800)
@@ -24,7 +26,8 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::ptr;
 
 use super::calls::Call;
-use super::instance::{FmuType, Instance};
+use super::component::{self, Component};
+use super::instance::FmuType;
 use super::log::{Category, LogFn, Logger, Status};
 
 /// `fmi2Component`: the instance handle.
@@ -120,22 +123,22 @@ fn panic_message(payload: &(dyn Any + Send)) -> String {
 unsafe fn with_instance(
     c: fmi2Component,
     call: Call,
-    f: impl FnOnce(&mut Instance) -> Status,
+    f: impl FnOnce(&mut dyn Component) -> Status,
 ) -> fmi2Status {
     if c.is_null() {
         // No instance, so no logger to tell.
         return ERROR;
     }
-    let instance = c.cast::<Instance>();
-    // SAFETY: by the contract above, `instance` is a live `Box<Instance>` allocation and
-    // this is the only reference to it for the duration of the call.
-    let result = catch_unwind(AssertUnwindSafe(|| f(unsafe { &mut *instance })));
+    let instance = c.cast::<Box<dyn Component>>();
+    // SAFETY: by the contract above, `instance` is a live `Box<Box<dyn Component>>`
+    // allocation and this is the only reference to it for the duration of the call.
+    let result = catch_unwind(AssertUnwindSafe(|| f(unsafe { &mut **instance })));
     match result {
         Ok(status) => status.code(),
         Err(payload) => {
             let message = panic_message(payload.as_ref());
             // SAFETY: as above; the reference made inside the closure is gone.
-            let instance = unsafe { &mut *instance };
+            let instance = unsafe { &mut **instance };
             let _ = catch_unwind(AssertUnwindSafe(|| instance.on_panic(call, &message)));
             ERROR
         }
@@ -195,7 +198,7 @@ unsafe fn c_strs<'a>(ptrs: &[fmi2String]) -> Result<Vec<&'a CStr>, usize> {
         .collect()
 }
 
-fn null_arg(instance: &Instance, call: Call, arg: &str) -> Status {
+fn null_arg(instance: &dyn Component, call: Call, arg: &str) -> Status {
     instance.reject(call, &format!("argument {arg} must not be NULL"))
 }
 
@@ -260,7 +263,7 @@ pub unsafe extern "C" fn fmi2SetDebugLogging(
     categories: *const fmi2String,
 ) -> fmi2Status {
     let call = Call::SetDebugLogging;
-    let body = |inst: &mut Instance| {
+    let body = |inst: &mut dyn Component| {
         // SAFETY: `categories` holds `nCategories` strings.
         let Some(ptrs) = (unsafe { slice(categories, nCategories) }) else {
             return null_arg(inst, call, "categories");
@@ -369,9 +372,10 @@ pub unsafe extern "C" fn fmi2Instantiate(
                     .into_owned(),
             )
         };
-        Instance::instantiate(&name, fmu_type, &guid, resources.as_deref(), logger).ok()
+        component::instantiate(&name, fmu_type, &guid, resources.as_deref(), logger)
     });
     match made {
+        // A thin pointer: the box of the (fat) trait-object box.
         Ok(Some(instance)) => Box::into_raw(Box::new(instance)).cast::<c_void>(),
         _ => ptr::null_mut(),
     }
@@ -388,7 +392,7 @@ pub unsafe extern "C" fn fmi2FreeInstance(c: fmi2Component) {
         return;
     }
     // SAFETY: `c` came from `Box::into_raw` in `fmi2Instantiate` and is freed once.
-    let instance = unsafe { Box::from_raw(c.cast::<Instance>()) };
+    let instance = unsafe { Box::from_raw(c.cast::<Box<dyn Component>>()) };
     let _ = catch_unwind(AssertUnwindSafe(move || {
         instance.free();
         drop(instance);
@@ -437,7 +441,7 @@ pub unsafe extern "C" fn fmi2EnterInitializationMode(c: fmi2Component) -> fmi2St
         with_instance(
             c,
             Call::EnterInitializationMode,
-            Instance::enter_initialization_mode,
+            |inst: &mut dyn Component| inst.enter_initialization_mode(),
         )
     }
 }
@@ -455,7 +459,7 @@ pub unsafe extern "C" fn fmi2ExitInitializationMode(c: fmi2Component) -> fmi2Sta
         with_instance(
             c,
             Call::ExitInitializationMode,
-            Instance::exit_initialization_mode,
+            |inst: &mut dyn Component| inst.exit_initialization_mode(),
         )
     }
 }
@@ -469,7 +473,11 @@ pub unsafe extern "C" fn fmi2ExitInitializationMode(c: fmi2Component) -> fmi2Sta
 pub unsafe extern "C" fn fmi2Terminate(c: fmi2Component) -> fmi2Status {
     // SAFETY: FMI calling conventions: `c` is NULL or a live instance, used by one
     // thread at a time.
-    unsafe { with_instance(c, Call::Terminate, Instance::terminate) }
+    unsafe {
+        with_instance(c, Call::Terminate, |inst: &mut dyn Component| {
+            inst.terminate()
+        })
+    }
 }
 
 /// Returns to the state after `fmi2Instantiate`, parameters at their start values.
@@ -481,7 +489,7 @@ pub unsafe extern "C" fn fmi2Terminate(c: fmi2Component) -> fmi2Status {
 pub unsafe extern "C" fn fmi2Reset(c: fmi2Component) -> fmi2Status {
     // SAFETY: FMI calling conventions: `c` is NULL or a live instance, used by one
     // thread at a time.
-    unsafe { with_instance(c, Call::Reset, Instance::reset) }
+    unsafe { with_instance(c, Call::Reset, |inst: &mut dyn Component| inst.reset()) }
 }
 
 // --- Get and set variable values --------------------------------------------------------
@@ -499,7 +507,7 @@ pub unsafe extern "C" fn fmi2GetReal(
     value: *mut fmi2Real,
 ) -> fmi2Status {
     let call = Call::GetReal;
-    let body = |inst: &mut Instance| {
+    let body = |inst: &mut dyn Component| {
         // SAFETY: `vr` holds `nvr` value references.
         let Some(vr) = (unsafe { slice(vr, nvr) }) else {
             return null_arg(inst, call, "vr");
@@ -528,7 +536,7 @@ pub unsafe extern "C" fn fmi2GetInteger(
     value: *mut fmi2Integer,
 ) -> fmi2Status {
     let call = Call::GetInteger;
-    let body = |inst: &mut Instance| {
+    let body = |inst: &mut dyn Component| {
         // SAFETY: `vr` holds `nvr` value references.
         let Some(vr) = (unsafe { slice(vr, nvr) }) else {
             return null_arg(inst, call, "vr");
@@ -557,7 +565,7 @@ pub unsafe extern "C" fn fmi2GetBoolean(
     value: *mut fmi2Boolean,
 ) -> fmi2Status {
     let call = Call::GetBoolean;
-    let body = |inst: &mut Instance| {
+    let body = |inst: &mut dyn Component| {
         // SAFETY: `vr` holds `nvr` value references.
         let Some(vr) = (unsafe { slice(vr, nvr) }) else {
             return null_arg(inst, call, "vr");
@@ -591,7 +599,7 @@ pub unsafe extern "C" fn fmi2GetString(
     value: *mut fmi2String,
 ) -> fmi2Status {
     let call = Call::GetString;
-    let body = |inst: &mut Instance| {
+    let body = |inst: &mut dyn Component| {
         // SAFETY: `vr` holds `nvr` value references.
         let Some(vr) = (unsafe { slice(vr, nvr) }) else {
             return null_arg(inst, call, "vr");
@@ -625,7 +633,7 @@ pub unsafe extern "C" fn fmi2SetReal(
     value: *const fmi2Real,
 ) -> fmi2Status {
     let call = Call::SetReal;
-    let body = |inst: &mut Instance| {
+    let body = |inst: &mut dyn Component| {
         // SAFETY: `vr` holds `nvr` value references.
         let Some(vr) = (unsafe { slice(vr, nvr) }) else {
             return null_arg(inst, call, "vr");
@@ -654,7 +662,7 @@ pub unsafe extern "C" fn fmi2SetInteger(
     value: *const fmi2Integer,
 ) -> fmi2Status {
     let call = Call::SetInteger;
-    let body = |inst: &mut Instance| {
+    let body = |inst: &mut dyn Component| {
         // SAFETY: `vr` holds `nvr` value references.
         let Some(vr) = (unsafe { slice(vr, nvr) }) else {
             return null_arg(inst, call, "vr");
@@ -683,7 +691,7 @@ pub unsafe extern "C" fn fmi2SetBoolean(
     value: *const fmi2Boolean,
 ) -> fmi2Status {
     let call = Call::SetBoolean;
-    let body = |inst: &mut Instance| {
+    let body = |inst: &mut dyn Component| {
         // SAFETY: `vr` holds `nvr` value references.
         let Some(vr) = (unsafe { slice(vr, nvr) }) else {
             return null_arg(inst, call, "vr");
@@ -714,7 +722,7 @@ pub unsafe extern "C" fn fmi2SetString(
     value: *const fmi2String,
 ) -> fmi2Status {
     let call = Call::SetString;
-    let body = |inst: &mut Instance| {
+    let body = |inst: &mut dyn Component| {
         // SAFETY: `vr` holds `nvr` value references.
         let Some(vr) = (unsafe { slice(vr, nvr) }) else {
             return null_arg(inst, call, "vr");
@@ -748,7 +756,7 @@ pub unsafe extern "C" fn fmi2GetFMUstate(
     FMUstate: *mut fmi2FMUstate,
 ) -> fmi2Status {
     let call = Call::GetFMUstate;
-    let body = |inst: &mut Instance| {
+    let body = |inst: &mut dyn Component| {
         // SAFETY: `FMUstate` is NULL or points to one writable handle.
         let Some(slot) = (unsafe { FMUstate.as_mut() }) else {
             return null_arg(inst, call, "FMUstate");
@@ -795,7 +803,7 @@ pub unsafe extern "C" fn fmi2FreeFMUstate(
     FMUstate: *mut fmi2FMUstate,
 ) -> fmi2Status {
     let call = Call::FreeFMUstate;
-    let body = |inst: &mut Instance| {
+    let body = |inst: &mut dyn Component| {
         // SAFETY: `FMUstate` is NULL or points to one writable handle.
         let Some(slot) = (unsafe { FMUstate.as_mut() }) else {
             return null_arg(inst, call, "FMUstate");
@@ -826,7 +834,7 @@ pub unsafe extern "C" fn fmi2SerializedFMUstateSize(
     size: *mut usize,
 ) -> fmi2Status {
     let call = Call::SerializedFMUstateSize;
-    let body = |inst: &mut Instance| {
+    let body = |inst: &mut dyn Component| {
         // SAFETY: `size` is NULL or points to a writable size_t.
         let Some(size) = (unsafe { size.as_mut() }) else {
             return null_arg(inst, call, "size");
@@ -860,7 +868,7 @@ pub unsafe extern "C" fn fmi2SerializeFMUstate(
     size: usize,
 ) -> fmi2Status {
     let call = Call::SerializeFMUstate;
-    let body = |inst: &mut Instance| {
+    let body = |inst: &mut dyn Component| {
         let Some(id) = state_id(FMUstate) else {
             return null_arg(inst, call, "FMUstate");
         };
@@ -889,7 +897,7 @@ pub unsafe extern "C" fn fmi2DeSerializeFMUstate(
     FMUstate: *mut fmi2FMUstate,
 ) -> fmi2Status {
     let call = Call::DeSerializeFMUstate;
-    let body = |inst: &mut Instance| {
+    let body = |inst: &mut dyn Component| {
         // SAFETY: `serializedState` holds `size` bytes.
         let Some(bytes) = (unsafe { slice(serializedState.cast::<u8>(), size) }) else {
             return null_arg(inst, call, "serializedState");
@@ -1201,7 +1209,7 @@ pub unsafe extern "C" fn fmi2GetStatus(
     value: *mut fmi2Status,
 ) -> fmi2Status {
     let call = Call::GetStatus;
-    let body = |inst: &mut Instance| {
+    let body = |inst: &mut dyn Component| {
         if value.is_null() {
             return null_arg(inst, call, "value");
         }
@@ -1224,7 +1232,7 @@ pub unsafe extern "C" fn fmi2GetRealStatus(
     value: *mut fmi2Real,
 ) -> fmi2Status {
     let call = Call::GetRealStatus;
-    let body = |inst: &mut Instance| {
+    let body = |inst: &mut dyn Component| {
         // SAFETY: `value` is NULL or points to a writable double.
         let Some(value) = (unsafe { value.as_mut() }) else {
             return null_arg(inst, call, "value");
@@ -1248,7 +1256,7 @@ pub unsafe extern "C" fn fmi2GetIntegerStatus(
     value: *mut fmi2Integer,
 ) -> fmi2Status {
     let call = Call::GetIntegerStatus;
-    let body = |inst: &mut Instance| {
+    let body = |inst: &mut dyn Component| {
         if value.is_null() {
             return null_arg(inst, call, "value");
         }
@@ -1271,7 +1279,7 @@ pub unsafe extern "C" fn fmi2GetBooleanStatus(
     value: *mut fmi2Boolean,
 ) -> fmi2Status {
     let call = Call::GetBooleanStatus;
-    let body = |inst: &mut Instance| {
+    let body = |inst: &mut dyn Component| {
         // SAFETY: `value` is NULL or points to a writable int.
         let Some(value) = (unsafe { value.as_mut() }) else {
             return null_arg(inst, call, "value");
@@ -1300,7 +1308,7 @@ pub unsafe extern "C" fn fmi2GetStringStatus(
     value: *mut fmi2String,
 ) -> fmi2Status {
     let call = Call::GetStringStatus;
-    let body = |inst: &mut Instance| {
+    let body = |inst: &mut dyn Component| {
         if value.is_null() {
             return null_arg(inst, call, "value");
         }

@@ -64,22 +64,32 @@
 //!   pointer-free bytes.
 //! * [`log`]: status codes and log categories.
 //! * [`package`]: the `.fmu` archive (used by the `fmu-package` bin).
+//! * [`lifecycle`]: what every instance has (name, logger, phase, time) and the calls
+//!   that need nothing else.
+//! * [`plant`]: the spec's true plant as an FMU of its own (`fmu-package --plant`), on
+//!   the same library.
+//! * [`component`]: the [`Component`] trait the ABI drives, and the choice between a
+//!   controller and a plant at `fmi2Instantiate`.
 //! * [`abi`]: the `extern "C"` shims, the only `unsafe` code.
 
 pub mod abi;
 pub mod calls;
+pub mod component;
 mod diagnostics;
 pub mod fmu_states;
 pub mod instance;
+pub mod lifecycle;
 pub mod log;
 pub mod model_description;
 pub mod package;
 pub mod params;
+pub mod plant;
 pub mod resource;
 pub mod snapshot;
 pub mod variables;
 
 pub use calls::{Call, Phase};
+pub use component::Component;
 pub use instance::{FmuType, Instance, InstantiateError, StatusKind, TransportFactory};
 pub use log::{Category, LogFn, Logger, Status};
 pub use model_description::{model_description, model_description_as};

@@ -29,7 +29,7 @@ pub fn model_description_as(fmu: &FmuSpec, model_identifier: &str) -> String {
 }
 
 /// Escapes text for an XML attribute value.
-fn attr(text: &str) -> String {
+pub(crate) fn attr(text: &str) -> String {
     let mut out = String::with_capacity(text.len());
     for ch in text.chars() {
         match ch {
@@ -47,12 +47,21 @@ fn attr(text: &str) -> String {
     out
 }
 
-fn render(fmu: &FmuSpec, model_identifier: &str) -> String {
-    let table = fmu.table();
-    let spec = fmu.spec();
-    let dims = table.dims();
-    let guid = fmu.guid();
-    let mut x = String::with_capacity(8192);
+/// What differs between the FMUs of this library in the part of `modelDescription.xml`
+/// before `<ModelVariables>`.
+pub(crate) struct Preamble<'a> {
+    pub(crate) model_identifier: &'a str,
+    pub(crate) guid: &'a str,
+    pub(crate) description: &'a str,
+    /// `canGetAndSetFMUstate` and `canSerializeFMUstate`.
+    pub(crate) fmu_states: bool,
+    /// `DefaultExperiment stepSize`: the spec's `dt`.
+    pub(crate) dt_s: f64,
+}
+
+/// Writes the XML declaration, `<fmiModelDescription ...>`, `<CoSimulation/>`, the log
+/// categories and the default experiment.
+pub(crate) fn preamble(x: &mut String, p: &Preamble<'_>) {
     // `write!` into a String cannot fail.
     let _ = writeln!(x, r#"<?xml version="1.0" encoding="UTF-8"?>"#);
     let _ = writeln!(
@@ -66,13 +75,9 @@ fn render(fmu: &FmuSpec, model_identifier: &str) -> String {
   generationTool="controller-fmu {VERSION}"
   variableNamingConvention="structured"
   numberOfEventIndicators="0">"#,
-        attr(model_identifier),
-        attr(guid),
-        attr(&format!(
-            "Assisted controller: a local LQR assisted by a stateless cloud MPC function \
-             (HTTP/JSON), made for the problem {:?} ({dims}, sample period {} s)",
-            spec.name, spec.dt_s
-        )),
+        attr(p.model_identifier),
+        attr(p.guid),
+        attr(p.description),
     );
     let _ = writeln!(
         x,
@@ -85,10 +90,11 @@ fn render(fmu: &FmuSpec, model_identifier: &str) -> String {
     canRunAsynchronuously="false"
     canBeInstantiatedOnlyOncePerProcess="false"
     canNotUseMemoryManagementFunctions="true"
-    canGetAndSetFMUstate="true"
-    canSerializeFMUstate="true"
+    canGetAndSetFMUstate="{states}"
+    canSerializeFMUstate="{states}"
     providesDirectionalDerivative="false"/>"#,
-        attr(model_identifier)
+        attr(p.model_identifier),
+        states = p.fmu_states,
     );
     let _ = writeln!(x, "  <LogCategories>");
     for c in Category::ALL {
@@ -103,7 +109,29 @@ fn render(fmu: &FmuSpec, model_identifier: &str) -> String {
     let _ = writeln!(
         x,
         r#"  <DefaultExperiment startTime="0" stopTime="{DEFAULT_STOP_TIME_S}" stepSize="{}"/>"#,
-        spec.dt_s
+        p.dt_s
+    );
+}
+
+fn render(fmu: &FmuSpec, model_identifier: &str) -> String {
+    let table = fmu.table();
+    let spec = fmu.spec();
+    let dims = table.dims();
+    let mut x = String::with_capacity(8192);
+    let description = format!(
+        "Assisted controller: a local LQR assisted by a stateless cloud MPC function \
+         (HTTP/JSON), made for the problem {:?} ({dims}, sample period {} s)",
+        spec.name, spec.dt_s
+    );
+    preamble(
+        &mut x,
+        &Preamble {
+            model_identifier,
+            guid: fmu.guid(),
+            description: &description,
+            fmu_states: true,
+            dt_s: spec.dt_s,
+        },
     );
     let _ = writeln!(x, "  <ModelVariables>");
     for (i, v) in table.variables().iter().enumerate() {

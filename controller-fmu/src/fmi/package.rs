@@ -20,6 +20,7 @@ use zip::write::SimpleFileOptions;
 use zip::{CompressionMethod, DateTime, ZipWriter};
 
 use super::calls::Call;
+use super::plant::{PlantFmuSpec, RESOURCE_PLANT_FILE};
 use super::resource::{FmuSpec, RESOURCE_SPEC_FILE};
 use super::{HEADER, HEADER_FILE, MODEL_IDENTIFIER, VERSION, model_description_as};
 
@@ -264,30 +265,117 @@ pub fn write_fmu<W: Write + Seek>(
     model_identifier: &str,
     out: W,
 ) -> Result<W, PackageError> {
-    check_model_identifier(model_identifier)?;
-    check_exports(binary)?;
+    write_archive(
+        &Archive {
+            binary,
+            model_identifier,
+            model_description: &model_description_as(fmu, model_identifier),
+            resource: (RESOURCE_SPEC_FILE, fmu.bytes()),
+            documentation: &documentation_html(fmu, model_identifier),
+        },
+        out,
+    )
+}
+
+/// Writes the plant FMU for `fmu` (`fmu-package --plant`) with `binary`, the same
+/// cdylib as the controller's, named `model_identifier` into `out`:
+/// `resources/plant.json` instead of `problem.json` makes its instances plants.
+///
+/// # Errors
+///
+/// As [`write_fmu`].
+pub fn write_plant_fmu<W: Write + Seek>(
+    binary: &[u8],
+    fmu: &PlantFmuSpec,
+    model_identifier: &str,
+    out: W,
+) -> Result<W, PackageError> {
+    write_archive(
+        &Archive {
+            binary,
+            model_identifier,
+            model_description: &fmu.model_description(model_identifier),
+            resource: (RESOURCE_PLANT_FILE, fmu.bytes()),
+            documentation: &plant_documentation_html(fmu, model_identifier),
+        },
+        out,
+    )
+}
+
+/// `documentation/index.html` of a plant FMU: what a step does, its variables and
+/// the spec.
+#[must_use]
+pub fn plant_documentation_html(fmu: &PlantFmuSpec, model_identifier: &str) -> String {
+    let spec = fmu.spec();
+    let mut html = format!(
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head><meta charset=\"utf-8\"><title>{id}: plant FMU</title></head>\n<body>\n\
+         <h1>{id}: the true plant of <code>{name}</code></h1>\n\
+         <p>An FMI 2.0 Co-Simulation FMU made by <code>fmu-package --plant</code> (controller-fmu \
+         {VERSION}), GUID <code>{guid}</code>. <code>fmi2DoStep(t, h)</code> advances the plant \
+         over one sample, <code>h</code> = dt = {dt} s, with the inputs <code>u</code> held \
+         as set (neither saturated nor disturbed); afterwards <code>x</code> is the state at \
+         <code>t + h</code> and <code>y = C x</code>. The parameters <code>x0</code> are the \
+         initial state. Coupled with the assisted controller FMU of the same spec: feed its \
+         <code>u</code> to this FMU's <code>u</code>, and this FMU's <code>y</code> to its \
+         <code>y</code>; the controller's <code>u</code> after its step at <code>t</code> \
+         applies over <code>[t + h, t + 2h)</code>.</p>\n<table>\n\
+         <tr><th>name</th><th>value reference</th><th>description</th></tr>\n",
+        id = escape_html(model_identifier),
+        name = escape_html(&spec.name),
+        guid = escape_html(fmu.guid()),
+        dt = spec.dt_s,
+    );
+    for (vr, v) in fmu.variables().iter().enumerate() {
+        let _ = writeln!(
+            html,
+            "<tr><td><code>{}</code></td><td>{vr}</td><td>{}</td></tr>",
+            escape_html(&v.name),
+            escape_html(&v.description)
+        );
+    }
+    let _ = writeln!(
+        html,
+        "</table>\n<p>The spec, <code>resources/{RESOURCE_PLANT_FILE}</code>:</p>\n<pre>{}</pre>\n</body>\n</html>",
+        escape_html(&String::from_utf8_lossy(fmu.bytes()))
+    );
+    html
+}
+
+/// The parts of an FMU archive.
+struct Archive<'a> {
+    binary: &'a [u8],
+    model_identifier: &'a str,
+    model_description: &'a str,
+    /// The file in `resources/` and its bytes.
+    resource: (&'a str, &'a [u8]),
+    documentation: &'a str,
+}
+
+fn write_archive<W: Write + Seek>(a: &Archive<'_>, out: W) -> Result<W, PackageError> {
+    check_model_identifier(a.model_identifier)?;
+    check_exports(a.binary)?;
     let options = SimpleFileOptions::default()
         .compression_method(CompressionMethod::Deflated)
         .last_modified_time(DateTime::DEFAULT);
     let mut zip = ZipWriter::new(out);
     zip.start_file("modelDescription.xml", options.unix_permissions(0o644))?;
-    zip.write_all(model_description_as(fmu, model_identifier).as_bytes())?;
+    zip.write_all(a.model_description.as_bytes())?;
     zip.add_directory("binaries/", options.unix_permissions(0o755))?;
     zip.add_directory("binaries/linux64/", options.unix_permissions(0o755))?;
     zip.start_file(
-        binary_path(model_identifier),
+        binary_path(a.model_identifier),
         options.unix_permissions(0o755),
     )?;
-    zip.write_all(binary)?;
+    zip.write_all(a.binary)?;
     zip.add_directory("resources/", options.unix_permissions(0o755))?;
     zip.start_file(
-        format!("resources/{RESOURCE_SPEC_FILE}"),
+        format!("resources/{}", a.resource.0),
         options.unix_permissions(0o644),
     )?;
-    zip.write_all(fmu.bytes())?;
+    zip.write_all(a.resource.1)?;
     zip.add_directory("documentation/", options.unix_permissions(0o755))?;
     zip.start_file("documentation/index.html", options.unix_permissions(0o644))?;
-    zip.write_all(documentation_html(fmu, model_identifier).as_bytes())?;
+    zip.write_all(a.documentation.as_bytes())?;
     zip.start_file(
         format!("documentation/{HEADER_FILE}"),
         options.unix_permissions(0o644),

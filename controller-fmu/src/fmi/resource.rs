@@ -164,8 +164,14 @@ pub fn file_uri(path: &Path) -> String {
 /// `{8-4-4-4-12}` of the first 128 bits of SHA-256 over the crate version and the spec
 /// file: two FMUs of different specs, or of different builds, never share one.
 fn guid_of(spec_bytes: &[u8]) -> String {
+    guid_for(b"controller-fmu ", spec_bytes)
+}
+
+/// As [`guid_of`], for an FMU of the kind `kind` (the plant FMU's GUID differs from the
+/// controller FMU's of the same spec).
+pub(crate) fn guid_for(kind: &[u8], spec_bytes: &[u8]) -> String {
     let mut hash = Sha256::new();
-    hash.update(b"controller-fmu ");
+    hash.update(kind);
     hash.update(VERSION.as_bytes());
     hash.update(b"\0");
     hash.update(spec_bytes);

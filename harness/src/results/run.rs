@@ -43,15 +43,40 @@ impl RunResult {
         self.prepared.spec()
     }
 
-    /// The bounds of the first state (the ball position), `(lower, upper)`; infinite
-    /// where the spec has none.
-    pub fn x1_bounds(&self) -> (f64, f64) {
+    /// Whether the rows hold the true states; `false` for a plant FMU without state
+    /// variables, whose rows hold its measured outputs instead.
+    pub fn states_recorded(&self) -> bool {
+        self.prepared.plant_fmu.as_ref().is_none_or(|f| f.states())
+    }
+
+    /// The bounds of each entry of a row's `x`, `(lower, upper)`: the state bounds, or
+    /// for outputs in their place the bounds of the state an output measures (a row of
+    /// `C` that is a unit vector), else none. Infinite where there is none.
+    pub fn recorded_bounds(&self) -> Vec<(f64, f64)> {
         let spec = self.spec();
-        let first =
-            |v: &nalgebra::DVector<f64>, none: f64| v.iter().next().copied().unwrap_or(none);
-        (
-            first(&spec.x_min, f64::NEG_INFINITY),
-            first(&spec.x_max, f64::INFINITY),
-        )
+        let state = |j: usize| (spec.x_min[j], spec.x_max[j]);
+        if self.states_recorded() {
+            return (0..spec.states()).map(state).collect();
+        }
+        (0..spec.outputs())
+            .map(|i| {
+                let row = spec.c.row(i);
+                let ones: Vec<usize> = (0..row.len()).filter(|&j| row[j] != 0.0).collect();
+                match ones.as_slice() {
+                    [j] if row[*j] == 1.0 => state(*j),
+                    _ => (f64::NEG_INFINITY, f64::INFINITY),
+                }
+            })
+            .collect()
+    }
+
+    /// The bounds of the first state (the ball position), `(lower, upper)`; infinite
+    /// where the spec has none (with outputs in place of the states, those of the first
+    /// output, see [`RunResult::recorded_bounds`]).
+    pub fn x1_bounds(&self) -> (f64, f64) {
+        self.recorded_bounds()
+            .first()
+            .copied()
+            .unwrap_or((f64::NEG_INFINITY, f64::INFINITY))
     }
 }

@@ -13,7 +13,7 @@ impl Instance {
     fn lookup(&self, call: Call, vr: u32, ty: VarType) -> Result<Var, Status> {
         match self.table().get(vr) {
             Some(v) if v.ty == ty => Ok(v.var),
-            Some(v) => Err(self.reject(
+            Some(v) => Err(self.life.reject(
                 call,
                 &format!(
                     "value reference {vr} is {:?}, a {} variable, not {}",
@@ -22,7 +22,7 @@ impl Instance {
                     ty.as_str()
                 ),
             )),
-            None => Err(self.reject(
+            None => Err(self.life.reject(
                 call,
                 &format!(
                     "unknown value reference {vr} (this FMU has {} variables, 0..={})",
@@ -49,7 +49,7 @@ impl Instance {
     /// `fmi2GetReal`. `values` has one slot per value reference.
     pub fn get_real(&self, vrs: &[u32], values: &mut [f64]) -> Status {
         let call = Call::GetReal;
-        if let Err(s) = self.enter(call, || format!("vr={vrs:?}")) {
+        if let Err(s) = self.life.enter(call, || format!("vr={vrs:?}")) {
             return s;
         }
         for (vr, value) in vrs.iter().zip(values.iter_mut()) {
@@ -64,14 +64,18 @@ impl Instance {
     /// `fmi2GetInteger`.
     pub fn get_integer(&self, vrs: &[u32], values: &mut [i32]) -> Status {
         let call = Call::GetInteger;
-        if let Err(s) = self.enter(call, || format!("vr={vrs:?}")) {
+        if let Err(s) = self.life.enter(call, || format!("vr={vrs:?}")) {
             return s;
         }
         for (vr, value) in vrs.iter().zip(values.iter_mut()) {
             match self.lookup(call, *vr, VarType::Integer) {
                 Ok(Var::Mode) => *value = self.outputs.mode,
                 Ok(Var::Horizon) => *value = self.outputs.horizon,
-                Ok(_) => return self.reject(call, &format!("value reference {vr} has no integer")),
+                Ok(_) => {
+                    return self
+                        .life
+                        .reject(call, &format!("value reference {vr} has no integer"));
+                }
                 Err(s) => return s,
             }
         }
@@ -82,7 +86,7 @@ impl Instance {
     /// an error.
     pub fn get_boolean(&self, vrs: &[u32], _values: &mut [bool]) -> Status {
         let call = Call::GetBoolean;
-        if let Err(s) = self.enter(call, || format!("vr={vrs:?}")) {
+        if let Err(s) = self.life.enter(call, || format!("vr={vrs:?}")) {
             return s;
         }
         match vrs.first() {
@@ -93,7 +97,7 @@ impl Instance {
 
     fn no_boolean(&self, call: Call, vr: u32) -> Status {
         match self.table().get(vr) {
-            Some(v) => self.reject(
+            Some(v) => self.life.reject(
                 call,
                 &format!(
                     "value reference {vr} is {:?}, a {} variable; this FMU has no Boolean variables",
@@ -101,7 +105,7 @@ impl Instance {
                     v.ty.as_str()
                 ),
             ),
-            None => self.reject(call, &format!("unknown value reference {vr}")),
+            None => self.life.reject(call, &format!("unknown value reference {vr}")),
         }
     }
 
@@ -109,14 +113,18 @@ impl Instance {
     /// instance is reset or freed.
     pub fn get_string<'a>(&'a self, vrs: &[u32], values: &mut Vec<&'a CStr>) -> Status {
         let call = Call::GetString;
-        if let Err(s) = self.enter(call, || format!("vr={vrs:?}")) {
+        if let Err(s) = self.life.enter(call, || format!("vr={vrs:?}")) {
             return s;
         }
         values.clear();
         for vr in vrs {
             match self.lookup(call, *vr, VarType::String) {
                 Ok(Var::Param(p)) => values.push(self.params.c_str(p)),
-                Ok(_) => return self.reject(call, &format!("value reference {vr} has no string")),
+                Ok(_) => {
+                    return self
+                        .life
+                        .reject(call, &format!("value reference {vr} has no string"));
+                }
                 Err(s) => return s,
             }
         }
@@ -127,7 +135,10 @@ impl Instance {
     fn settable(&self, var: Var, name: &str) -> Result<(), String> {
         match var {
             Var::Param(_) => {
-                if matches!(self.phase, Phase::Instantiated | Phase::InitializationMode) {
+                if matches!(
+                    self.life.phase,
+                    Phase::Instantiated | Phase::InitializationMode
+                ) {
                     Ok(())
                 } else {
                     Err(format!(
@@ -150,7 +161,7 @@ impl Instance {
             .map(|v| v.name.clone())
             .unwrap_or_default();
         self.settable(var, &name)
-            .map_err(|m| self.reject(call, &m))?;
+            .map_err(|m| self.life.reject(call, &m))?;
         Ok((var, name))
     }
 
@@ -159,7 +170,10 @@ impl Instance {
     /// `setpoint_limit` finite and `>= 0`.
     pub fn set_real(&mut self, vrs: &[u32], values: &[f64]) -> Status {
         let call = Call::SetReal;
-        if let Err(s) = self.enter(call, || format!("vr={vrs:?}, value={values:?}")) {
+        if let Err(s) = self
+            .life
+            .enter(call, || format!("vr={vrs:?}, value={values:?}"))
+        {
             return s;
         }
         // Parameters go to a copy that replaces them only when every value passed.
@@ -178,7 +192,7 @@ impl Instance {
                 _ => None,
             };
             if let Some(message) = problem {
-                return self.reject(call, &message);
+                return self.life.reject(call, &message);
             }
             checked.push((var, x));
         }
@@ -198,7 +212,10 @@ impl Instance {
     /// `fmi2SetInteger`: this FMU has no Integer inputs or parameters.
     pub fn set_integer(&mut self, vrs: &[u32], values: &[i32]) -> Status {
         let call = Call::SetInteger;
-        if let Err(s) = self.enter(call, || format!("vr={vrs:?}, value={values:?}")) {
+        if let Err(s) = self
+            .life
+            .enter(call, || format!("vr={vrs:?}, value={values:?}"))
+        {
             return s;
         }
         for &vr in vrs {
@@ -212,7 +229,10 @@ impl Instance {
     /// `fmi2SetBoolean`: this FMU has no Boolean variables.
     pub fn set_boolean(&mut self, vrs: &[u32], values: &[bool]) -> Status {
         let call = Call::SetBoolean;
-        if let Err(s) = self.enter(call, || format!("vr={vrs:?}, value={values:?}")) {
+        if let Err(s) = self
+            .life
+            .enter(call, || format!("vr={vrs:?}, value={values:?}"))
+        {
             return s;
         }
         match vrs.first() {
@@ -225,7 +245,10 @@ impl Instance {
     /// `fanout` must parse, URLs must be empty or `http(s)://`, `problem` non-empty.
     pub fn set_string(&mut self, vrs: &[u32], values: &[&CStr]) -> Status {
         let call = Call::SetString;
-        if let Err(s) = self.enter(call, || format!("vr={vrs:?}, value={values:?}")) {
+        if let Err(s) = self
+            .life
+            .enter(call, || format!("vr={vrs:?}, value={values:?}"))
+        {
             return s;
         }
         // Checked and stored into a copy that replaces the parameters only when every
@@ -237,13 +260,17 @@ impl Instance {
                 Err(s) => return s,
             };
             let Var::Param(p) = var else {
-                return self.reject(call, &format!("{name} is not a String parameter"));
+                return self
+                    .life
+                    .reject(call, &format!("{name} is not a String parameter"));
             };
             let Ok(text) = value.to_str() else {
-                return self.reject(call, &format!("{name}: the value is not valid UTF-8"));
+                return self
+                    .life
+                    .reject(call, &format!("{name}: the value is not valid UTF-8"));
             };
             if let Err(message) = params.set_str(p, text) {
-                return self.reject(call, &message);
+                return self.life.reject(call, &message);
             }
         }
         self.params = params;

@@ -20,6 +20,7 @@ use plant_model::{Design, catalog};
 use super::calls::{Call, Phase};
 use super::diagnostics::Diagnostics;
 use super::fmu_states::StateStore;
+use super::lifecycle::Lifecycle;
 use super::log::{Category, Logger, Status};
 pub use super::params::MAX_DEADLINE_MS;
 use super::params::Params;
@@ -130,14 +131,11 @@ struct Running {
 
 /// One FMU instance.
 pub struct Instance {
-    name: String,
+    /// Name, logger, phase and time.
+    life: Lifecycle,
     /// The spec the FMU is made for (its variable table and GUID).
     fmu: FmuSpec,
-    logger: Logger,
-    phase: Phase,
     params: Params,
-    start_time_s: f64,
-    time_s: f64,
     y: Vec<f64>,
     r: f64,
     outputs: Outputs,
@@ -152,9 +150,9 @@ pub struct Instance {
 impl std::fmt::Debug for Instance {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Instance")
-            .field("name", &self.name)
-            .field("phase", &self.phase)
-            .field("time_s", &self.time_s)
+            .field("name", &self.life.name)
+            .field("phase", &self.life.phase)
+            .field("time_s", &self.life.time_s)
             .field("outputs", &self.outputs)
             .finish_non_exhaustive()
     }
@@ -235,12 +233,8 @@ impl Instance {
         }
         let table = fmu.table();
         let instance = Instance {
-            name: name.to_owned(),
-            logger,
-            phase: Phase::Instantiated,
+            life: Lifecycle::new(name, logger),
             params: Params::defaults(),
-            start_time_s: 0.0,
-            time_s: 0.0,
             y: vec![0.0; table.dims().outputs],
             r: 0.0,
             outputs: start_outputs(table),
@@ -250,9 +244,12 @@ impl Instance {
             states: StateStore::new(),
             transport_factory: default_transport_factory(),
         };
-        instance.logger.log_with(Status::Ok, Category::Calls, || {
-            format!("fmi2Instantiate: instance {name:?} created")
-        });
+        instance
+            .life
+            .logger
+            .log_with(Status::Ok, Category::Calls, || {
+                format!("fmi2Instantiate: instance {name:?} created")
+            });
         Ok(instance)
     }
 
@@ -264,13 +261,13 @@ impl Instance {
     /// The instance name given at instantiation.
     #[must_use]
     pub fn name(&self) -> &str {
-        &self.name
+        &self.life.name
     }
 
     /// The current call-state phase.
     #[must_use]
     pub fn phase(&self) -> Phase {
-        self.phase
+        self.life.phase
     }
 
     /// The variable table.
@@ -294,97 +291,22 @@ impl Instance {
     /// Logs `message` as an error of `call` and returns [`Status::Error`]; nothing
     /// changes. The ABI uses it for NULL arguments.
     pub fn reject(&self, call: Call, message: &str) -> Status {
-        self.logger.log(
-            Status::Error,
-            Category::StatusError,
-            &format!("{call}: {message}"),
-        );
-        Status::Error
-    }
-
-    /// Logs `message` as an error of `call` and moves the instance to the error state.
-    fn fail(&mut self, call: Call, message: &str) -> Status {
-        self.phase = Phase::Error;
-        self.reject(
-            call,
-            &format!("{message}; the instance is now in the error state (fmi2Reset or fmi2SetFMUstate to go on)"),
-        )
+        self.life.reject(call, message)
     }
 
     /// A panic caught at the ABI: logged, and the instance goes to the error state.
     pub fn on_panic(&mut self, call: Call, message: &str) {
-        self.fail(call, &format!("internal error (panic: {message})"));
-    }
-
-    /// Logs the call when `logCalls` is on and checks the call-state machine.
-    fn enter(&self, call: Call, args: impl FnOnce() -> String) -> Result<(), Status> {
-        self.logger.log_with(Status::Ok, Category::Calls, || {
-            format!("{call}({})", args())
-        });
-        if call.allowed_in(self.phase) {
-            return Ok(());
-        }
-        let allowed: Vec<String> = call
-            .allowed_phases()
-            .iter()
-            .map(ToString::to_string)
-            .collect();
-        let allowed = if allowed.is_empty() {
-            "never in this FMU".to_owned()
-        } else {
-            format!("allowed in: {}", allowed.join(", "))
-        };
-        Err(self.reject(
-            call,
-            &format!(
-                "illegal call sequence (the instance is in {}; {allowed})",
-                self.phase
-            ),
-        ))
+        self.life.on_panic(call, message);
     }
 
     /// The functions this FMU does not provide: logged, `fmi2Error`, no change.
     pub fn unsupported(&self, call: Call) -> Status {
-        let why = match call {
-            Call::GetDirectionalDerivative => "providesDirectionalDerivative is false",
-            Call::SetRealInputDerivatives => "canInterpolateInputs is false",
-            Call::GetRealOutputDerivatives => "maxOutputDerivativeOrder is 0",
-            _ => "this FMU implements FMI 2.0 Co-Simulation only, not Model Exchange",
-        };
-        self.reject(call, &format!("not supported: {why}"))
+        self.life.unsupported(call)
     }
 
     /// `fmi2SetDebugLogging`: no categories means all of them.
     pub fn set_debug_logging(&mut self, on: bool, categories: &[&str]) -> Status {
-        let call = Call::SetDebugLogging;
-        if let Err(s) = self.enter(call, || {
-            format!("loggingOn={on}, categories={categories:?}")
-        }) {
-            return s;
-        }
-        let mut parsed = Vec::with_capacity(categories.len());
-        for name in categories {
-            match Category::from_name(name) {
-                Some(c) => parsed.push(c),
-                None => {
-                    let known: Vec<&str> = Category::ALL.iter().map(|c| c.name()).collect();
-                    return self.reject(
-                        call,
-                        &format!(
-                            "unknown log category {name:?} (known: {})",
-                            known.join(", ")
-                        ),
-                    );
-                }
-            }
-        }
-        if parsed.is_empty() {
-            self.logger.set_all(on);
-        }
-        for c in parsed {
-            self.logger.set(c, on);
-        }
-        Status::Ok
+        self.life.set_debug_logging(on, categories)
     }
 
     /// `fmi2SetupExperiment`: the tolerance is not used (the controller is discrete).
@@ -394,37 +316,13 @@ impl Instance {
         start_time_s: f64,
         stop_time_s: Option<f64>,
     ) -> Status {
-        let call = Call::SetupExperiment;
-        if let Err(s) = self.enter(call, || {
-            format!("tolerance={tolerance:?}, startTime={start_time_s}, stopTime={stop_time_s:?}")
-        }) {
-            return s;
-        }
-        if !start_time_s.is_finite() {
-            return self.reject(call, &format!("startTime = {start_time_s} is not finite"));
-        }
-        if let Some(stop) = stop_time_s {
-            if !(stop.is_finite() && stop >= start_time_s) {
-                return self.reject(
-                    call,
-                    &format!(
-                        "stopTime = {stop} is not a finite time >= startTime = {start_time_s}"
-                    ),
-                );
-            }
-        }
-        self.start_time_s = start_time_s;
-        self.time_s = start_time_s;
-        Status::Ok
+        self.life
+            .setup_experiment(tolerance, start_time_s, stop_time_s)
     }
 
     /// `fmi2EnterInitializationMode`.
     pub fn enter_initialization_mode(&mut self) -> Status {
-        if let Err(s) = self.enter(Call::EnterInitializationMode, String::new) {
-            return s;
-        }
-        self.phase = Phase::InitializationMode;
-        Status::Ok
+        self.life.enter_initialization_mode()
     }
 
     /// `fmi2ExitInitializationMode`: resolves the problem, checks its dimensions, builds
@@ -432,13 +330,13 @@ impl Instance {
     /// logged and leaves the instance in the error state.
     pub fn exit_initialization_mode(&mut self) -> Status {
         let call = Call::ExitInitializationMode;
-        if let Err(s) = self.enter(call, String::new) {
+        if let Err(s) = self.life.enter(call, String::new) {
             return s;
         }
         let params = self.params.clone();
         match self.build(&params) {
             Ok(run) => {
-                self.logger.log_with(Status::Ok, Category::Events, || {
+                self.life.logger.log_with(Status::Ok, Category::Events, || {
                     format!(
                         "controller ready: problem {:?}, dt = {} s, cloud {:?}, edge {:?}, horizons {:?}, deadline {} ms",
                         params.str(Param::Problem),
@@ -451,11 +349,11 @@ impl Instance {
                 });
                 self.outputs = outputs_of(run.controller.output());
                 self.run = Some(run);
-                self.time_s = self.start_time_s;
-                self.phase = Phase::StepComplete;
+                self.life.time_s = self.life.start_time_s;
+                self.life.phase = Phase::StepComplete;
                 Status::Ok
             }
-            Err(message) => self.fail(call, &message),
+            Err(message) => self.life.fail(call, &message),
         }
     }
 
@@ -515,31 +413,29 @@ impl Instance {
 
     /// `fmi2Terminate`.
     pub fn terminate(&mut self) -> Status {
-        if let Err(s) = self.enter(Call::Terminate, String::new) {
+        if let Err(s) = self.life.enter(Call::Terminate, String::new) {
             return s;
         }
         if let Some(stats) = self.stats() {
-            self.logger.log_with(Status::Ok, Category::Events, || {
+            self.life.logger.log_with(Status::Ok, Category::Events, || {
                 format!(
                     "terminated at t = {} s; controller statistics: {stats:?}",
-                    self.time_s
+                    self.life.time_s
                 )
             });
         }
-        self.phase = Phase::Terminated;
+        self.life.phase = Phase::Terminated;
         Status::Ok
     }
 
     /// `fmi2Reset`: back to the state after instantiation, parameters at their start
     /// values. FMU states taken before stay valid.
     pub fn reset(&mut self) -> Status {
-        if let Err(s) = self.enter(Call::Reset, String::new) {
+        if let Err(s) = self.life.enter(Call::Reset, String::new) {
             return s;
         }
-        self.phase = Phase::Instantiated;
+        self.life.reset();
         self.params = Params::defaults();
-        self.start_time_s = 0.0;
-        self.time_s = 0.0;
         self.y = vec![0.0; self.table().dims().outputs];
         self.r = 0.0;
         self.outputs = start_outputs(self.fmu.table());
@@ -553,32 +449,16 @@ impl Instance {
     /// step. No answer, a late one or a bad one only means local or transition mode.
     pub fn do_step(&mut self, t: f64, h: f64, no_set_prior: bool) -> Status {
         let call = Call::DoStep;
-        if let Err(s) = self.enter(call, || {
+        if let Err(s) = self.life.enter(call, || {
             format!("currentCommunicationPoint={t}, communicationStepSize={h}, noSetFMUStatePriorToCurrentPoint={no_set_prior}")
         }) {
             return s;
         }
         let Some(run) = self.run.as_ref() else {
-            return self.fail(call, "no controller although initialized");
+            return self.life.fail(call, "no controller although initialized");
         };
-        let dt = run.dt_s;
-        if !(h.is_finite() && (h - dt).abs() <= STEP_TOL * dt) {
-            return self.reject(
-                call,
-                &format!(
-                    "communicationStepSize = {h} s must equal the problem's sample period dt = {dt} s \
-                     (canHandleVariableCommunicationStepSize is false)"
-                ),
-            );
-        }
-        if !(t.is_finite() && (t - self.time_s).abs() <= STEP_TOL * dt) {
-            return self.reject(
-                call,
-                &format!(
-                    "currentCommunicationPoint = {t} s is not the end of the last step, {} s",
-                    self.time_s
-                ),
-            );
+        if let Err(s) = self.life.check_step(t, h, run.dt_s) {
+            return s;
         }
         let Some(run) = self.run.as_mut() else {
             return Status::Error;
@@ -587,7 +467,7 @@ impl Instance {
             Ok(outgoing) => outgoing,
             Err(e) => {
                 let message = format!("{e}; the outputs keep their last values");
-                return self.reject(call, &message);
+                return self.life.reject(call, &message);
             }
         };
         let arrived = match run.transport.as_mut() {
@@ -604,11 +484,11 @@ impl Instance {
         {
             // The core guarantees finite outputs; never pass a NaN on regardless.
             let message = format!("the controller produced a non-finite output {outputs:?}");
-            return self.fail(call, &message);
+            return self.life.fail(call, &message);
         }
         let old_mode = self.outputs.mode;
         self.outputs = outputs;
-        self.time_s = t + h;
+        self.life.time_s = t + h;
         self.report_step(old_mode);
         Status::Ok
     }
@@ -625,19 +505,20 @@ impl Instance {
                 .as_ref()
                 .map_or((0, None), |tr| (tr.failed_requests(), tr.last_error()));
             for message in run.diagnostics.after_step(
-                self.time_s,
+                self.life.time_s,
                 run.controller.stats(),
                 run.controller.step_discards(),
                 failed,
                 last_error,
             ) {
-                self.logger
+                self.life
+                    .logger
                     .log(Status::Warning, Category::StatusWarning, &message);
             }
         }
-        let (mode, horizon, time_s) = (self.outputs.mode, self.outputs.horizon, self.time_s);
+        let (mode, horizon, time_s) = (self.outputs.mode, self.outputs.horizon, self.life.time_s);
         if mode != old_mode {
-            self.logger.log_with(Status::Ok, Category::Events, || {
+            self.life.logger.log_with(Status::Ok, Category::Events, || {
                 format!("t = {time_s} s: mode {old_mode} -> {mode} (horizon {horizon})")
             });
         }
@@ -645,86 +526,37 @@ impl Instance {
 
     /// `fmi2CancelStep`: never legal, as no step is ever in progress.
     pub fn cancel_step(&self) -> Status {
-        let call = Call::CancelStep;
-        match self.enter(call, String::new) {
-            Err(s) => s,
-            Ok(()) => Status::Error,
-        }
-    }
-
-    fn status_unavailable(&self, call: Call, kind: StatusKind) -> Status {
-        self.logger.log(
-            Status::Discard,
-            Category::StatusWarning,
-            &format!("{call}: {kind:?} is not available (fmi2DoStep never returns fmi2Pending)"),
-        );
-        Status::Discard
-    }
-
-    fn status_kind(&self, call: Call, code: i32) -> Result<StatusKind, Status> {
-        self.enter(call, || format!("s={code}"))?;
-        StatusKind::from_code(code)
-            .ok_or_else(|| self.reject(call, &format!("unknown fmi2StatusKind {code}")))
+        self.life.cancel_step()
     }
 
     /// `fmi2GetStatus`: no status kind applies (steps are never pending).
     pub fn get_status(&self, kind: i32) -> Status {
-        let call = Call::GetStatus;
-        match self.status_kind(call, kind) {
-            Ok(kind) => self.status_unavailable(call, kind),
-            Err(s) => s,
-        }
+        self.life.get_status(kind)
     }
 
     /// `fmi2GetRealStatus(fmi2LastSuccessfulTime)`: the end of the last successful step.
     pub fn get_real_status(&self, kind: i32, value: &mut f64) -> Status {
-        let call = Call::GetRealStatus;
-        match self.status_kind(call, kind) {
-            Ok(StatusKind::LastSuccessfulTime) => {
-                *value = self.time_s;
-                Status::Ok
-            }
-            Ok(kind) => self.status_unavailable(call, kind),
-            Err(s) => s,
-        }
+        self.life.get_real_status(kind, value)
     }
 
     /// `fmi2GetIntegerStatus`: no integer status exists.
     pub fn get_integer_status(&self, kind: i32) -> Status {
-        let call = Call::GetIntegerStatus;
-        match self.status_kind(call, kind) {
-            Ok(kind) => self.status_unavailable(call, kind),
-            Err(s) => s,
-        }
+        self.life.get_integer_status(kind)
     }
 
     /// `fmi2GetBooleanStatus(fmi2Terminated)`: false, the FMU never asks to stop.
     pub fn get_boolean_status(&self, kind: i32, value: &mut bool) -> Status {
-        let call = Call::GetBooleanStatus;
-        match self.status_kind(call, kind) {
-            Ok(StatusKind::Terminated) => {
-                *value = false;
-                Status::Ok
-            }
-            Ok(kind) => self.status_unavailable(call, kind),
-            Err(s) => s,
-        }
+        self.life.get_boolean_status(kind, value)
     }
 
     /// `fmi2GetStringStatus`: no string status exists.
     pub fn get_string_status(&self, kind: i32) -> Status {
-        let call = Call::GetStringStatus;
-        match self.status_kind(call, kind) {
-            Ok(kind) => self.status_unavailable(call, kind),
-            Err(s) => s,
-        }
+        self.life.get_string_status(kind)
     }
 
     /// `fmi2FreeInstance`: logs the call; dropping the instance frees everything.
     pub fn free(&self) {
-        self.logger.log_with(Status::Ok, Category::Calls, || {
-            format!("fmi2FreeInstance: instance {:?}", self.name)
-        });
+        self.life.free();
     }
 }
 

@@ -10,9 +10,9 @@ use super::{Instance, outputs_of, start_outputs};
 impl Instance {
     fn snapshot(&self) -> Snapshot {
         Snapshot {
-            phase: self.phase,
-            start_time_s: self.start_time_s,
-            time_s: self.time_s,
+            phase: self.life.phase,
+            start_time_s: self.life.start_time_s,
+            time_s: self.life.time_s,
             y: self.y.clone(),
             r: self.r,
             params: self.params.clone(),
@@ -27,32 +27,32 @@ impl Instance {
     /// The status to return (logged) for an illegal call or an unknown `reuse`.
     pub fn get_fmu_state(&mut self, reuse: Option<u64>) -> Result<u64, Status> {
         let call = Call::GetFMUstate;
-        self.enter(call, || format!("FMUstate={reuse:?}"))?;
+        self.life.enter(call, || format!("FMUstate={reuse:?}"))?;
         let bytes = self.snapshot().to_bytes();
         self.states
             .put(bytes, reuse)
-            .map_err(|m| self.reject(call, &m))
+            .map_err(|m| self.life.reject(call, &m))
     }
 
     fn state_bytes(&self, call: Call, id: u64) -> Result<&[u8], Status> {
-        self.states.get(id).map_err(|m| self.reject(call, &m))
+        self.states.get(id).map_err(|m| self.life.reject(call, &m))
     }
 
     /// `fmi2SetFMUstate`: restores everything, rebuilding the controller when the
     /// state was taken with other parameters (or before this instance initialized).
     pub fn set_fmu_state(&mut self, id: u64) -> Status {
         let call = Call::SetFMUstate;
-        if let Err(s) = self.enter(call, || format!("FMUstate={id:#x}")) {
+        if let Err(s) = self.life.enter(call, || format!("FMUstate={id:#x}")) {
             return s;
         }
         let snapshot = match self.state_bytes(call, id).map(Snapshot::from_bytes) {
             Ok(Ok(s)) => s,
-            Ok(Err(e)) => return self.reject(call, &e.to_string()),
+            Ok(Err(e)) => return self.life.reject(call, &e.to_string()),
             Err(s) => return s,
         };
         match self.restore(snapshot) {
             Ok(()) => Status::Ok,
-            Err(message) => self.reject(call, &message),
+            Err(message) => self.life.reject(call, &message),
         }
     }
 
@@ -104,9 +104,9 @@ impl Instance {
             None => start_outputs(self.fmu.table()),
         };
         self.run = run;
-        self.phase = s.phase;
-        self.start_time_s = s.start_time_s;
-        self.time_s = s.time_s;
+        self.life.phase = s.phase;
+        self.life.start_time_s = s.start_time_s;
+        self.life.time_s = s.time_s;
         self.y = s.y;
         self.r = s.r;
         self.params = s.params;
@@ -116,12 +116,12 @@ impl Instance {
     /// `fmi2FreeFMUstate`.
     pub fn free_fmu_state(&mut self, id: u64) -> Status {
         let call = Call::FreeFMUstate;
-        if let Err(s) = self.enter(call, || format!("FMUstate={id:#x}")) {
+        if let Err(s) = self.life.enter(call, || format!("FMUstate={id:#x}")) {
             return s;
         }
         match self.states.free(id) {
             Ok(()) => Status::Ok,
-            Err(m) => self.reject(call, &m),
+            Err(m) => self.life.reject(call, &m),
         }
     }
 
@@ -132,7 +132,7 @@ impl Instance {
     /// The status to return for an illegal call or unknown state.
     pub fn serialized_fmu_state_size(&self, id: u64) -> Result<usize, Status> {
         let call = Call::SerializedFMUstateSize;
-        self.enter(call, || format!("FMUstate={id:#x}"))?;
+        self.life.enter(call, || format!("FMUstate={id:#x}"))?;
         self.state_bytes(call, id).map(<[u8]>::len)
     }
 
@@ -140,7 +140,10 @@ impl Instance {
     /// [`Instance::serialized_fmu_state_size`].
     pub fn serialize_fmu_state(&self, id: u64, out: &mut [u8]) -> Status {
         let call = Call::SerializeFMUstate;
-        if let Err(s) = self.enter(call, || format!("FMUstate={id:#x}, size={}", out.len())) {
+        if let Err(s) = self
+            .life
+            .enter(call, || format!("FMUstate={id:#x}, size={}", out.len()))
+        {
             return s;
         }
         match self.state_bytes(call, id) {
@@ -148,7 +151,7 @@ impl Instance {
                 out.copy_from_slice(bytes);
                 Status::Ok
             }
-            Ok(bytes) => self.reject(
+            Ok(bytes) => self.life.reject(
                 call,
                 &format!(
                     "size = {} is not the serialized size {} (from fmi2SerializedFMUstateSize)",
@@ -173,12 +176,13 @@ impl Instance {
         reuse: Option<u64>,
     ) -> Result<u64, Status> {
         let call = Call::DeSerializeFMUstate;
-        self.enter(call, || format!("size={}, FMUstate={reuse:?}", bytes.len()))?;
+        self.life
+            .enter(call, || format!("size={}, FMUstate={reuse:?}", bytes.len()))?;
         if let Err(e) = Snapshot::from_bytes(bytes) {
-            return Err(self.reject(call, &e.to_string()));
+            return Err(self.life.reject(call, &e.to_string()));
         }
         self.states
             .put(bytes.to_vec(), reuse)
-            .map_err(|m| self.reject(call, &m))
+            .map_err(|m| self.life.reject(call, &m))
     }
 }
