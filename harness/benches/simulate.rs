@@ -83,8 +83,16 @@ fn plant_fmus(c: &mut Criterion) {
             .with_override("plant.fmu", toml::Value::String(fmu.display().to_string()))
             .unwrap();
         for (plant, scenario) in [("built-in", &builtin), ("fmu", &with_fmu)] {
+            // As `harness run` does: resolve the scenario (for the FMU: unpack it and
+            // read its model description), then run it.
             group.bench_function(format!("{name}/{plant}"), |b| {
                 b.iter(|| black_box(sim::run(scenario, &problems, &options).unwrap().rows.len()))
+            });
+            // As `harness sweep` does per seed: the run alone (for the FMU: instantiate
+            // it from the unpacked folder, step it, free it).
+            let prepared = Arc::new(sim::Prepared::new(scenario, &problems).unwrap());
+            group.bench_function(format!("{name}/{plant}/run-only"), |b| {
+                b.iter(|| black_box(prepared.run(&options).unwrap().rows.len()))
             });
         }
     }

@@ -4,8 +4,11 @@
 //! A scenario names it in `[plant] fmu` (see [`crate::scenario::PlantSection`]). Which of
 //! its variables are the spec's inputs, measured outputs and (optionally) true states is
 //! resolved once, from the `modelDescription.xml`, when the scenario is prepared
-//! ([`FmuPlantSpec::resolve`]); each run then unpacks and instantiates the FMU afresh
-//! ([`FmuPlant::start`]), so runs in parallel never share an instance.
+//! ([`FmuPlantSpec::resolve`], which unpacks the FMU into a temporary folder); each run
+//! then instantiates it afresh from that folder ([`FmuPlant::start`]), so runs never
+//! share an instance. An FMU that declares `canBeInstantiatedOnlyOncePerProcess` is
+//! unpacked again for each run instead, so that parallel runs (`harness sweep`) load
+//! copies of its library of their own.
 //!
 //! # One sample
 //!
@@ -133,11 +136,26 @@ pub struct FmuPlantSettings {
     pub start: BTreeMap<String, f64>,
 }
 
+/// An FMU unpacked once, shared by the runs of a scenario (the folder is removed when
+/// the last of them is done).
+struct Unpacked(FMU2Builder);
+
+impl std::fmt::Debug for Unpacked {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_tuple("Unpacked")
+            .field(&self.0.unzipdir.path())
+            .finish()
+    }
+}
+
 /// A plant FMU resolved against a spec: its variables' value references, its step.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct FmuPlantSpec {
     /// The FMU file.
     pub path: PathBuf,
+    /// The FMU unpacked, for every run's instance (unless the FMU can be instantiated
+    /// only once per process: then each run unpacks its own copy).
+    unpacked: Arc<Unpacked>,
     /// What its model description says.
     pub info: FmuInfo,
     inputs: Vec<u32>,
@@ -368,15 +386,17 @@ impl FmuPlantSpec {
                 "[plant] step_s = {step_s} s does not divide the sample period dt = {dt_s} s"
             )));
         }
+        let md_info = FmuInfo {
+            file: fmu.clone(),
+            model_name: md.modelName.clone(),
+            guid: md.guid.clone(),
+            generation_tool: md.generationTool.clone(),
+            states: states.is_some(),
+        };
         Ok(FmuPlantSpec {
             path: settings.path.clone(),
-            info: FmuInfo {
-                file: fmu.clone(),
-                model_name: md.modelName.clone(),
-                guid: md.guid.clone(),
-                generation_tool: md.generationTool.clone(),
-                states: states.is_some(),
-            },
+            unpacked: Arc::new(Unpacked(builder)),
+            info: md_info,
             inputs,
             outputs,
             states,
@@ -422,7 +442,7 @@ impl FmiLogger for Messages {
 pub struct FmuPlant {
     // Field order is drop order: the instance is freed before its library's folder.
     instance: Arc<FMU2<CS>>,
-    _unpacked: FMU2Builder,
+    unpacked: Arc<Unpacked>,
     messages: Arc<Messages>,
     spec: FmuPlantSpec,
     disturbances: Disturbances,
@@ -456,22 +476,37 @@ impl FmuPlant {
         config: &PlantConfig,
     ) -> Result<FmuPlant, FmuPlantError> {
         let fmu = plant_spec.info.file.clone();
-        let unpacked = open(&plant_spec.path)?;
-        if unpacked.model_description.guid != plant_spec.info.guid {
-            return Err(FmuPlantError {
-                fmu,
-                message: "changed on disk since the scenario was prepared (another GUID)".into(),
-            });
-        }
+        let shared = &plant_spec.unpacked;
+        let once_per_process = shared
+            .0
+            .model_description
+            .coSimulation
+            .as_ref()
+            .is_some_and(|cs| cs.canBeInstantiatedOnlyOncePerProcess);
+        // Runs in parallel share the unpacked folder, and so the loaded library, unless
+        // the FMU allows one instance per process: then each has a copy of its own.
+        let unpacked = if once_per_process {
+            let own = open(&plant_spec.path)?;
+            if own.model_description.guid != plant_spec.info.guid {
+                return Err(FmuPlantError {
+                    fmu,
+                    message: "changed on disk since the scenario was prepared (another GUID)"
+                        .into(),
+                });
+            }
+            Arc::new(Unpacked(own))
+        } else {
+            Arc::clone(shared)
+        };
         let messages = Arc::new(Messages::default());
-        let Some(cs) = &unpacked.model_description.coSimulation else {
+        let Some(cs) = &unpacked.0.model_description.coSimulation else {
             return Err(FmuPlantError {
                 fmu,
                 message: "is not a Co-Simulation FMU".into(),
             });
         };
         let instance = FMU2::<CS>::new(
-            unpacked.unzipdir.path(),
+            unpacked.0.unzipdir.path(),
             &cs.modelIdentifier,
             "plant",
             &plant_spec.info.guid,
@@ -495,7 +530,7 @@ impl FmuPlant {
             .map_or(plant_spec.outputs.len(), Vec::len);
         let mut plant = FmuPlant {
             instance,
-            _unpacked: unpacked,
+            unpacked,
             messages,
             spec: plant_spec.clone(),
             disturbances,
@@ -551,7 +586,8 @@ impl FmuPlant {
         )?;
         if let Some(i) = out.iter().position(|v| !v.is_finite()) {
             let name = self
-                ._unpacked
+                .unpacked
+                .0
                 .model_description
                 .modelVariables
                 .iter()

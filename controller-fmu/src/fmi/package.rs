@@ -272,6 +272,7 @@ pub fn write_fmu<W: Write + Seek>(
             model_description: &model_description_as(fmu, model_identifier),
             resource: (RESOURCE_SPEC_FILE, fmu.bytes()),
             documentation: &documentation_html(fmu, model_identifier),
+            binary_stored: false,
         },
         out,
     )
@@ -297,6 +298,9 @@ pub fn write_plant_fmu<W: Write + Seek>(
             model_description: &fmu.model_description(model_identifier),
             resource: (RESOURCE_PLANT_FILE, fmu.bytes()),
             documentation: &plant_documentation_html(fmu, model_identifier),
+            // Stored, not deflated: a master that unpacks the plant for every scenario
+            // (the harness) copies 6 MB instead of inflating them (about 30 ms).
+            binary_stored: true,
         },
         out,
     )
@@ -349,6 +353,8 @@ struct Archive<'a> {
     /// The file in `resources/` and its bytes.
     resource: (&'a str, &'a [u8]),
     documentation: &'a str,
+    /// The binary without compression.
+    binary_stored: bool,
 }
 
 fn write_archive<W: Write + Seek>(a: &Archive<'_>, out: W) -> Result<W, PackageError> {
@@ -362,9 +368,14 @@ fn write_archive<W: Write + Seek>(a: &Archive<'_>, out: W) -> Result<W, PackageE
     zip.write_all(a.model_description.as_bytes())?;
     zip.add_directory("binaries/", options.unix_permissions(0o755))?;
     zip.add_directory("binaries/linux64/", options.unix_permissions(0o755))?;
+    let binary_options = if a.binary_stored {
+        options.compression_method(CompressionMethod::Stored)
+    } else {
+        options
+    };
     zip.start_file(
         binary_path(a.model_identifier),
-        options.unix_permissions(0o755),
+        binary_options.unix_permissions(0o755),
     )?;
     zip.write_all(a.binary)?;
     zip.add_directory("resources/", options.unix_permissions(0o755))?;
