@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 
 use controller_fmu::core::{Arrived, Config, Controller, Outgoing};
 use controller_fmu::fmi::abi::*;
-use controller_fmu::fmi::{FmuType, Instance, Logger, Status};
+use controller_fmu::fmi::{Component, FmuType, Instance, Logger, Status};
 use controller_fmu::transport::{HttpConfig, HttpTransport, Transport};
 use criterion::Criterion;
 use mpc_function::{AppOptions, AppState, Engine, EngineConfig};

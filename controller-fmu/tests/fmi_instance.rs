@@ -12,7 +12,8 @@ use std::time::{Duration, Instant};
 
 use controller_fmu::core::{Arrived, Outgoing};
 use controller_fmu::fmi::{
-    Category, FmuSpec, FmuType, Instance, Logger, Phase, Status, StatusKind, VariableTable,
+    Category, Component, FmuSpec, FmuType, Instance, Logger, Phase, Status, StatusKind,
+    VariableTable,
 };
 use controller_fmu::transport::Transport;
 use mpc_function::{Engine, EngineConfig};

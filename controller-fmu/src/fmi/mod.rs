@@ -4,7 +4,7 @@
 //! be used from Rust directly:
 //!
 //! ```
-//! use controller_fmu::fmi::{FmuSpec, FmuType, Instance, Logger, Status};
+//! use controller_fmu::fmi::{Component, FmuSpec, FmuType, Instance, Logger, Status};
 //!
 //! let fmu = FmuSpec::catalog("ball-and-beam").unwrap();
 //! let table = fmu.table().clone();

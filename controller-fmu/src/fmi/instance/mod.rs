@@ -264,6 +264,16 @@ impl Instance {
         &self.life.name
     }
 
+    /// Name, logger, phase and time.
+    pub(crate) fn life(&self) -> &Lifecycle {
+        &self.life
+    }
+
+    /// The same, to change.
+    pub(crate) fn life_mut(&mut self) -> &mut Lifecycle {
+        &mut self.life
+    }
+
     /// The current call-state phase.
     #[must_use]
     pub fn phase(&self) -> Phase {
@@ -286,43 +296,6 @@ impl Instance {
     #[must_use]
     pub fn stats(&self) -> Option<Stats> {
         self.run.as_ref().map(|r| *r.controller.stats())
-    }
-
-    /// Logs `message` as an error of `call` and returns [`Status::Error`]; nothing
-    /// changes. The ABI uses it for NULL arguments.
-    pub fn reject(&self, call: Call, message: &str) -> Status {
-        self.life.reject(call, message)
-    }
-
-    /// A panic caught at the ABI: logged, and the instance goes to the error state.
-    pub fn on_panic(&mut self, call: Call, message: &str) {
-        self.life.on_panic(call, message);
-    }
-
-    /// The functions this FMU does not provide: logged, `fmi2Error`, no change.
-    pub fn unsupported(&self, call: Call) -> Status {
-        self.life.unsupported(call)
-    }
-
-    /// `fmi2SetDebugLogging`: no categories means all of them.
-    pub fn set_debug_logging(&mut self, on: bool, categories: &[&str]) -> Status {
-        self.life.set_debug_logging(on, categories)
-    }
-
-    /// `fmi2SetupExperiment`: the tolerance is not used (the controller is discrete).
-    pub fn setup_experiment(
-        &mut self,
-        tolerance: Option<f64>,
-        start_time_s: f64,
-        stop_time_s: Option<f64>,
-    ) -> Status {
-        self.life
-            .setup_experiment(tolerance, start_time_s, stop_time_s)
-    }
-
-    /// `fmi2EnterInitializationMode`.
-    pub fn enter_initialization_mode(&mut self) -> Status {
-        self.life.enter_initialization_mode()
     }
 
     /// `fmi2ExitInitializationMode`: resolves the problem, checks its dimensions, builds
@@ -522,41 +495,6 @@ impl Instance {
                 format!("t = {time_s} s: mode {old_mode} -> {mode} (horizon {horizon})")
             });
         }
-    }
-
-    /// `fmi2CancelStep`: never legal, as no step is ever in progress.
-    pub fn cancel_step(&self) -> Status {
-        self.life.cancel_step()
-    }
-
-    /// `fmi2GetStatus`: no status kind applies (steps are never pending).
-    pub fn get_status(&self, kind: i32) -> Status {
-        self.life.get_status(kind)
-    }
-
-    /// `fmi2GetRealStatus(fmi2LastSuccessfulTime)`: the end of the last successful step.
-    pub fn get_real_status(&self, kind: i32, value: &mut f64) -> Status {
-        self.life.get_real_status(kind, value)
-    }
-
-    /// `fmi2GetIntegerStatus`: no integer status exists.
-    pub fn get_integer_status(&self, kind: i32) -> Status {
-        self.life.get_integer_status(kind)
-    }
-
-    /// `fmi2GetBooleanStatus(fmi2Terminated)`: false, the FMU never asks to stop.
-    pub fn get_boolean_status(&self, kind: i32, value: &mut bool) -> Status {
-        self.life.get_boolean_status(kind, value)
-    }
-
-    /// `fmi2GetStringStatus`: no string status exists.
-    pub fn get_string_status(&self, kind: i32) -> Status {
-        self.life.get_string_status(kind)
-    }
-
-    /// `fmi2FreeInstance`: logs the call; dropping the instance frees everything.
-    pub fn free(&self) {
-        self.life.free();
     }
 }
 

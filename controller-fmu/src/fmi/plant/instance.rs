@@ -83,6 +83,16 @@ impl PlantInstance {
         Ok(instance)
     }
 
+    /// Name, logger, phase and time.
+    pub(crate) fn life(&self) -> &Lifecycle {
+        &self.life
+    }
+
+    /// The same, to change.
+    pub(crate) fn life_mut(&mut self) -> &mut Lifecycle {
+        &mut self.life
+    }
+
     /// The call-state phase.
     #[must_use]
     pub fn phase(&self) -> Phase {
@@ -93,42 +103,6 @@ impl PlantInstance {
     #[must_use]
     pub fn fmu(&self) -> &PlantFmuSpec {
         &self.fmu
-    }
-
-    /// Logs `message` as an error of `call`; nothing changes.
-    pub fn reject(&self, call: Call, message: &str) -> Status {
-        self.life.reject(call, message)
-    }
-
-    /// A panic caught at the ABI: logged, and the instance goes to the error state.
-    pub fn on_panic(&mut self, call: Call, message: &str) {
-        self.life.on_panic(call, message);
-    }
-
-    /// The functions this FMU does not provide.
-    pub fn unsupported(&self, call: Call) -> Status {
-        self.life.unsupported(call)
-    }
-
-    /// `fmi2SetDebugLogging`.
-    pub fn set_debug_logging(&mut self, on: bool, categories: &[&str]) -> Status {
-        self.life.set_debug_logging(on, categories)
-    }
-
-    /// `fmi2SetupExperiment`: the tolerance is not used (fixed-step integration).
-    pub fn setup_experiment(
-        &mut self,
-        tolerance: Option<f64>,
-        start_time_s: f64,
-        stop_time_s: Option<f64>,
-    ) -> Status {
-        self.life
-            .setup_experiment(tolerance, start_time_s, stop_time_s)
-    }
-
-    /// `fmi2EnterInitializationMode`.
-    pub fn enter_initialization_mode(&mut self) -> Status {
-        self.life.enter_initialization_mode()
     }
 
     /// `fmi2ExitInitializationMode`: the plant starts at `x0`.
@@ -204,41 +178,6 @@ impl PlantInstance {
         Status::Ok
     }
 
-    /// `fmi2CancelStep`: never legal.
-    pub fn cancel_step(&self) -> Status {
-        self.life.cancel_step()
-    }
-
-    /// `fmi2GetStatus`.
-    pub fn get_status(&self, kind: i32) -> Status {
-        self.life.get_status(kind)
-    }
-
-    /// `fmi2GetRealStatus`.
-    pub fn get_real_status(&self, kind: i32, value: &mut f64) -> Status {
-        self.life.get_real_status(kind, value)
-    }
-
-    /// `fmi2GetIntegerStatus`.
-    pub fn get_integer_status(&self, kind: i32) -> Status {
-        self.life.get_integer_status(kind)
-    }
-
-    /// `fmi2GetBooleanStatus`.
-    pub fn get_boolean_status(&self, kind: i32, value: &mut bool) -> Status {
-        self.life.get_boolean_status(kind, value)
-    }
-
-    /// `fmi2GetStringStatus`.
-    pub fn get_string_status(&self, kind: i32) -> Status {
-        self.life.get_string_status(kind)
-    }
-
-    /// `fmi2FreeInstance`.
-    pub fn free(&self) {
-        self.life.free();
-    }
-
     fn role(&self, call: Call, vr: u32) -> Result<Role, Status> {
         let vars = self.fmu.variables();
         usize::try_from(vr)
@@ -294,10 +233,12 @@ impl PlantInstance {
             let name = &self.fmu.variables()[vr as usize].name;
             match role {
                 Role::Output(_) | Role::State(_) => {
-                    return self.reject(call, &format!("{name} is an output; it cannot be set"));
+                    return self
+                        .life
+                        .reject(call, &format!("{name} is an output; it cannot be set"));
                 }
                 Role::InitialState(_) if self.life.phase == Phase::StepComplete => {
-                    return self.reject(
+                    return self.life.reject(
                         call,
                         &format!(
                             "{name} is a fixed parameter; set it before fmi2ExitInitializationMode"
@@ -307,7 +248,9 @@ impl PlantInstance {
                 _ => {}
             }
             if !value.is_finite() {
-                return self.reject(call, &format!("{name} = {value} is not finite"));
+                return self
+                    .life
+                    .reject(call, &format!("{name} = {value} is not finite"));
             }
             roles.push((role, value));
         }
@@ -329,7 +272,7 @@ impl PlantInstance {
         match vrs.first() {
             None => Status::Ok,
             Some(&vr) => match self.role(call, vr) {
-                Ok(_) => self.reject(
+                Ok(_) => self.life.reject(
                     call,
                     &format!(
                         "value reference {vr} is {:?}, a Real variable, not {ty}",
@@ -372,7 +315,7 @@ impl PlantInstance {
     }
 
     fn no_states(&self, call: Call) -> Status {
-        self.reject(
+        self.life.reject(
             call,
             "not supported: canGetAndSetFMUstate is false for a plant FMU",
         )

@@ -4,7 +4,7 @@
 //!
 //! ```
 //! use controller_fmu::fmi::plant::{PlantFmuSpec, PlantInstance};
-//! use controller_fmu::fmi::{FmuType, Logger, Status};
+//! use controller_fmu::fmi::{Component, FmuType, Logger, Status};
 //!
 //! let fmu = PlantFmuSpec::catalog("ball-and-beam").unwrap();
 //! let guid = fmu.guid().to_owned();
