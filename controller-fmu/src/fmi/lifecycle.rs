@@ -6,7 +6,7 @@
 //! [`PlantInstance`](super::plant::PlantInstance) each hold one.
 
 use super::calls::{Call, Phase};
-use super::instance::{STEP_TOL, StatusKind};
+use super::instance::{FmuType, InstantiateError, STEP_TOL, StatusKind};
 use super::log::{Category, Logger, Status};
 
 /// The part of an instance that is the same for every FMU of this library.
@@ -34,6 +34,40 @@ impl Lifecycle {
             phase: Phase::Instantiated,
             start_time_s: 0.0,
             time_s: 0.0,
+        }
+    }
+
+    /// The checks of `fmi2Instantiate` common to every FMU of this library: a name,
+    /// Co-Simulation, and `guid` the FMU's own (`want`). Gives the logger back.
+    ///
+    /// # Errors
+    ///
+    /// [`InstantiateError`], also sent to `logger`.
+    pub fn check_instantiate(
+        name: &str,
+        fmu_type: FmuType,
+        guid: &str,
+        want: &str,
+        logger: Logger,
+    ) -> Result<Logger, InstantiateError> {
+        let check = if name.is_empty() {
+            Err(InstantiateError::EmptyName)
+        } else if fmu_type == FmuType::ModelExchange {
+            Err(InstantiateError::ModelExchange)
+        } else if guid != want {
+            Err(InstantiateError::Guid {
+                got: guid.to_owned(),
+                want: want.to_owned(),
+            })
+        } else {
+            Ok(())
+        };
+        match check {
+            Ok(()) => Ok(logger),
+            Err(e) => {
+                logger.log(Status::Error, Category::StatusError, &e.to_string());
+                Err(e)
+            }
         }
     }
 

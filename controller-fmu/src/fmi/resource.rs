@@ -40,9 +40,7 @@ impl FmuSpec {
     /// The FMU for `spec`; its resource file is the spec as JSON (discrete form).
     #[must_use]
     pub fn new(spec: &ProblemSpec) -> FmuSpec {
-        let mut text = spec.to_json();
-        text.push('\n');
-        FmuSpec::made(Arc::new(spec.clone()), text.into_bytes())
+        FmuSpec::made(SpecFile::of(spec))
     }
 
     /// The FMU for a catalog problem.
@@ -51,14 +49,12 @@ impl FmuSpec {
         catalog::get(name).map(|spec| FmuSpec::new(&spec))
     }
 
-    fn made(spec: Arc<ProblemSpec>, bytes: Vec<u8>) -> FmuSpec {
-        let table = VariableTable::for_spec(&spec);
-        let guid = guid_of(&bytes);
+    fn made(file: SpecFile) -> FmuSpec {
         FmuSpec {
-            spec,
-            bytes,
-            table,
-            guid,
+            table: VariableTable::for_spec(&file.spec),
+            guid: guid_of(&file.bytes),
+            spec: file.spec,
+            bytes: file.bytes,
         }
     }
 
@@ -68,9 +64,7 @@ impl FmuSpec {
     ///
     /// A message naming what is wrong (not UTF-8, not a valid spec, naming the field).
     pub fn from_bytes(bytes: Vec<u8>) -> Result<FmuSpec, String> {
-        let text = std::str::from_utf8(&bytes).map_err(|e| format!("not UTF-8 text ({e})"))?;
-        let spec = ProblemSpec::from_json(text).map_err(|e| e.to_string())?;
-        Ok(FmuSpec::made(Arc::new(spec), bytes))
+        SpecFile::from_bytes(bytes).map(FmuSpec::made)
     }
 
     /// Reads `problem.json` from the resources folder named by `fmuResourceLocation`.
@@ -129,10 +123,45 @@ impl FmuSpec {
     ///
     /// The I/O error; a relative `dir` is made absolute against the working directory.
     pub fn write_resources(&self, dir: &Path) -> std::io::Result<String> {
-        std::fs::create_dir_all(dir)?;
-        std::fs::write(dir.join(RESOURCE_SPEC_FILE), &self.bytes)?;
-        Ok(file_uri(&std::path::absolute(dir)?))
+        write_resource(dir, RESOURCE_SPEC_FILE, &self.bytes)
     }
+}
+
+/// A spec as an FMU carries it in `resources/`: the spec and the bytes of its file.
+#[derive(Debug, Clone)]
+pub(crate) struct SpecFile {
+    pub(crate) spec: Arc<ProblemSpec>,
+    pub(crate) bytes: Vec<u8>,
+}
+
+impl SpecFile {
+    /// The file of `spec`: its JSON (discrete form) and a newline.
+    pub(crate) fn of(spec: &ProblemSpec) -> SpecFile {
+        let mut text = spec.to_json();
+        text.push('\n');
+        SpecFile {
+            spec: Arc::new(spec.clone()),
+            bytes: text.into_bytes(),
+        }
+    }
+
+    /// Reads the bytes of a spec file.
+    pub(crate) fn from_bytes(bytes: Vec<u8>) -> Result<SpecFile, String> {
+        let text = std::str::from_utf8(&bytes).map_err(|e| format!("not UTF-8 text ({e})"))?;
+        let spec = ProblemSpec::from_json(text).map_err(|e| e.to_string())?;
+        Ok(SpecFile {
+            spec: Arc::new(spec),
+            bytes,
+        })
+    }
+}
+
+/// Writes `dir/file` (`dir` created) and returns the `file://` URI of `dir`, the
+/// `fmuResourceLocation` of an FMU unzipped there.
+pub(crate) fn write_resource(dir: &Path, file: &str, bytes: &[u8]) -> std::io::Result<String> {
+    std::fs::create_dir_all(dir)?;
+    std::fs::write(dir.join(file), bytes)?;
+    Ok(file_uri(&std::path::absolute(dir)?))
 }
 
 /// What a path segment of a `file:` URI must not hold literally.

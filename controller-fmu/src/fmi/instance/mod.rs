@@ -214,23 +214,7 @@ impl Instance {
         fmu: FmuSpec,
         logger: Logger,
     ) -> Result<Instance, InstantiateError> {
-        let want = fmu.guid().to_owned();
-        let check = if name.is_empty() {
-            Err(InstantiateError::EmptyName)
-        } else if fmu_type == FmuType::ModelExchange {
-            Err(InstantiateError::ModelExchange)
-        } else if guid != want {
-            Err(InstantiateError::Guid {
-                got: guid.to_owned(),
-                want,
-            })
-        } else {
-            Ok(())
-        };
-        if let Err(e) = check {
-            logger.log(Status::Error, Category::StatusError, &e.to_string());
-            return Err(e);
-        }
+        let logger = Lifecycle::check_instantiate(name, fmu_type, guid, fmu.guid(), logger)?;
         let table = fmu.table();
         let instance = Instance {
             life: Lifecycle::new(name, logger),

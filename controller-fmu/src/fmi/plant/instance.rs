@@ -47,22 +47,7 @@ impl PlantInstance {
         fmu: PlantFmuSpec,
         logger: Logger,
     ) -> Result<PlantInstance, InstantiateError> {
-        let check = if name.is_empty() {
-            Err(InstantiateError::EmptyName)
-        } else if fmu_type == FmuType::ModelExchange {
-            Err(InstantiateError::ModelExchange)
-        } else if guid != fmu.guid() {
-            Err(InstantiateError::Guid {
-                got: guid.to_owned(),
-                want: fmu.guid().to_owned(),
-            })
-        } else {
-            Ok(())
-        };
-        if let Err(e) = check {
-            logger.log(Status::Error, Category::StatusError, &e.to_string());
-            return Err(e);
-        }
+        let logger = Lifecycle::check_instantiate(name, fmu_type, guid, fmu.guid(), logger)?;
         let spec = fmu.spec();
         let (n, m, p) = (spec.states(), spec.inputs(), spec.outputs());
         let instance = PlantInstance {

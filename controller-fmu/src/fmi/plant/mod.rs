@@ -55,7 +55,7 @@ use std::sync::Arc;
 use plant_model::{ProblemSpec, catalog};
 
 use super::model_description::{Preamble, attr, preamble};
-use super::resource::{file_uri, guid_for, resource_dir};
+use super::resource::{SpecFile, guid_for, resource_dir, write_resource};
 
 pub mod instance;
 
@@ -156,9 +156,7 @@ impl PlantFmuSpec {
     /// The plant FMU of `spec`; its resource file is the spec as JSON.
     #[must_use]
     pub fn new(spec: &ProblemSpec) -> PlantFmuSpec {
-        let mut text = spec.to_json();
-        text.push('\n');
-        PlantFmuSpec::made(Arc::new(spec.clone()), text.into_bytes())
+        PlantFmuSpec::made(SpecFile::of(spec))
     }
 
     /// The plant FMU of a catalog problem.
@@ -167,24 +165,13 @@ impl PlantFmuSpec {
         catalog::get(name).map(|spec| PlantFmuSpec::new(&spec))
     }
 
-    fn made(spec: Arc<ProblemSpec>, bytes: Vec<u8>) -> PlantFmuSpec {
+    fn made(file: SpecFile) -> PlantFmuSpec {
         PlantFmuSpec {
-            variables: variables_of(&spec),
-            guid: guid_for(b"plant-fmu ", &bytes),
-            spec,
-            bytes,
+            variables: variables_of(&file.spec),
+            guid: guid_for(b"plant-fmu ", &file.bytes),
+            spec: file.spec,
+            bytes: file.bytes,
         }
-    }
-
-    /// Reads the bytes of a resource spec file.
-    ///
-    /// # Errors
-    ///
-    /// A message naming what is wrong (not UTF-8, not a valid spec, naming the field).
-    pub fn from_bytes(bytes: Vec<u8>) -> Result<PlantFmuSpec, String> {
-        let text = std::str::from_utf8(&bytes).map_err(|e| format!("not UTF-8 text ({e})"))?;
-        let spec = ProblemSpec::from_json(text).map_err(|e| e.to_string())?;
-        Ok(PlantFmuSpec::made(Arc::new(spec), bytes))
     }
 
     /// Reads `plant.json` from a resources folder; `None` when the folder has none
@@ -203,9 +190,11 @@ impl PlantFmuSpec {
             std::fs::read(&file)
                 .map_err(|e| format!("cannot read the plant's spec {}: {e}", file.display()))
                 .and_then(|bytes| {
-                    PlantFmuSpec::from_bytes(bytes).map_err(|e| {
-                        format!("the plant's spec {} is malformed: {e}", file.display())
-                    })
+                    SpecFile::from_bytes(bytes)
+                        .map(PlantFmuSpec::made)
+                        .map_err(|e| {
+                            format!("the plant's spec {} is malformed: {e}", file.display())
+                        })
                 }),
         )
     }
@@ -251,9 +240,7 @@ impl PlantFmuSpec {
     ///
     /// The I/O error.
     pub fn write_resources(&self, dir: &Path) -> std::io::Result<String> {
-        std::fs::create_dir_all(dir)?;
-        std::fs::write(dir.join(RESOURCE_PLANT_FILE), &self.bytes)?;
-        Ok(file_uri(&std::path::absolute(dir)?))
+        write_resource(dir, RESOURCE_PLANT_FILE, &self.bytes)
     }
 
     /// The complete `modelDescription.xml`, with `model_identifier` as `modelName` and
