@@ -40,9 +40,9 @@ use nalgebra::{Const, U1};
 use num_dual::{Dual2SVec64, Dual64};
 use serde::{Deserialize, Serialize};
 
+use crate::compiled::Compiled;
 use crate::error::SpecError;
 use crate::expr::{Expr, Real, Symbols};
-use crate::linearize::Compiled;
 
 /// Largest `|f_i|` (per second) at an operating point that counts as an equilibrium,
 /// relative to `1 + max(|x_op|, |u_op|)`: rounding of typed-in decimals, not a

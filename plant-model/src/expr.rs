@@ -225,7 +225,7 @@ impl fmt::Display for ExprError {
 }
 
 #[derive(Debug, Clone, PartialEq)]
-enum Node {
+pub(crate) enum Node {
     Num(f64),
     /// A state or input: slot in `[x..., u...]`.
     Var(usize),
@@ -245,7 +245,7 @@ enum Node {
 /// A parsed expression: a tree whose nodes remember their column.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Expr {
-    node: Node,
+    pub(crate) node: Node,
     column: usize,
 }
 
@@ -565,53 +565,6 @@ impl Expr {
             Node::PowF(a, c) => a.eval(vars).powf(*c),
             Node::Pow(a, b) => (b.eval(vars) * a.eval(vars).call(Func::Ln)).call(Func::Exp),
             Node::Call(f, a) => a.eval(vars).call(*f),
-        }
-    }
-
-    /// This expression on a tape being built ([`crate::tape`]): the same operations as
-    /// [`Self::eval`], in the same order.
-    pub(crate) fn lower(&self, b: &mut crate::tape::Builder) -> crate::tape::Slot {
-        match &self.node {
-            Node::Num(v) | Node::Param(_, v) => b.konst(*v),
-            Node::Var(i) => b.var(*i),
-            Node::Neg(e) => {
-                let a = e.lower(b);
-                b.neg(a)
-            }
-            Node::Add(l, r) => {
-                let (l, r) = (l.lower(b), r.lower(b));
-                b.add(l, r)
-            }
-            Node::Sub(l, r) => {
-                let (l, r) = (l.lower(b), r.lower(b));
-                b.sub(l, r)
-            }
-            Node::Mul(l, r) => {
-                let (l, r) = (l.lower(b), r.lower(b));
-                b.mul(l, r)
-            }
-            Node::Div(l, r) => {
-                let (l, r) = (l.lower(b), r.lower(b));
-                b.div(l, r)
-            }
-            Node::PowI(e, k) => {
-                let a = e.lower(b);
-                b.powi(a, *k)
-            }
-            Node::PowF(e, c) => {
-                let a = e.lower(b);
-                b.powf(a, *c)
-            }
-            Node::Pow(base, ex) => {
-                let (base, ex) = (base.lower(b), ex.lower(b));
-                let ln = b.call(Func::Ln, base);
-                let product = b.mul(ex, ln);
-                b.call(Func::Exp, product)
-            }
-            Node::Call(f, e) => {
-                let a = e.lower(b);
-                b.call(*f, a)
-            }
         }
     }
 

@@ -33,6 +33,7 @@
 //!   module `qp`.
 
 pub mod catalog;
+mod compiled;
 pub mod design;
 pub mod dynamics;
 pub mod error;

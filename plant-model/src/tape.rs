@@ -38,7 +38,7 @@
 
 use std::collections::HashMap;
 
-use crate::expr::Func;
+use crate::expr::{Expr, Func, Node};
 
 /// A slot of a tape (an instruction's index).
 pub(crate) type Slot = u32;
@@ -178,6 +178,53 @@ impl Builder {
         match self.ops[s as usize] {
             Op::Const(c) => Some(c),
             _ => None,
+        }
+    }
+
+    /// `e` on this tape: the same operations as [`Expr::eval`], in the same order.
+    pub(crate) fn lower(&mut self, e: &Expr) -> Slot {
+        let b = self;
+        match &e.node {
+            Node::Num(v) | Node::Param(_, v) => b.konst(*v),
+            Node::Var(i) => b.var(*i),
+            Node::Neg(e) => {
+                let a = b.lower(e);
+                b.neg(a)
+            }
+            Node::Add(l, r) => {
+                let (l, r) = (b.lower(l), b.lower(r));
+                b.add(l, r)
+            }
+            Node::Sub(l, r) => {
+                let (l, r) = (b.lower(l), b.lower(r));
+                b.sub(l, r)
+            }
+            Node::Mul(l, r) => {
+                let (l, r) = (b.lower(l), b.lower(r));
+                b.mul(l, r)
+            }
+            Node::Div(l, r) => {
+                let (l, r) = (b.lower(l), b.lower(r));
+                b.div(l, r)
+            }
+            Node::PowI(e, k) => {
+                let a = b.lower(e);
+                b.powi(a, *k)
+            }
+            Node::PowF(e, c) => {
+                let a = b.lower(e);
+                b.powf(a, *c)
+            }
+            Node::Pow(base, ex) => {
+                let (base, ex) = (b.lower(base), b.lower(ex));
+                let ln = b.call(Func::Ln, base);
+                let product = b.mul(ex, ln);
+                b.call(Func::Exp, product)
+            }
+            Node::Call(f, e) => {
+                let a = b.lower(e);
+                b.call(*f, a)
+            }
         }
     }
 

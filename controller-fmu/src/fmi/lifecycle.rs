@@ -6,8 +6,72 @@
 //! [`PlantInstance`](super::plant::PlantInstance) each hold one.
 
 use super::calls::{Call, Phase};
-use super::instance::{FmuType, InstantiateError, STEP_TOL, StatusKind};
 use super::log::{Category, Logger, Status};
+
+/// Relative tolerance on `h = dt` and on the continuity of communication points.
+pub const STEP_TOL: f64 = 1e-6;
+
+/// The `fmuType` argument of `fmi2Instantiate`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FmuType {
+    /// `fmi2ModelExchange` (not provided by this FMU).
+    ModelExchange,
+    /// `fmi2CoSimulation`.
+    CoSimulation,
+}
+
+/// The `fmi2StatusKind` argument of `fmi2Get*Status`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StatusKind {
+    /// `fmi2DoStepStatus`.
+    DoStepStatus,
+    /// `fmi2PendingStatus`.
+    PendingStatus,
+    /// `fmi2LastSuccessfulTime`.
+    LastSuccessfulTime,
+    /// `fmi2Terminated`.
+    Terminated,
+}
+
+impl StatusKind {
+    /// The kind of an `fmi2StatusKind` integer.
+    #[must_use]
+    pub fn from_code(code: i32) -> Option<StatusKind> {
+        match code {
+            0 => Some(StatusKind::DoStepStatus),
+            1 => Some(StatusKind::PendingStatus),
+            2 => Some(StatusKind::LastSuccessfulTime),
+            3 => Some(StatusKind::Terminated),
+            _ => None,
+        }
+    }
+}
+
+/// Why `fmi2Instantiate` returns NULL.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum InstantiateError {
+    /// `instanceName` is empty.
+    #[error("fmi2Instantiate: instanceName must not be empty")]
+    EmptyName,
+    /// Model Exchange was asked for.
+    #[error(
+        "fmi2Instantiate: fmuType is fmi2ModelExchange; this FMU implements Co-Simulation only"
+    )]
+    ModelExchange,
+    /// The GUID is not that of this binary and resource spec.
+    #[error(
+        "fmi2Instantiate: fmuGUID {got:?} does not match {want:?}, the GUID of this binary and the spec in the FMU's resources (modelDescription.xml, binary and resources are from different FMUs or builds)"
+    )]
+    Guid {
+        /// The GUID given.
+        got: String,
+        /// The GUID of this build and spec.
+        want: String,
+    },
+    /// The spec in the FMU's resources is missing or malformed.
+    #[error("fmi2Instantiate: {0}")]
+    Resources(String),
+}
 
 /// The part of an instance that is the same for every FMU of this library.
 #[derive(Debug)]
