@@ -17,13 +17,16 @@ use crate::text::num;
 pub const TABLE1_HEADER: &str = "scenario,closed_loop_pct,h6,h7_9,h10_12,h13_15,h16_18,h19_22";
 
 /// The trajectory CSV: `t,r,x1..xn,u (u1..um),mode,horizon,beta`, one row per sample.
-/// `mode` is the FMU's integer: 0 local, 1 assisted, 2 transition.
+/// `mode` is the FMU's integer: 0 local, 1 assisted, 2 transition. With a plant FMU
+/// without state variables the measured outputs stand in for the states, and their
+/// columns are `y1..yp`.
 pub fn trajectory_csv(run: &RunResult) -> String {
     let n = run.rows.first().map_or(0, |r| r.x.len());
     let m = run.rows.first().map_or(0, |r| r.u.len());
+    let state = if run.states_recorded() { "x" } else { "y" };
     let mut out = String::from("t,r");
     for i in 1..=n {
-        let _ = write!(out, ",x{i}");
+        let _ = write!(out, ",{state}{i}");
     }
     if m == 1 {
         out.push_str(",u");

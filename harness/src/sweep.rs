@@ -224,7 +224,7 @@ pub fn run(
     let jobs: Vec<(usize, u64)> = (0..variants.len())
         .flat_map(|i| seeds.iter().map(move |&s| (i, s)))
         .collect();
-    let results: Vec<Result<SweepRow, FailedPoint>> = jobs
+    let results: Vec<Result<SweepRow, (FailedPoint, crate::sim::SimError)>> = jobs
         .par_iter()
         .map(|&(i, seed)| {
             let failed = |message: String| FailedPoint {
@@ -234,7 +234,7 @@ pub fn run(
             };
             let options = base.with_seed(seed);
             let outcome = Outcome::run(Arc::clone(&prepared[i]), &options)
-                .map_err(|e| failed(e.to_string().replace('\n', " ")))?;
+                .map_err(|e| (failed(e.to_string().replace('\n', " ")), e))?;
             progress.step(&match param {
                 Some(p) => format!("{}={} seed {seed}", p.path, variants[i].0),
                 None => format!("seed {seed}"),
@@ -247,16 +247,22 @@ pub fn run(
             })
         })
         .collect();
-    let (mut rows, mut failed) = (Vec::new(), Vec::new());
+    let (mut rows, mut failed, mut first_error) = (Vec::new(), Vec::new(), None);
     for r in results {
         match r {
             Ok(row) => rows.push(row),
-            Err(point) => failed.push(point),
+            Err((point, error)) => {
+                failed.push(point);
+                first_error.get_or_insert(error);
+            }
         }
     }
     if rows.is_empty() {
-        let first = failed.first().map_or(String::new(), |f| f.message.clone());
-        return Err(anyhow::anyhow!("{first}").context("every run of the sweep failed"));
+        // No run finished: the first one's error, as `harness run` would give it (bad
+        // input when the plant or the scenario is at fault).
+        if let Some(e) = first_error {
+            return Err(anyhow::Error::from(e).context("every run of the sweep failed"));
+        }
     }
     Ok(SweepResult {
         scenario: scenario.name().to_string(),

@@ -168,7 +168,8 @@ def test_without_state_variables_the_outputs_stand_in_and_the_run_says_so(tmp_pa
     done = harness("run", path, "--out", tmp_path / "out")
     assert done.returncode == 0, done.stderr
     rows = trajectory(tmp_path / "out")
-    assert list(rows[0].keys())[:4] == ["t", "r", "x1", "x2"] and "x3" not in rows[0]
+    # The columns say what they are: the measured outputs r and a.
+    assert list(rows[0].keys())[:5] == ["t", "r", "y1", "y2", "u"]
     summary = json.dumps(json.loads((tmp_path / "out" / "summary.json").read_text()))
     assert "no state variables: the states shown are the measured outputs" in summary
 
@@ -242,7 +243,7 @@ def test_a_plant_that_fails_mid_run_stops_it_and_keeps_the_samples_before(
     rows = trajectory(out)
     assert len(rows) == samples
     # What was written is the run up to the failure: the replay agrees.
-    x = np.array([[float(r["x1"]), float(r["x2"])] for r in rows])
+    x = np.array([[float(r["y1"]), float(r["y2"])] for r in rows])
     u = np.array([float(r["u"]) for r in rows])
     replay = simulate(u, 0.1)
     assert np.max(np.abs(replay[:, [0, 2]] - x)) < 1e-7
@@ -263,3 +264,9 @@ def test_a_sweep_reports_the_failed_point_and_runs_the_others(tmp_path, library)
     with open(out / "sweep_failed.csv") as f:
         failed = list(csv.DictReader(f))
     assert [r["value"] for r in failed] == ["0.5"] and "beam motor tripped" in failed[0]["error"]
+    # When no run finishes, the sweep fails with the first one's error, as bad input.
+    done = harness("sweep", scenario(tmp_path, plant, duration=1.0), "--seeds", "1",
+                   "--param", "plant.start.fail_at=0.5,0.6", "--out", tmp_path / "none",
+                   "--quiet")
+    assert done.returncode == 2, done.stderr
+    assert "every run of the sweep failed" in done.stderr and "beam motor tripped" in done.stderr
