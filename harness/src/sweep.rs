@@ -224,7 +224,7 @@ pub fn run(
     let jobs: Vec<(usize, u64)> = (0..variants.len())
         .flat_map(|i| seeds.iter().map(move |&s| (i, s)))
         .collect();
-    let results: Vec<Result<SweepRow, (FailedPoint, crate::sim::SimError)>> = jobs
+    let results: Vec<Result<SweepRow, Box<(FailedPoint, crate::sim::SimError)>>> = jobs
         .par_iter()
         .map(|&(i, seed)| {
             let failed = |message: String| FailedPoint {
@@ -234,7 +234,7 @@ pub fn run(
             };
             let options = base.with_seed(seed);
             let outcome = Outcome::run(Arc::clone(&prepared[i]), &options)
-                .map_err(|e| (failed(e.to_string().replace('\n', " ")), e))?;
+                .map_err(|e| Box::new((failed(e.to_string().replace('\n', " ")), e)))?;
             progress.step(&match param {
                 Some(p) => format!("{}={} seed {seed}", p.path, variants[i].0),
                 None => format!("seed {seed}"),
@@ -251,7 +251,8 @@ pub fn run(
     for r in results {
         match r {
             Ok(row) => rows.push(row),
-            Err((point, error)) => {
+            Err(failure) => {
+                let (point, error) = *failure;
                 failed.push(point);
                 first_error.get_or_insert(error);
             }
