@@ -41,11 +41,11 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
-use fmi_rs::fmi2::builder::FMU2Builder;
 use fmi_rs::fmi2::log::Logger as FmiLogger;
 use fmi_rs::fmi2::types::fmi2Status;
 use fmi_rs::fmi2::{CS, FMU2};
 use fmi_rs::model_description::fmi2::{Causality, ModelDescription, VariableType};
+use fmi_rs::model_description::{FMIMajorVersion, peek_fmi_major_version};
 use nalgebra::DVector;
 use plant_model::{Disturbances, PlantConfig, ProblemSpec};
 
@@ -137,15 +137,11 @@ pub struct FmuPlantSettings {
 }
 
 /// An FMU unpacked once, shared by the runs of a scenario (the folder is removed when
-/// the last of them is done).
-struct Unpacked(FMU2Builder);
-
-impl std::fmt::Debug for Unpacked {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_tuple("Unpacked")
-            .field(&self.0.unzipdir.path())
-            .finish()
-    }
+/// the last of them is done), with its model description.
+#[derive(Debug)]
+struct Unpacked {
+    dir: tempfile::TempDir,
+    md: ModelDescription,
 }
 
 /// A plant FMU resolved against a spec: its variables' value references, its step.
@@ -260,9 +256,10 @@ fn resolve_role(
     Ok(vrs)
 }
 
-/// Unpacks `path` and reads its model description (the unpacked folder lives as long as
-/// the builder).
-fn open(path: &Path) -> Result<FMU2Builder, FmuPlantError> {
+/// Unpacks `path` into a temporary folder and reads its model description, checking
+/// its FMI version first (the importer's own check), so that an FMU of another version
+/// is named as such.
+fn open(path: &Path) -> Result<Unpacked, FmuPlantError> {
     let fmu = file_name(path);
     let err = |message: String| FmuPlantError {
         fmu: fmu.clone(),
@@ -271,30 +268,23 @@ fn open(path: &Path) -> Result<FMU2Builder, FmuPlantError> {
     if !path.is_file() {
         return Err(err(format!("no such file: {}", path.display())));
     }
-    FMU2Builder::new(&path).map_err(|e| {
-        // An FMI 3.0 FMU fails the FMI 2.0 parser; say what it is.
-        let version = fmi3_or_other(path);
-        err(match version {
-            Some(v) => format!("is an FMI {v} FMU; the harness imports FMI 2.0 Co-Simulation FMUs"),
-            None => format!("cannot be read as an FMI 2.0 FMU: {e}"),
-        })
-    })
-}
-
-/// The `fmiVersion` of an FMU whose description is not FMI 2.0, if it can be read.
-fn fmi3_or_other(path: &Path) -> Option<String> {
-    use std::io::Read;
-    let mut zip = zip::ZipArchive::new(std::fs::File::open(path).ok()?).ok()?;
-    let mut text = String::new();
-    zip.by_name("modelDescription.xml")
-        .ok()?
-        .read_to_string(&mut text)
-        .ok()?;
-    let rest = &text[text.find("fmiVersion")? + "fmiVersion".len()..];
-    let rest = rest.trim_start().strip_prefix('=')?.trim_start();
-    let quote = rest.chars().next()?;
-    let version: String = rest[1..].chars().take_while(|&c| c != quote).collect();
-    (version != "2.0").then_some(version)
+    let dir = tempfile::TempDir::new()
+        .map_err(|e| err(format!("cannot make a folder to unpack it: {e}")))?;
+    fmi_rs::zip::extract_zip_archive(path, dir.path())
+        .map_err(|e| err(format!("cannot be unpacked: {e}")))?;
+    let md_path = dir.path().join("modelDescription.xml");
+    match peek_fmi_major_version(&md_path) {
+        Ok(FMIMajorVersion::V2) => {}
+        Ok(FMIMajorVersion::V3) => {
+            return Err(err(
+                "is an FMI 3.0 FMU; the harness imports FMI 2.0 Co-Simulation FMUs".into(),
+            ));
+        }
+        Err(e) => return Err(err(format!("cannot be read as an FMI 2.0 FMU: {e}"))),
+    }
+    let md = ModelDescription::from_path(&md_path)
+        .map_err(|e| err(format!("cannot be read as an FMI 2.0 FMU: {e}")))?;
+    Ok(Unpacked { dir, md })
 }
 
 impl FmuPlantSpec {
@@ -313,8 +303,8 @@ impl FmuPlantSpec {
             fmu: fmu.clone(),
             message,
         };
-        let builder = open(&settings.path)?;
-        let md = &builder.model_description;
+        let unpacked = open(&settings.path)?;
+        let md = &unpacked.md;
         if md.coSimulation.is_none() {
             return Err(err(
                 "is not a Co-Simulation FMU (its modelDescription.xml has no <CoSimulation>); the harness steps Co-Simulation FMUs".into(),
@@ -395,7 +385,7 @@ impl FmuPlantSpec {
         };
         Ok(FmuPlantSpec {
             path: settings.path.clone(),
-            unpacked: Arc::new(Unpacked(builder)),
+            unpacked: Arc::new(unpacked),
             info: md_info,
             inputs,
             outputs,
@@ -450,7 +440,6 @@ pub struct FmuPlant {
     k: u64,
     /// The last true state read (or the outputs, without state variables).
     x: DVector<f64>,
-    y_buf: Vec<f64>,
 }
 
 impl std::fmt::Debug for FmuPlant {
@@ -478,8 +467,7 @@ impl FmuPlant {
         let fmu = plant_spec.info.file.clone();
         let shared = &plant_spec.unpacked;
         let once_per_process = shared
-            .0
-            .model_description
+            .md
             .coSimulation
             .as_ref()
             .is_some_and(|cs| cs.canBeInstantiatedOnlyOncePerProcess);
@@ -487,26 +475,26 @@ impl FmuPlant {
         // the FMU allows one instance per process: then each has a copy of its own.
         let unpacked = if once_per_process {
             let own = open(&plant_spec.path)?;
-            if own.model_description.guid != plant_spec.info.guid {
+            if own.md.guid != plant_spec.info.guid {
                 return Err(FmuPlantError {
                     fmu,
                     message: "changed on disk since the scenario was prepared (another GUID)"
                         .into(),
                 });
             }
-            Arc::new(Unpacked(own))
+            Arc::new(own)
         } else {
             Arc::clone(shared)
         };
         let messages = Arc::new(Messages::default());
-        let Some(cs) = &unpacked.0.model_description.coSimulation else {
+        let Some(cs) = &unpacked.md.coSimulation else {
             return Err(FmuPlantError {
                 fmu,
                 message: "is not a Co-Simulation FMU".into(),
             });
         };
         let instance = FMU2::<CS>::new(
-            unpacked.0.unzipdir.path(),
+            unpacked.dir.path(),
             &cs.modelIdentifier,
             "plant",
             &plant_spec.info.guid,
@@ -536,39 +524,38 @@ impl FmuPlant {
             disturbances,
             k: 0,
             x: DVector::zeros(n),
-            y_buf: vec![0.0; plant_spec.outputs.len()],
         };
-        let inst = Arc::clone(&plant.instance);
-        plant.check(
-            "fmi2SetupExperiment(t = 0)",
-            inst.setupExperiment(None, 0.0, None),
-        )?;
-        for (name, vr, value) in plant.spec.start.clone() {
-            plant.check(
-                &format!("fmi2SetReal({name} = {value}) (a [plant] start value)"),
-                inst.setReal(&[vr], &[value]),
-            )?;
+        let inst = &plant.instance;
+        plant.check(inst.setupExperiment(None, 0.0, None), || {
+            "fmi2SetupExperiment(t = 0)".into()
+        })?;
+        for (name, vr, value) in &plant.spec.start {
+            plant.check(inst.setReal(&[*vr], &[*value]), || {
+                format!("fmi2SetReal({name} = {value}) (a [plant] start value)")
+            })?;
         }
-        plant.check(
-            "fmi2EnterInitializationMode",
-            inst.enterInitializationMode(),
-        )?;
-        plant.check("fmi2ExitInitializationMode", inst.exitInitializationMode())?;
+        plant.check(inst.enterInitializationMode(), || {
+            "fmi2EnterInitializationMode".into()
+        })?;
+        plant.check(inst.exitInitializationMode(), || {
+            "fmi2ExitInitializationMode".into()
+        })?;
         plant.read_state()?;
         Ok(plant)
     }
 
-    /// The FMU's model description, as the report names it.
-    pub fn info(&self) -> &FmuInfo {
-        &self.spec.info
-    }
-
-    fn check(&self, call: &str, status: fmi2Status) -> Result<(), FmuPlantError> {
+    /// `Ok` for `fmi2OK` and `fmi2Warning`; otherwise an error naming the call (`call`,
+    /// formatted only then: it is on every step's path) and the FMU's last messages.
+    fn check(
+        &self,
+        status: fmi2Status,
+        call: impl FnOnce() -> String,
+    ) -> Result<(), FmuPlantError> {
         match status {
             fmi2Status::Ok | fmi2Status::Warning => Ok(()),
             other => Err(FmuPlantError {
                 fmu: self.spec.info.file.clone(),
-                message: format!("{call} returned {other:?}{}", tail_of(&self.messages)),
+                message: format!("{} returned {other:?}{}", call(), tail_of(&self.messages)),
             }),
         }
     }
@@ -580,15 +567,13 @@ impl FmuPlant {
 
     /// Reads `vrs` into `out`; a non-finite value is an error naming the variable.
     fn read(&self, what: &str, vrs: &[u32], out: &mut [f64]) -> Result<(), FmuPlantError> {
-        self.check(
-            &format!("fmi2GetReal ({what}, t = {} s)", self.t_s(0)),
-            self.instance.getReal(vrs, out),
-        )?;
+        self.check(self.instance.getReal(vrs, out), || {
+            format!("fmi2GetReal ({what}, t = {} s)", self.t_s(0))
+        })?;
         if let Some(i) = out.iter().position(|v| !v.is_finite()) {
             let name = self
                 .unpacked
-                .0
-                .model_description
+                .md
                 .modelVariables
                 .iter()
                 .find(|v| {
@@ -628,12 +613,9 @@ impl FmuPlant {
     ///
     /// `fmi2GetReal` failed or gave a non-finite value.
     pub fn measure(&mut self) -> Result<DVector<f64>, FmuPlantError> {
-        let mut y = std::mem::take(&mut self.y_buf);
-        let read = self.read("output", &self.spec.outputs, &mut y);
-        let out = DVector::from_column_slice(&y);
-        self.y_buf = y;
-        read?;
-        Ok(self.disturbances.measured(out))
+        let mut y = vec![0.0; self.spec.outputs.len()];
+        self.read("output", &self.spec.outputs, &mut y)?;
+        Ok(self.disturbances.measured(DVector::from_vec(y)))
     }
 
     /// Advances one sample with command `u`; returns the input actually applied.
@@ -646,18 +628,16 @@ impl FmuPlant {
             fmu: self.spec.info.file.clone(),
             message: e.to_string(),
         })?;
-        let inst = Arc::clone(&self.instance);
         self.check(
-            &format!("fmi2SetReal (inputs, t = {} s)", self.t_s(0)),
-            inst.setReal(&self.spec.inputs, applied.as_slice()),
+            self.instance.setReal(&self.spec.inputs, applied.as_slice()),
+            || format!("fmi2SetReal (inputs, t = {} s)", self.t_s(0)),
         )?;
         let h = self.spec.dt_s / f64::from(self.spec.substeps);
         for i in 0..self.spec.substeps {
             let t = self.t_s(i);
-            self.check(
-                &format!("fmi2DoStep(t = {t} s, h = {h} s)"),
-                inst.doStep(t, h, 1),
-            )?;
+            self.check(self.instance.doStep(t, h, 1), || {
+                format!("fmi2DoStep(t = {t} s, h = {h} s)")
+            })?;
         }
         self.k += 1;
         self.read_state()?;
