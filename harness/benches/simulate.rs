@@ -9,7 +9,6 @@ use std::path::Path;
 use std::sync::Arc;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use harness::backend::{Backend, InProcess};
 use harness::latency::{LatencyModel, Lognormal};
 use harness::scenario::Scenario;
 use harness::sim::{self, Problems, RunOptions};
@@ -18,13 +17,7 @@ use rand::SeedableRng;
 fn scenarios(c: &mut Criterion) {
     let engine = mpc_function::Engine::with_catalog(Default::default()).unwrap();
     let problems = Problems::new(engine.clone());
-    let function: Arc<dyn Backend> = Arc::new(InProcess::new(engine));
-    let options = RunOptions {
-        seed: 1,
-        realtime: false,
-        cloud: Arc::clone(&function),
-        edge: function,
-    };
+    let options = RunOptions::in_process(&engine, 1);
     let mut group = c.benchmark_group("scenario");
     group.sample_size(10);
     for name in ["assisted-badnet-b", "assisted-shortest", "lqr-limited"] {
@@ -61,13 +54,7 @@ fn plant_fmu(problem: &str, dir: &Path) -> std::path::PathBuf {
 fn plant_fmus(c: &mut Criterion) {
     let engine = mpc_function::Engine::with_catalog(Default::default()).unwrap();
     let problems = Problems::new(engine.clone());
-    let function: Arc<dyn Backend> = Arc::new(InProcess::new(engine));
-    let options = RunOptions {
-        seed: 1,
-        realtime: false,
-        cloud: Arc::clone(&function),
-        edge: function,
-    };
+    let options = RunOptions::in_process(&engine, 1);
     let dir = std::env::temp_dir().join(format!("harness-bench-plant-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let mut group = c.benchmark_group("plant");
