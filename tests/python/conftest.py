@@ -11,6 +11,7 @@ to the repository root. A missing file is a failure with the command that builds
 """
 
 import json
+import math
 import os
 import pathlib
 import shutil
@@ -161,6 +162,26 @@ class BallAndBeam:
 
     def step(self, u):
         self.x = self.A @ self.x + self.B * float(np.clip(u, -U_MAX, U_MAX))
+
+
+def ball_and_beam_rk4(x, V, h, steps):
+    """The ball and beam's physics, r' = v, v' = 5/7 (r adot^2 - g sin a),
+    a' = adot = 0.44 V, integrated by `steps` classical RK4 steps of `h` with the input
+    `V` held: the independent reference of the nonlinear tests."""
+
+    def f(x):
+        adot = 0.44 * V
+        return np.array([x[1], 5.0 / 7.0 * (x[0] * adot * adot - GRAVITY * math.sin(x[2])),
+                         adot])
+
+    x = np.array(x, dtype=float)
+    for _ in range(steps):
+        k1 = f(x)
+        k2 = f(x + h / 2 * k1)
+        k3 = f(x + h / 2 * k2)
+        k4 = f(x + h * k3)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
 
 
 def reference(t):

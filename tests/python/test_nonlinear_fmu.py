@@ -4,7 +4,6 @@ here independently (numpy, RK4 with 40 sub-steps per sample, the input held over
 sample), against the FMU of the linear `ball-and-beam` on the same plant."""
 
 import json
-import math
 import os
 import shutil
 import subprocess
@@ -15,8 +14,8 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 
-from conftest import (DT, GRAVITY, U_MAX, X_MAX, Fmu, LogCapture, callbacks, harness_design,
-                      package_fmu)
+from conftest import (DT, U_MAX, X_MAX, Fmu, LogCapture, ball_and_beam_rk4, callbacks,
+                      harness_design, package_fmu)
 
 
 class NonlinearBallAndBeam:
@@ -30,23 +29,9 @@ class NonlinearBallAndBeam:
     def measure(self):
         return np.array([self.x[0], self.x[2]])
 
-    @staticmethod
-    def f(x, u):
-        adot = 0.44 * u
-        return np.array([x[1], 5.0 / 7.0 * (x[0] * adot * adot - GRAVITY * math.sin(x[2])),
-                         adot])
-
     def step(self, u):
         u = float(np.clip(u, -U_MAX, U_MAX))
-        h = DT / self.SUBSTEPS
-        x = self.x
-        for _ in range(self.SUBSTEPS):
-            k1 = self.f(x, u)
-            k2 = self.f(x + h / 2 * k1, u)
-            k3 = self.f(x + h / 2 * k2, u)
-            k4 = self.f(x + h * k3, u)
-            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        self.x = x
+        self.x = ball_and_beam_rk4(self.x, u, DT / self.SUBSTEPS, self.SUBSTEPS)
 
 
 def square_wave(amplitude):
@@ -239,15 +224,7 @@ def test_the_nonlinear_mpc_assists_safely_and_tracks_better(packaged, mpc_functi
 
 def controllers_model(x, u):
     """One sample of the FMU's own model: the spec's RK4 with 4 sub-steps."""
-    h = DT / 4
-    u = float(u[0])
-    for _ in range(4):
-        k1 = NonlinearBallAndBeam.f(x, u)
-        k2 = NonlinearBallAndBeam.f(x + h / 2 * k1, u)
-        k3 = NonlinearBallAndBeam.f(x + h / 2 * k2, u)
-        k4 = NonlinearBallAndBeam.f(x + h * k3, u)
-        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return x
+    return ball_and_beam_rk4(x, float(u[0]), DT / 4, 4)
 
 
 # kind -> the reason the nonlinear FMU must name (issue 8's wrong cloud, on the nonlinear

@@ -27,12 +27,12 @@ import pytest
 
 import fmpy
 
-from conftest import REPO_ROOT, require_file
+from conftest import REPO_ROOT, ball_and_beam_rk4, require_file
 
 GUID = "{8c4e810f-3df3-4a00-8276-176fa3c9f000}"
 SOURCE = pathlib.Path(__file__).parent / "plant_c" / "ball_beam.c"
 HEADERS = pathlib.Path(fmpy.__file__).parent / "c-code"
-K, G, NSUB = 0.44, 9.80665, 8
+NSUB = 8
 
 
 def model_description(cosim=True, fmi_version="2.0"):
@@ -122,22 +122,11 @@ start = { r0 = 0.1 }"""
 def simulate(u, r0, dt=0.05, step=0.01):
     """The hand-written plant again, independently: RK4 with NSUB sub-steps per
     communication step, the input held over each sample (saturated at 10 V)."""
-
-    def f(x, V):
-        adot = K * V
-        return np.array([x[1], 5 / 7 * (x[0] * adot * adot - G * np.sin(x[2])), adot])
-
     x = np.array([r0, 0.0, 0.0])
     xs = [x.copy()]
-    h = step / NSUB
     for V in u[:-1]:
         V = min(max(V, -10.0), 10.0)
-        for _ in range(round(dt / step) * NSUB):
-            k1 = f(x, V)
-            k2 = f(x + h / 2 * k1, V)
-            k3 = f(x + h / 2 * k2, V)
-            k4 = f(x + h * k3, V)
-            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = ball_and_beam_rk4(x, V, step / NSUB, round(dt / step) * NSUB)
         xs.append(x.copy())
     return np.array(xs)
 

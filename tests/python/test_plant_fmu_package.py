@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from fmpy import read_model_description, simulate_fmu
 
-from conftest import GRAVITY, REPO_ROOT, harness_design, require_file
+from conftest import GRAVITY, REPO_ROOT, ball_and_beam_rk4, harness_design, require_file
 
 SPECS = REPO_ROOT / "tests" / "python" / "specs"
 
@@ -102,21 +102,12 @@ def test_alone_an_input_step_follows_the_specs_linear_model(plants):
 
 def test_alone_the_nonlinear_plant_is_the_ball_and_beams_physics(plants):
     # r'' = 5/7 (r a'^2 - g sin a), a' = 0.44 V: RK4 with 4 x 10 steps per sample.
-    def f(x, V):
-        ad = 0.44 * V
-        return np.array([x[1], 5 / 7 * (x[0] * ad * ad - GRAVITY * np.sin(x[2])), ad])
-
     x0, V = np.array([0.1, 0.0, 0.0]), 1.0
     xs, _ = step_response(plants["ball-and-beam-nonlinear"], x0, [V], 1.0, 0.05)
-    x, h = x0.copy(), 0.05 / 40
+    x = x0.copy()
     want = [x.copy()]
     for _ in range(20):
-        for _ in range(40):
-            k1 = f(x, V)
-            k2 = f(x + h / 2 * k1, V)
-            k3 = f(x + h / 2 * k2, V)
-            k4 = f(x + h * k3, V)
-            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = ball_and_beam_rk4(x, V, 0.05 / 40, 40)
         want.append(x.copy())
     assert np.max(np.abs(xs - np.array(want))) < 1e-12
     # It is not the linear model: the triple integrator r = 0.1 - 5/7 g 0.44 V t^3 / 6
