@@ -37,7 +37,6 @@
 //! FMI 3.0 FMUs are refused with a message saying so: `fmi-rs` imports them too, but
 //! the harness has one adapter, for FMI 2.0.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
@@ -48,6 +47,8 @@ use fmi_rs::model_description::fmi2::{Causality, ModelDescription, VariableType}
 use fmi_rs::model_description::{FMIMajorVersion, peek_fmi_major_version};
 use nalgebra::DVector;
 use plant_model::{Disturbances, PlantConfig, ProblemSpec};
+
+use crate::scenario::PlantSection;
 
 /// A plant FMU that cannot be used, or a call of it that failed.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -117,23 +118,6 @@ impl FmuInfo {
             }
         )
     }
-}
-
-/// The `[plant]` keys of a plant FMU, as the scenario gives them.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct FmuPlantSettings {
-    /// The FMU, absolute or relative to the scenario's directory.
-    pub path: PathBuf,
-    /// Communication step, s (default: the spec's `dt`; must divide it).
-    pub step_s: Option<f64>,
-    /// Variable names of the spec's inputs, in order (default: see the module docs).
-    pub inputs: Option<Vec<String>>,
-    /// Variable names of the measured outputs.
-    pub outputs: Option<Vec<String>>,
-    /// Variable names of the true states.
-    pub states: Option<Vec<String>>,
-    /// Start values of parameters and other variables, set before initialization.
-    pub start: BTreeMap<String, f64>,
 }
 
 /// An FMU unpacked once, shared by the runs of a scenario (the folder is removed when
@@ -288,22 +272,25 @@ fn open(path: &Path) -> Result<Unpacked, FmuPlantError> {
 }
 
 impl FmuPlantSpec {
-    /// Reads the FMU's model description and resolves the variables of `settings`
-    /// against `spec` (the controller's spec: its dimensions, names and `dt`).
+    /// Unpacks the FMU at `path` (the scenario's `[plant] fmu`, resolved against its
+    /// directory), reads its model description and resolves the variables of the
+    /// scenario's `[plant]` table against `spec` (the controller's spec: its
+    /// dimensions, names and `dt`).
     ///
     /// # Errors
     ///
     /// [`FmuPlantError`] naming the file, the interface or the variable.
     pub fn resolve(
         spec: &ProblemSpec,
-        settings: &FmuPlantSettings,
+        path: &Path,
+        settings: &PlantSection,
     ) -> Result<FmuPlantSpec, FmuPlantError> {
-        let fmu = file_name(&settings.path);
+        let fmu = file_name(path);
         let err = |message: String| FmuPlantError {
             fmu: fmu.clone(),
             message,
         };
-        let unpacked = open(&settings.path)?;
+        let unpacked = open(path)?;
         let md = &unpacked.md;
         if md.coSimulation.is_none() {
             return Err(err(
@@ -384,7 +371,7 @@ impl FmuPlantSpec {
             states: states.is_some(),
         };
         Ok(FmuPlantSpec {
-            path: settings.path.clone(),
+            path: path.to_path_buf(),
             unpacked: Arc::new(unpacked),
             info: md_info,
             inputs,

@@ -11,7 +11,7 @@ use plant_model::{Design, ProblemSpec, catalog};
 use super::problems::Problems;
 use crate::backend::Backend;
 use crate::node::NodeModel;
-use crate::plant_fmu::{FmuPlantSettings, FmuPlantSpec, PlantSource};
+use crate::plant_fmu::{FmuPlantSpec, PlantSource};
 use crate::results::run::RunResult;
 use crate::scenario::Scenario;
 use crate::wrong::WrongFunction;
@@ -197,19 +197,13 @@ impl Prepared {
                         .into());
                     }
                 }
-                let settings = FmuPlantSettings {
-                    path: scenario.base_dir.join(path),
-                    step_s: section.step_s,
-                    inputs: section.inputs.clone(),
-                    outputs: section.outputs.clone(),
-                    states: section.states.clone(),
-                    start: section.start.clone(),
-                };
                 Some(
-                    FmuPlantSpec::resolve(spec, &settings).map_err(|e| SimError::Plant {
-                        scenario: name.to_string(),
-                        message: e.to_string(),
-                    })?,
+                    FmuPlantSpec::resolve(spec, &scenario.base_dir.join(path), section).map_err(
+                        |e| SimError::Plant {
+                            scenario: name.to_string(),
+                            message: e.to_string(),
+                        },
+                    )?,
                 )
             }
         };
