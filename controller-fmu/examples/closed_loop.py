@@ -203,23 +203,37 @@ class Plant:
             self.x = self.A @ self.x + self.B @ u
 
 
+def open_slave(fmu_path, instance_name, prefix):
+    """An FMU unpacked to a temporary folder and loaded by fmpy's FMU2Slave (not yet
+    instantiated): its model description, value references by name, folder, slave."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(fmu_path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    folder = tempfile.mkdtemp(prefix=prefix)
+    extract(fmu_path, folder)
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=folder,
+                      modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName=instance_name)
+    return md, vr, folder, slave
+
+
+def close_slave(slave, folder):
+    """Terminates and frees an instance of `open_slave` and removes its folder."""
+    slave.terminate()
+    slave.freeInstance()
+    shutil.rmtree(folder, ignore_errors=True)
+
+
 class PlantFmu(Plant):
     """A plant FMU as the plant, through fmpy's FMU2Slave: u[j] in, y[i] and x[i] out,
     one fmi2DoStep per sample. The master saturates u at the spec's bounds, as the
     built-in plant does (a plant FMU applies its input as given)."""
 
     def __init__(self, fmu_path, spec, x0=None, instance_name="plant"):
-        from fmpy import extract, read_model_description
-        from fmpy.fmi2 import FMU2Slave
-
         super().__init__(spec, x0)
-        md = read_model_description(fmu_path)
-        self.vr = {v.name: v.valueReference for v in md.modelVariables}
-        self.dir = tempfile.mkdtemp(prefix="plant-fmu-")
-        extract(fmu_path, self.dir)
-        self.slave = FMU2Slave(guid=md.guid, unzipDirectory=self.dir,
-                               modelIdentifier=md.coSimulation.modelIdentifier,
-                               instanceName=instance_name)
+        _, self.vr, self.dir, self.slave = open_slave(fmu_path, instance_name, "plant-fmu-")
         n, m = self.B.shape
         self.refs_u = [self.vr[f"u[{j + 1}]"] for j in range(m)]
         self.refs_y = [self.vr[f"y[{i + 1}]"] for i in range(self.C.shape[0])]
@@ -243,9 +257,7 @@ class PlantFmu(Plant):
         self.x = np.array(self.slave.getReal(self.refs_x))
 
     def close(self):
-        self.slave.terminate()
-        self.slave.freeInstance()
-        shutil.rmtree(self.dir, ignore_errors=True)
+        close_slave(self.slave, self.dir)
 
 
 def plant_fmu_spec(plant_fmu_path, fallback):
@@ -272,19 +284,8 @@ class ControllerFmu:
     """The controller FMU through fmpy's FMU2Slave, value references by name."""
 
     def __init__(self, fmu_path, instance_name="controller"):
-        from fmpy import extract, read_model_description
-        from fmpy.fmi2 import FMU2Slave
-
-        self.md = read_model_description(fmu_path)
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.dir = tempfile.mkdtemp(prefix="controller-fmu-")
-        extract(fmu_path, self.dir)
-        self.slave = FMU2Slave(
-            guid=self.md.guid,
-            unzipDirectory=self.dir,
-            modelIdentifier=self.md.coSimulation.modelIdentifier,
-            instanceName=instance_name,
-        )
+        self.md, self.vr, self.dir, self.slave = open_slave(fmu_path, instance_name,
+                                                            "controller-fmu-")
         self.p = sum(1 for n in self.vr if n.startswith("y["))
         self.m = sum(1 for n in self.vr if n.startswith("u["))
         self.n = sum(1 for n in self.vr if n.startswith("x_hat["))
@@ -311,9 +312,7 @@ class ControllerFmu:
         self.slave.doStep(currentCommunicationPoint=t, communicationStepSize=h)
 
     def close(self):
-        self.slave.terminate()
-        self.slave.freeInstance()
-        shutil.rmtree(self.dir, ignore_errors=True)
+        close_slave(self.slave, self.dir)
 
 
 def run(fmu_path, spec_path=None, function_url=None, duration_s=8.0, amplitude=None,
