@@ -432,7 +432,8 @@ mod tests {
     }
 
     /// The ball and beam, the quadruple tank (square roots, an operating point away from
-    /// the origin) and a spec that uses every function and power of the grammar.
+    /// the origin), a spec that uses every function and power of the grammar, a pendulum
+    /// (2 states, 1 input) and a spec of 1 state and 2 inputs.
     fn cases() -> Vec<(Arc<Dynamics>, f64)> {
         let mut all = Vec::new();
         for d in dynamics(
@@ -469,6 +470,20 @@ mod tests {
             ],
             &[],
             (vec![0.0; 3], vec![0.0]),
+        ) {
+            all.push((d, 0.5));
+        }
+        for d in dynamics(
+            &["x1", "-g*sin(x0) - 0.1*x1 + u0"],
+            &[("g", 9.80665)],
+            (vec![0.0; 2], vec![0.0]),
+        ) {
+            all.push((d, 0.5));
+        }
+        for d in dynamics(
+            &["-x0^3 + sin(u0)*u1 + x0*u1^2"],
+            &[],
+            (vec![0.0], vec![0.0; 2]),
         ) {
             all.push((d, 0.5));
         }
