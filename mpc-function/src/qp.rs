@@ -76,6 +76,23 @@ pub struct Stage {
     pub(crate) cost: Option<StageCost>,
 }
 
+/// A sequential QP's last iterate and its linearization (the stages of its last QP and
+/// the defects `|F(x_k, u_k) - x_{k+1}|`), kept with a warm start
+/// ([`crate::riccati::WarmStart`]) so that a shorter horizon of the same request starts
+/// from that iterate without linearizing it again ([`crate::sqp`], "Start").
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Linearized {
+    /// The horizon it was made for; 0 when empty.
+    pub(crate) horizon: usize,
+    /// Absolute states (`(N + 1) n`, `x_0` first) and inputs (`N m`).
+    pub(crate) x: Vec<f64>,
+    pub(crate) u: Vec<f64>,
+    /// One stage per `k` (dynamics `A_k`, `B_k`, `c_k` and cost).
+    pub(crate) stages: Vec<Stage>,
+    /// `|F(x_k, u_k) - x_{k+1}|`, `N n`.
+    pub(crate) defects: Vec<f64>,
+}
+
 /// A stage cost of its own: `[e; v]'[Q_k S_k'; S_k R_k][e; v] + 2 q_k'e + 2 r_k'v` in
 /// place of `e'Q e + v'R v` (e.g. a sequential QP's Hessian of the Lagrangian and its
 /// linear terms). Read by the Riccati solver; Clarabel's [`crate::clarabel::HorizonSolver`]

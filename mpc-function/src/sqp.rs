@@ -82,14 +82,21 @@
 //! plan rolled out on `F` instead of its own states can leave the bounds far behind:
 //! from the ball at -0.52 m towards +0.45 m at N = 22 by 77 in ℓ1, where the SQP took
 //! four iterations to find its QP infeasible instead of two; `mpc-bench --states near`
-//! 30 % faster, the same answers in `tests/python/test_nonlinear_mpc_reference.py`.) Warm ([`WarmStart`], the solution of another horizon of the
-//! same request, as the linear warm chains): its inputs for the stages both horizons
-//! have, then the LQR policy, rolled out on `F`; its multipliers start the first QP, and
-//! its multipliers of the dynamics (kept with it by the SQP that solved it) weigh the
-//! first QP's curvature for the stages both have, so that the first step is a Newton
-//! step too (with the trial-point linearization below, about 7 % less time on nominal
-//! and mixed states). The
-//! QPs of later iterations start from the QP before them (the Riccati solver's own warm
+//! 30 % faster, the same answers in `tests/python/test_nonlinear_mpc_reference.py`.)
+//!
+//! Warm ([`WarmStart`], the solution of another horizon of the same request, as the
+//! linear warm chains): its multipliers start the first QP, and its multipliers of the
+//! dynamics (kept with it by the SQP that solved it) weigh the first QP's curvature for
+//! the stages both have, so that the first step is a Newton step too (with the
+//! trial-point linearization below, about 7 % less time on nominal and mixed states).
+//! From a longer horizon (the engine's chains run longest first) the iterate is the
+//! first `N` stages of that solve's last iterate, and the first QP its stages as that
+//! solve linearized them (kept with the warm start): the
+//! linearization is exact for that iterate, so none is repeated (a shorter horizon's
+//! first SQP iteration costs one QP; on `mpc-bench --states near`, the state whose 17
+//! horizons are all optimal took 20 % less time). From a shorter one: its inputs for the
+//! stages both horizons have, then the LQR policy, rolled out on `F`. The QPs of later
+//! iterations start from the QP before them (the Riccati solver's own warm
 //! start). A start changes the path, never the tests that end the solve. (A failed
 //! horizon's last iterate as the next horizon's start was tried: 18 % fewer SQP
 //! iterations on `mpc-bench --states near`, but 10 of 77 random problems that IPOPT and
@@ -207,6 +214,9 @@ pub struct SqpSolver {
     /// The multipliers `ν_k` of the dynamics (N n) that weigh the curvature of `F` in the
     /// next QP's Hessian: the last QP's costates (zero before any).
     nu: Vec<f64>,
+    /// The defects `|F(x_k, u_k) - x_{k+1}|` (N n) of the point the stages were last
+    /// linearized at.
+    stage_defects: Vec<f64>,
     /// Whether the exact Hessian is used (`n + m` within
     /// [`Dynamics::MAX_HESSIAN_VARIABLES`]); else the Gauss-Newton Hessian.
     exact_hessian: bool,
@@ -275,6 +285,7 @@ impl SqpSolver {
             dx: vec![0.0; states],
             du: vec![0.0; inputs],
             nu: vec![0.0; horizon * n],
+            stage_defects: vec![0.0; horizon * n],
             exact_hessian: n + m <= Dynamics::MAX_HESSIAN_VARIABLES,
             own_warm: WarmStart::default(),
             ws: dynamics.workspace(),
@@ -358,6 +369,9 @@ impl SqpSolver {
     ) -> Outcome {
         let mut qp_iterations = 0u32;
         self.nu.fill(0.0);
+        // The linearization at the iterate when the start or the line search left it in
+        // the stages.
+        let mut pending: Option<Defects> = None;
         let guess = guess.filter(|rows| rows.width() == Some(self.m));
         if let (true, Some(rows)) = (warm.is_empty(), guess) {
             // From the guess (the first QP then has the Gauss-Newton Hessian: no
@@ -381,17 +395,18 @@ impl SqpSolver {
         } else {
             // Warm: the solution of another horizon, with its multipliers of the dynamics
             // for the stages both have (the first QP's curvature).
-            self.start(x0, target, warm.inputs());
             let kept = warm.costates();
             let shared = kept.len().min(self.nu.len());
             self.nu[..shared].copy_from_slice(&kept[..shared]);
+            pending = self.reuse(x0, warm);
+            if pending.is_none() {
+                self.start(x0, target, warm.inputs());
+            }
         }
         let mut rho = 0.0;
         let fail = |iterations: u32, why: String| {
             Outcome::without_plan(Status::Failed, iterations, Some(why))
         };
-        // The linearization at the iterate when the line search left it in the stages.
-        let mut pending: Option<Defects> = None;
         for sqp in 1..=settings.max_iter {
             let defects = match pending.take() {
                 Some(defects) => defects,
@@ -448,6 +463,7 @@ impl SqpSolver {
             }
             if step_inf <= settings.tol_step * (1.0 + scale) && defects.max <= settings.tol_defect {
                 warm.set_costates(&self.nu);
+                self.keep(warm);
                 return self.finish(x0, target, inputs.clone(), sqp, qp_iterations);
             }
             // The line search on φ_ρ = J + ρ C.
@@ -505,6 +521,60 @@ impl SqpSolver {
                 settings.max_iter
             ),
         )
+    }
+
+    /// The warm start's iterate and linearization when they were made for at least this
+    /// horizon (a longer horizon's final iterate, from the same `x0`): its first `N`
+    /// stages as this solve's iterate and first QP, and their defects. `None` (nothing
+    /// changed) otherwise.
+    fn reuse(&mut self, x0: &[f64], warm: &WarmStart) -> Option<Defects> {
+        let (n, m, horizon) = (self.n, self.m, self.horizon);
+        let kept = warm.linearized(horizon)?;
+        if kept.x.get(..n) != Some(x0) {
+            return None;
+        }
+        self.x.copy_from_slice(&kept.x[..(horizon + 1) * n]);
+        self.u.copy_from_slice(&kept.u[..horizon * m]);
+        let (stages, _, _) = self.shape.stages_mut_with_costs();
+        for (stage, from) in stages.iter_mut().zip(&kept.stages) {
+            stage.clone_from(from);
+        }
+        let mut defects = Defects {
+            max: 0.0,
+            sum: 0.0,
+            staged: 0.0,
+        };
+        for stage in kept.defects[..horizon * n].chunks_exact(n) {
+            let mut stage_sum = 0.0;
+            for &d in stage {
+                defects.max = defects.max.max(d);
+                defects.sum += d;
+                stage_sum += d;
+            }
+            defects.staged += stage_sum;
+        }
+        self.stage_defects
+            .copy_from_slice(&kept.defects[..horizon * n]);
+        Some(defects)
+    }
+
+    /// Leaves the iterate and its linearization (the stages of the QP just solved) with
+    /// the warm start, for a shorter horizon ([`Self::reuse`]).
+    fn keep(&self, warm: &mut WarmStart) {
+        let kept = warm.linearized_mut();
+        kept.horizon = 0;
+        kept.x.clone_from(&self.x);
+        kept.u.clone_from(&self.u);
+        kept.stages.truncate(self.horizon);
+        let stages = &self.shape.stages;
+        for k in 0..self.horizon {
+            match kept.stages.get_mut(k) {
+                Some(stage) => stage.clone_from(stages.at(k)),
+                None => kept.stages.push(stages.at(k).clone()),
+            }
+        }
+        kept.defects.clone_from(&self.stage_defects);
+        kept.horizon = self.horizon;
     }
 
     /// The start: `inputs` (absolute, another horizon's) for the stages they cover, then
@@ -576,6 +646,7 @@ impl SqpSolver {
                 }
                 stage.c[i] = c;
                 let d = (lin.f[i] - x[(k + 1) * n + i]).abs();
+                self.stage_defects[k * n + i] = d;
                 defects.max = defects.max.max(d);
                 defects.sum += d;
                 stage_sum += d;

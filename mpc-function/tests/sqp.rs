@@ -157,6 +157,30 @@ fn a_warm_start_gives_the_same_answer_in_fewer_iterations() {
     assert_same_answer_in_fewer_iterations(&cold, &warmed);
 }
 
+#[test]
+fn a_longer_horizons_solution_starts_a_shorter_one_from_its_iterate_and_linearization() {
+    // As the engine's chains go (longest first): the shorter horizon starts from the
+    // longer one's last iterate and the stages it linearized there, which it does not
+    // linearize again.
+    let d = design();
+    let settings = SqpSettings::default();
+    for (x0, r) in [([0.2, 0.0, 0.0], -0.3), ([0.4, 0.1, 0.02], 0.35)] {
+        let t = target(&d, r);
+        let mut warm = WarmStart::default();
+        let longer = solver(&d, 22).solve(&x0, &t, &settings, (Some(&mut warm), None));
+        check_plan(&d, x0, r, &longer);
+        for horizon in [20, 17] {
+            let cold = solver(&d, horizon).solve(&x0, &t, &settings, (None, None));
+            let mut from_longer = warm.clone();
+            let warmed =
+                solver(&d, horizon).solve(&x0, &t, &settings, (Some(&mut from_longer), None));
+            check_plan(&d, x0, r, &cold);
+            check_plan(&d, x0, r, &warmed);
+            assert_same_answer_in_fewer_iterations(&cold, &warmed);
+        }
+    }
+}
+
 /// `started` (from a warm start or a guess) has `cold`'s inputs to 1e-6 and cost to 1e-8
 /// relative, in fewer QP iterations.
 fn assert_same_answer_in_fewer_iterations(cold: &Outcome, started: &Outcome) {

@@ -2,7 +2,7 @@
 //! and the layout of the iterate (`z = (v, e)`, `v_k` at `k m`, `e_k` at `N m + k n`)
 //! and of the rows (input bounds stage by stage, state bounds, terminal rows).
 
-use crate::qp::QpShape;
+use crate::qp::{Linearized, QpShape};
 
 use super::dense::{Dims, dot};
 use super::settings::RiccatiSettings;
@@ -102,6 +102,9 @@ pub struct WarmStart {
     /// The SQP's multipliers of the dynamics at its solution (`N n`), empty unless an
     /// SQP left them ([`Self::set_costates`]).
     costates: Vec<f64>,
+    /// The SQP's last iterate and its linearization, empty (horizon 0) unless an SQP
+    /// left them ([`Self::linearized_mut`]).
+    linearized: Linearized,
 }
 
 impl WarmStart {
@@ -128,9 +131,23 @@ impl WarmStart {
         if self.is_empty() { &[] } else { &self.costates }
     }
 
+    /// The SQP's last iterate and linearization kept with the solution, if it was made
+    /// for at least `horizon` stages.
+    pub(crate) fn linearized(&self, horizon: usize) -> Option<&Linearized> {
+        let kept = &self.linearized;
+        (!self.is_empty() && kept.horizon >= horizon).then_some(kept)
+    }
+
+    /// The buffers of the SQP's iterate and linearization, to fill (set its `horizon`
+    /// last; a solve that does not fill them leaves `horizon` 0).
+    pub(crate) fn linearized_mut(&mut self) -> &mut Linearized {
+        &mut self.linearized
+    }
+
     /// Forgets the solution.
     pub fn clear(&mut self) {
         self.horizon = 0;
+        self.linearized.horizon = 0;
     }
 }
 
