@@ -182,7 +182,31 @@ impl Dynamics {
         w: Option<&[f64]>,
     ) -> Linearization<'w> {
         let c = self.compiled();
-        let (n, p) = (c.n, c.p);
+        // The common small sizes as constants, so that the loops over rows of length
+        // `p` are unrolled and their bounds checks hoisted: on the ball and beam one
+        // sample with its Hessian took 36 500 instructions (callgrind) with the sizes
+        // read at run time, 27 700 with them constant.
+        match (c.n, c.p) {
+            (2, 3) => self.linearize_sized::<2, 3>(ws, x, u, w),
+            (3, 4) => self.linearize_sized::<3, 4>(ws, x, u, w),
+            (4, 5) => self.linearize_sized::<4, 5>(ws, x, u, w),
+            (4, 6) => self.linearize_sized::<4, 6>(ws, x, u, w),
+            _ => self.linearize_sized::<0, 0>(ws, x, u, w),
+        }
+    }
+
+    /// [`Self::linearize_in`] for `N` states and `P` variables, `0` for the spec's sizes
+    /// at run time.
+    fn linearize_sized<'w, const N: usize, const P: usize>(
+        &self,
+        ws: &'w mut Workspace,
+        x: &[f64],
+        u: &[f64],
+        w: Option<&[f64]>,
+    ) -> Linearization<'w> {
+        let c = self.compiled();
+        let n = if N == 0 { c.n } else { N };
+        let p = if P == 0 { c.p } else { P };
         assert!(
             x.len() == n && u.len() == p - n,
             "x and u of the spec's sizes"
@@ -216,12 +240,13 @@ impl Dynamics {
                 // Y_e and S_Y
                 let sens = &mut ws.sens[e * per..(e + 1) * per];
                 if stage == 0 {
-                    sens.copy_from_slice(&ws.sx);
+                    sens.copy_from_slice(&ws.sx[..per]);
                 } else {
                     for i in 0..n {
                         ws.probe[i] = ws.vars[i] + coef * ws.k[prev][i];
                     }
-                    for (s, (&a, &b)) in sens.iter_mut().zip(ws.sx.iter().zip(&ws.sk[prev])) {
+                    let from = ws.sx[..per].iter().zip(&ws.sk[prev][..per]);
+                    for (s, (&a, &b)) in sens.iter_mut().zip(from) {
                         *s = a + coef * b;
                     }
                 }
@@ -241,15 +266,16 @@ impl Dynamics {
                     ws.k[stage][i] = slots[c.f_out[i] as usize];
                 }
                 // S_k = J_x S_Y + [0 J_u], over J's entries that are not zero
-                let sk = &mut ws.sk[stage];
+                let sk = &mut ws.sk[stage][..per];
                 sk.fill(0.0);
                 for (&v, &(i, j, _)) in jac.iter().zip(&c.jacobian) {
+                    let row = &mut sk[i * p..][..p];
                     if j < n {
-                        for col in 0..p {
-                            sk[i * p + col] += v * sens[j * p + col];
+                        for (d, &s) in row.iter_mut().zip(&sens[j * p..][..p]) {
+                            *d += v * s;
                         }
                     } else {
-                        sk[i * p + j] += v;
+                        row[j] += v;
                     }
                 }
                 e += 1;
@@ -260,15 +286,20 @@ impl Dynamics {
                     ws.vars[i] += (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
                 }
                 let [s1, s2, s3, s4] = &ws.sk;
-                for idx in 0..per {
-                    ws.sx[idx] += (h / 6.0) * (s1[idx] + 2.0 * s2[idx] + 2.0 * s3[idx] + s4[idx]);
+                let sums = s1[..per]
+                    .iter()
+                    .zip(&s2[..per])
+                    .zip(&s3[..per])
+                    .zip(&s4[..per]);
+                for (x, (((&a, &b), &c), &d)) in ws.sx[..per].iter_mut().zip(sums) {
+                    *x += (h / 6.0) * (a + 2.0 * b + 2.0 * c + d);
                 }
             } else {
                 for i in 0..n {
                     ws.vars[i] += h * k1[i];
                 }
-                for idx in 0..per {
-                    ws.sx[idx] += h * ws.sk[0][idx];
+                for (x, &a) in ws.sx[..per].iter_mut().zip(&ws.sk[0][..per]) {
+                    *x += h * a;
                 }
             }
         }
@@ -279,7 +310,7 @@ impl Dynamics {
         let weighted_hessian = match w {
             Some(w) if c.has_hessian => {
                 assert_eq!(w.len(), n, "one weight per state");
-                self.curvature(ws, w, h, rk4);
+                self.curvature::<N, P>(ws, w, h, rk4);
                 Some(&ws.out_hessian[..])
             }
             _ => None,
@@ -292,9 +323,16 @@ impl Dynamics {
     }
 
     /// The backward pass and the curvature sum of the module docs, into `out_hessian`.
-    fn curvature(&self, ws: &mut Workspace, w: &[f64], h: f64, rk4: bool) {
+    fn curvature<const N: usize, const P: usize>(
+        &self,
+        ws: &mut Workspace,
+        w: &[f64],
+        h: f64,
+        rk4: bool,
+    ) {
         let c = self.compiled();
-        let (n, p) = (c.n, c.p);
+        let n = if N == 0 { c.n } else { N };
+        let p = if P == 0 { c.p } else { P };
         let per = n * p;
         let evals = ws.mu.len() / n;
         let stride = if rk4 { 4 } else { 1 };
@@ -348,7 +386,7 @@ impl Dynamics {
         }
         // Σ_e T_e' M_e T_e, T_e's rows the rows of S_Y (states) and unit rows (inputs)
         let nh = c.hessian.len();
-        let hs = &mut ws.out_hessian;
+        let hs = &mut ws.out_hessian[..p * p];
         hs.fill(0.0);
         for e in 0..evals {
             let sens = &ws.sens[e * per..(e + 1) * per];
@@ -361,24 +399,24 @@ impl Dynamics {
                 let tk = &sens[k.min(n - 1) * p..][..p];
                 match (j < n, k < n) {
                     (true, true) if j == k => {
-                        for r in 0..p {
-                            for c in 0..p {
-                                hs[r * p + c] += coef * (tj[r] * tj[c]);
+                        for (row, &tr) in hs.chunks_exact_mut(p).zip(tj) {
+                            for (h, &tc) in row.iter_mut().zip(tj) {
+                                *h += coef * (tr * tc);
                             }
                         }
                     }
                     (true, true) => {
-                        for r in 0..p {
-                            for c in 0..p {
-                                hs[r * p + c] += coef * (tj[r] * tk[c] + tk[r] * tj[c]);
+                        for (row, (&jr, &kr)) in hs.chunks_exact_mut(p).zip(tj.iter().zip(tk)) {
+                            for (h, (&jc, &kc)) in row.iter_mut().zip(tj.iter().zip(tk)) {
+                                *h += coef * (jr * kc + kr * jc);
                             }
                         }
                     }
                     // t_k = e_k: coef (t_j e_k' + e_k t_j')
                     (true, false) => {
-                        for r in 0..p {
-                            hs[r * p + k] += coef * tj[r];
-                            hs[k * p + r] += coef * tj[r];
+                        for (r, &t) in tj.iter().enumerate() {
+                            hs[r * p + k] += coef * t;
+                            hs[k * p + r] += coef * t;
                         }
                     }
                     _ if j == k => hs[j * p + j] += coef,
