@@ -87,10 +87,60 @@ pub(crate) struct Linearized {
     /// Absolute states (`(N + 1) n`, `x_0` first) and inputs (`N m`).
     pub(crate) x: Vec<f64>,
     pub(crate) u: Vec<f64>,
-    /// One stage per `k` (dynamics `A_k`, `B_k`, `c_k` and cost).
-    pub(crate) stages: Vec<Stage>,
+    /// The stages' numbers, one stage after another ([`Stage::extend_numbers`]): a few
+    /// buffers per warm start, however long the horizon, so that a request allocates
+    /// little.
+    pub(crate) stages: Vec<f64>,
     /// `|F(x_k, u_k) - x_{k+1}|`, `N n`.
     pub(crate) defects: Vec<f64>,
+}
+
+impl Stage {
+    /// Appends the stage's numbers to `out`: `A_k`, `B_k`, `c_k`, then its cost's
+    /// `Q_k`, `S_k`, `R_k`, `q_k`, `r_k` if it has one of its own.
+    pub(crate) fn extend_numbers(&self, out: &mut Vec<f64>) {
+        for part in self.parts() {
+            out.extend_from_slice(part);
+        }
+    }
+
+    /// Overwrites the stage's numbers from the front of `from` (as
+    /// [`Self::extend_numbers`] wrote them for a stage of the same sizes) and returns the
+    /// rest; `None` (and the stage unchanged) if `from` is too short.
+    pub(crate) fn set_numbers<'a>(&mut self, from: &'a [f64]) -> Option<&'a [f64]> {
+        let total: usize = self.parts().map(<[f64]>::len).sum();
+        if from.len() < total {
+            return None;
+        }
+        let mut rest = from;
+        let cost = self.cost.as_mut().map(|c| {
+            [
+                &mut c.q[..],
+                &mut c.s[..],
+                &mut c.r[..],
+                &mut c.ql[..],
+                &mut c.rl[..],
+            ]
+        });
+        let own = [&mut self.a[..], &mut self.b[..], &mut self.c[..]];
+        for part in own.into_iter().chain(cost.into_iter().flatten()) {
+            let (head, tail) = rest.split_at(part.len());
+            part.copy_from_slice(head);
+            rest = tail;
+        }
+        Some(rest)
+    }
+
+    /// The stage's numbers in the order of [`Self::extend_numbers`].
+    fn parts(&self) -> impl Iterator<Item = &[f64]> {
+        let cost = self
+            .cost
+            .iter()
+            .flat_map(|c| [&c.q[..], &c.s[..], &c.r[..], &c.ql[..], &c.rl[..]]);
+        [&self.a[..], &self.b[..], &self.c[..]]
+            .into_iter()
+            .chain(cost)
+    }
 }
 
 /// A stage cost of its own: `[e; v]'[Q_k S_k'; S_k R_k][e; v] + 2 q_k'e + 2 r_k'v` in

@@ -525,20 +525,21 @@ impl SqpSolver {
 
     /// The warm start's iterate and linearization when they were made for at least this
     /// horizon (a longer horizon's final iterate, from the same `x0`): its first `N`
-    /// stages as this solve's iterate and first QP, and their defects. `None` (nothing
-    /// changed) otherwise.
+    /// stages as this solve's iterate and first QP, and their defects. `None` otherwise
+    /// (the iterate unchanged; the first iteration linearizes).
     fn reuse(&mut self, x0: &[f64], warm: &WarmStart) -> Option<Defects> {
         let (n, m, horizon) = (self.n, self.m, self.horizon);
         let kept = warm.linearized(horizon)?;
         if kept.x.get(..n) != Some(x0) {
             return None;
         }
+        let (stages, _, _) = self.shape.stages_mut_with_costs();
+        let mut numbers = &kept.stages[..];
+        for stage in stages.iter_mut() {
+            numbers = stage.set_numbers(numbers)?;
+        }
         self.x.copy_from_slice(&kept.x[..(horizon + 1) * n]);
         self.u.copy_from_slice(&kept.u[..horizon * m]);
-        let (stages, _, _) = self.shape.stages_mut_with_costs();
-        for (stage, from) in stages.iter_mut().zip(&kept.stages) {
-            stage.clone_from(from);
-        }
         let mut defects = Defects {
             max: 0.0,
             sum: 0.0,
@@ -565,13 +566,9 @@ impl SqpSolver {
         kept.horizon = 0;
         kept.x.clone_from(&self.x);
         kept.u.clone_from(&self.u);
-        kept.stages.truncate(self.horizon);
-        let stages = &self.shape.stages;
+        kept.stages.clear();
         for k in 0..self.horizon {
-            match kept.stages.get_mut(k) {
-                Some(stage) => stage.clone_from(stages.at(k)),
-                None => kept.stages.push(stages.at(k).clone()),
-            }
+            self.shape.stages.at(k).extend_numbers(&mut kept.stages);
         }
         kept.defects.clone_from(&self.stage_defects);
         kept.horizon = self.horizon;
