@@ -739,10 +739,11 @@ impl SqpSolver {
         sum
     }
 
-    /// The converged solve's outcome: `inputs` rolled out on `F` from `x0`, its cost, and
-    /// `optimal` only if that plan passes the plan check.
+    /// The converged solve's outcome: `inputs` rolled out on `F` from `x0` (by the tape of
+    /// `f`, the same values as [`Dynamics::step`], which the controller rolls out with),
+    /// its cost, and `optimal` only if that plan passes the plan check.
     fn finish(
-        &self,
+        &mut self,
         x0: &[f64],
         target: &Target,
         inputs: Rows,
@@ -753,8 +754,8 @@ impl SqpSolver {
         let mut states = Vec::with_capacity((self.horizon + 1) * n);
         states.extend_from_slice(x0);
         for (k, u) in inputs.iter().enumerate() {
-            let next = self.dynamics.step::<f64>(&states[k * n..(k + 1) * n], u);
-            states.extend_from_slice(&next);
+            let next = self.dynamics.step_in(&mut self.ws, &states[k * n..(k + 1) * n], u);
+            states.extend_from_slice(next);
         }
         let cost = self.cost(&states, inputs.row_major(), target);
         if !cost.is_finite() || states.iter().any(|v| !v.is_finite()) {
