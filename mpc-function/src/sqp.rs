@@ -754,7 +754,9 @@ impl SqpSolver {
         let mut states = Vec::with_capacity((self.horizon + 1) * n);
         states.extend_from_slice(x0);
         for (k, u) in inputs.iter().enumerate() {
-            let next = self.dynamics.step_in(&mut self.ws, &states[k * n..(k + 1) * n], u);
+            let next = self
+                .dynamics
+                .step_in(&mut self.ws, &states[k * n..(k + 1) * n], u);
             states.extend_from_slice(next);
         }
         let cost = self.cost(&states, inputs.row_major(), target);
