@@ -540,30 +540,15 @@ impl SqpSolver {
         }
         self.x.copy_from_slice(&kept.x[..(horizon + 1) * n]);
         self.u.copy_from_slice(&kept.u[..horizon * m]);
-        let mut defects = Defects {
-            max: 0.0,
-            sum: 0.0,
-            staged: 0.0,
-        };
-        for stage in kept.defects[..horizon * n].chunks_exact(n) {
-            let mut stage_sum = 0.0;
-            for &d in stage {
-                defects.max = defects.max.max(d);
-                defects.sum += d;
-                stage_sum += d;
-            }
-            defects.staged += stage_sum;
-        }
         self.stage_defects
             .copy_from_slice(&kept.defects[..horizon * n]);
-        Some(defects)
+        Some(Defects::of(&self.stage_defects, n))
     }
 
     /// Leaves the iterate and its linearization (the stages of the QP just solved) with
     /// the warm start, for a shorter horizon ([`Self::reuse`]).
     fn keep(&self, warm: &mut WarmStart) {
         let kept = warm.linearized_mut();
-        kept.horizon = 0;
         kept.x.clone_from(&self.x);
         kept.u.clone_from(&self.u);
         kept.stages.clear();
@@ -610,11 +595,6 @@ impl SqpSolver {
     fn linearize(&mut self, target: &Target, convexify: bool, trial: bool) -> Defects {
         let (n, m) = (self.n, self.m);
         let p = n + m;
-        let mut defects = Defects {
-            max: 0.0,
-            sum: 0.0,
-            staged: 0.0,
-        };
         let exact = self.exact_hessian;
         let (x, u) = if trial {
             (&self.x_try, &self.u_try)
@@ -632,7 +612,6 @@ impl SqpSolver {
                 stage.b[i * m..(i + 1) * m].copy_from_slice(&lin.ab[i * p + n..(i + 1) * p]);
             }
             // c_k = F_k - x_r - A_k ē_k - B_k v̄_k
-            let mut stage_sum = 0.0;
             for i in 0..n {
                 let mut c = lin.f[i] - target.x_r[i];
                 for j in 0..n {
@@ -642,19 +621,14 @@ impl SqpSolver {
                     c -= stage.b[i * m + j] * (uk[j] - target.u_r[j]);
                 }
                 stage.c[i] = c;
-                let d = (lin.f[i] - x[(k + 1) * n + i]).abs();
-                self.stage_defects[k * n + i] = d;
-                defects.max = defects.max.max(d);
-                defects.sum += d;
-                stage_sum += d;
+                self.stage_defects[k * n + i] = (lin.f[i] - x[(k + 1) * n + i]).abs();
             }
-            defects.staged += stage_sum;
             if let (Some(cost), Some(curvature)) = (stage.cost.as_mut(), lin.weighted_hessian) {
                 self.hessian.copy_from_slice(curvature);
                 stage_cost(cost, (q, r), &mut self.hessian, (xk, uk, target), convexify);
             }
         }
-        defects
+        Defects::of(&self.stage_defects, n)
     }
 
     /// The ℓ1 violation of the state bounds (k = 1..N-1) and terminal rows of a point's
@@ -799,6 +773,27 @@ struct Defects {
     sum: f64,
     /// The same ℓ1 sum, stage by stage (the merit function's rounding).
     staged: f64,
+}
+
+impl Defects {
+    /// The sums of `|F(x_k, u_k) - x_{k+1}|`, `n` per stage.
+    fn of(stage_defects: &[f64], n: usize) -> Self {
+        let mut defects = Defects {
+            max: 0.0,
+            sum: 0.0,
+            staged: 0.0,
+        };
+        for stage in stage_defects.chunks_exact(n) {
+            let mut stage_sum = 0.0;
+            for &d in stage {
+                defects.max = defects.max.max(d);
+                defects.sum += d;
+                stage_sum += d;
+            }
+            defects.staged += stage_sum;
+        }
+        defects
+    }
 }
 
 /// A stage's cost of the exact-Hessian QP: `H̃ = blkdiag(Q, R) + Σ_i ν_i ∇²F_i` (the

@@ -37,6 +37,19 @@ impl fmt::Debug for Compiled {
 }
 
 impl Compiled {
+    /// `(n, p)`: the compile-time sizes `N`, `P` of a caller specialized for them, or
+    /// these tapes' own for `0`.
+    pub(crate) fn sizes<const N: usize, const P: usize>(&self) -> (usize, usize) {
+        debug_assert!(
+            N == 0 || (N, P) == (self.n, self.p),
+            "the sizes dispatched on"
+        );
+        (
+            if N == 0 { self.n } else { N },
+            if P == 0 { self.p } else { P },
+        )
+    }
+
     /// Compiles `f` (`n` expressions over `p` variables); the Hessian's tapes only when
     /// `with_hessian` (their size grows as `n p²`).
     pub(crate) fn new(f: &[Expr], p: usize, with_hessian: bool) -> Compiled {

@@ -205,8 +205,7 @@ impl Dynamics {
         w: Option<&[f64]>,
     ) -> Linearization<'w> {
         let c = self.compiled();
-        let n = if N == 0 { c.n } else { N };
-        let p = if P == 0 { c.p } else { P };
+        let (n, p) = c.sizes::<N, P>();
         assert!(
             x.len() == n && u.len() == p - n,
             "x and u of the spec's sizes"
@@ -331,8 +330,7 @@ impl Dynamics {
         rk4: bool,
     ) {
         let c = self.compiled();
-        let n = if N == 0 { c.n } else { N };
-        let p = if P == 0 { c.p } else { P };
+        let (n, p) = c.sizes::<N, P>();
         let per = n * p;
         let evals = ws.mu.len() / n;
         let stride = if rk4 { 4 } else { 1 };

@@ -138,8 +138,8 @@ impl WarmStart {
         (!self.is_empty() && kept.horizon >= horizon).then_some(kept)
     }
 
-    /// The buffers of the SQP's iterate and linearization, to fill (set its `horizon`
-    /// last; a solve that does not fill them leaves `horizon` 0).
+    /// The buffers of the SQP's iterate and linearization, to fill (its `horizon` last:
+    /// a cleared warm start has it 0).
     pub(crate) fn linearized_mut(&mut self) -> &mut Linearized {
         &mut self.linearized
     }
