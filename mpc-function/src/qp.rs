@@ -95,6 +95,39 @@ pub(crate) struct Linearized {
     pub(crate) defects: Vec<f64>,
 }
 
+/// What the cold starts of a sequential QP learned from one `x0` towards one target,
+/// kept with a warm start ([`crate::riccati::WarmStart`]) through the solves that fail
+/// (forgetting the solution leaves it), for the shorter horizons of the same chain
+/// ([`crate::sqp`], "Start").
+#[derive(Debug, Clone, Default)]
+pub(crate) struct ColdStart {
+    /// The state and target it was learned for (`None` before any).
+    x0: Vec<f64>,
+    target: Option<Target>,
+    /// The longest horizon whose linear MPC was proven infeasible; 0 for none.
+    pub(crate) linear_infeasible: usize,
+    /// The LQR policy's rollout and its linearization with zero multipliers (horizon 0
+    /// for none).
+    pub(crate) lqr: Linearized,
+}
+
+impl ColdStart {
+    /// Itself if it was learned from `x0` towards `target`; else emptied and theirs.
+    pub(crate) fn of(&mut self, x0: &[f64], target: &Target) -> &mut Self {
+        if self.x0 != x0 || self.target.as_ref() != Some(target) {
+            self.x0.clear();
+            self.x0.extend_from_slice(x0);
+            match &mut self.target {
+                Some(kept) => kept.clone_from(target),
+                None => self.target = Some(target.clone()),
+            }
+            self.linear_infeasible = 0;
+            self.lqr.horizon = 0;
+        }
+        self
+    }
+}
+
 impl Stage {
     /// Appends the stage's numbers to `out`: `A_k`, `B_k`, `c_k`, then its cost's
     /// `Q_k`, `S_k`, `R_k`, `q_k`, `r_k` if it has one of its own.

@@ -84,6 +84,21 @@
 //! four iterations to find its QP infeasible instead of two; `mpc-bench --states near`
 //! 30 % faster, the same answers in `tests/python/test_nonlinear_mpc_reference.py`.)
 //!
+//! The cold starts of one chain (one `x0` and target) share what they learn, which a
+//! failed solve does not forget (kept with the [`WarmStart`]):
+//!
+//! - A linear MPC that the Riccati solver proved infeasible at `N'` (its certificate)
+//!   is not solved again for `N < N'`: it is infeasible there too, since the terminal
+//!   set is invariant for the design's model under the LQR within the bounds, so a plan
+//!   of `N` stages extends to one of `N + 1` (with `terminal: none` nothing is
+//!   skipped).
+//! - The LQR start, whose rollout and linearization (with `ν = 0`) do not depend on
+//!   the horizon, is taken from the longest horizon that made it.
+//!
+//! The outcome is bit for bit a lone solve's, in fewer iterations
+//! (`tests/sqp.rs`); on `mpc-bench --states near`, the state whose 17 horizons all fail
+//! takes 17 % fewer instructions.
+//!
 //! Warm ([`WarmStart`], the solution of another horizon of the same request, as the
 //! linear warm chains): its multipliers start the first QP, and its multipliers of the
 //! dynamics (kept with it by the SQP that solved it) weigh the first QP's curvature for
@@ -137,7 +152,8 @@ use mpc_protocol::{Rows, Status};
 use plant_model::{Dynamics, Workspace};
 
 use crate::qp::{
-    Outcome, QpShape, Stage, StageCost, Target, before_solve, plan_violation, quad_form,
+    ColdStart, Linearized, Outcome, QpShape, Stage, StageCost, Target, before_solve,
+    plan_violation, quad_form,
 };
 use crate::riccati::{RiccatiSettings, RiccatiSolver, WarmStart};
 
@@ -379,18 +395,32 @@ impl SqpSolver {
             self.start(x0, target, rows.row_major());
         } else if warm.is_empty() {
             // Cold: the linear MPC's plan (the design's model), or the LQR policy if it
-            // has none, and the linear MPC's multipliers for the first QP.
-            let linear = self.linear.solve_warm(&self.linear_shape, x0, target, warm);
-            qp_iterations = linear.iterations;
-            if let (Status::Optimal, Some(states), Some(inputs)) =
-                (linear.status, &linear.states, &linear.inputs)
+            // has none, and the linear MPC's multipliers for the first QP. A linear MPC
+            // that a longer horizon's proved infeasible is not solved again.
+            let proven = warm.cold_start(x0, target).linear_infeasible >= self.horizon;
+            let linear = (!proven).then(|| {
+                let linear = self.linear.solve_warm(&self.linear_shape, x0, target, warm);
+                qp_iterations = linear.iterations;
+                linear
+            });
+            let status = linear.as_ref().map(|l| l.status);
+            if let Some(Outcome {
+                status: Status::Optimal,
+                states: Some(states),
+                inputs: Some(inputs),
+                ..
+            }) = &linear
             {
                 // Multiple shooting: the linear MPC's states as they are, defects and all.
                 self.x.copy_from_slice(states.row_major());
                 self.u.copy_from_slice(inputs.row_major());
                 self.nu.copy_from_slice(self.linear.costates());
             } else {
-                self.start(x0, target, &[]);
+                let cold = warm.cold_start(x0, target);
+                if status == Some(Status::Infeasible) && !self.shape.terminal_h_e.is_empty() {
+                    cold.linear_infeasible = cold.linear_infeasible.max(self.horizon);
+                }
+                pending = Some(self.lqr_start(x0, target, cold));
             }
         } else {
             // Warm: the solution of another horizon, with its multipliers of the dynamics
@@ -463,7 +493,7 @@ impl SqpSolver {
             }
             if step_inf <= settings.tol_step * (1.0 + scale) && defects.max <= settings.tol_defect {
                 warm.set_costates(&self.nu);
-                self.keep(warm);
+                self.store(warm.linearized_mut());
                 return self.finish(x0, target, inputs.clone(), sqp, qp_iterations);
             }
             // The line search on φ_ρ = J + ρ C.
@@ -524,13 +554,18 @@ impl SqpSolver {
     }
 
     /// The warm start's iterate and linearization when they were made for at least this
-    /// horizon (a longer horizon's final iterate, from the same `x0`): its first `N`
-    /// stages as this solve's iterate and first QP, and their defects. `None` otherwise
-    /// (the iterate unchanged; the first iteration linearizes).
+    /// horizon (a longer horizon's final iterate, from the same `x0`): [`Self::adopt`].
     fn reuse(&mut self, x0: &[f64], warm: &WarmStart) -> Option<Defects> {
+        self.adopt(x0, warm.linearized(self.horizon)?)
+    }
+
+    /// An iterate and its linearization made for at least this horizon from `x0`
+    /// (another horizon's, [`Self::store`]): its first `N` stages as this solve's
+    /// iterate and first QP, and their defects. `None` otherwise (the iterate unchanged;
+    /// the first iteration linearizes).
+    fn adopt(&mut self, x0: &[f64], kept: &Linearized) -> Option<Defects> {
         let (n, m, horizon) = (self.n, self.m, self.horizon);
-        let kept = warm.linearized(horizon)?;
-        if kept.x.get(..n) != Some(x0) {
+        if kept.horizon < horizon || kept.x.get(..n) != Some(x0) {
             return None;
         }
         let (stages, _, _) = self.shape.stages_mut_with_costs();
@@ -545,10 +580,9 @@ impl SqpSolver {
         Some(Defects::of(&self.stage_defects, n))
     }
 
-    /// Leaves the iterate and its linearization (the stages of the QP just solved) with
-    /// the warm start, for a shorter horizon ([`Self::reuse`]).
-    fn keep(&self, warm: &mut WarmStart) {
-        let kept = warm.linearized_mut();
+    /// Leaves the iterate and its linearization (the stages of the QP about to be solved
+    /// or just solved) in `kept`, for a shorter horizon ([`Self::adopt`]).
+    fn store(&self, kept: &mut Linearized) {
         kept.x.clone_from(&self.x);
         kept.u.clone_from(&self.u);
         kept.stages.clear();
@@ -559,10 +593,28 @@ impl SqpSolver {
         kept.horizon = self.horizon;
     }
 
+    /// The cold start without a linear plan: the LQR policy's rollout from `x0`
+    /// ([`Self::start`]) linearized with zero multipliers (`ν` is zero before the first
+    /// QP). Both depend on the stage, not on the horizon, so a longer horizon's, kept in
+    /// `cold`, is taken as it is; else this one is made and kept there.
+    fn lqr_start(&mut self, x0: &[f64], target: &Target, cold: &mut ColdStart) -> Defects {
+        if let Some(defects) = self.adopt(x0, &cold.lqr) {
+            return defects;
+        }
+        let finite = self.start(x0, target, &[]);
+        let defects = self.linearize(target, false, false);
+        // A rollout that was not finite was replaced by one that depends on the horizon.
+        if finite && cold.lqr.horizon < self.horizon {
+            self.store(&mut cold.lqr);
+        }
+        defects
+    }
+
     /// The start: `inputs` (absolute, another horizon's) for the stages they cover, then
     /// the LQR policy clamped to the input bounds, rolled out on `F` from `x0`. A rollout
-    /// that is not finite is replaced by `x_k = x0` (the QP needs finite stages only).
-    fn start(&mut self, x0: &[f64], target: &Target, inputs: &[f64]) {
+    /// that is not finite is replaced by `x_k = x0` (the QP needs finite stages only);
+    /// returns whether the rollout was finite.
+    fn start(&mut self, x0: &[f64], target: &Target, inputs: &[f64]) -> bool {
         let (n, m) = (self.n, self.m);
         self.x[..n].copy_from_slice(x0);
         let shape = &self.shape;
@@ -582,11 +634,13 @@ impl SqpSolver {
             }
             next[..n].copy_from_slice(self.dynamics.step_in(&mut self.ws, xk, uk));
         }
-        if self.x.iter().any(|v| !v.is_finite()) {
+        let finite = self.x.iter().all(|v| v.is_finite());
+        if !finite {
             for k in 1..=self.horizon {
                 self.x.copy_within(..n, k * n);
             }
         }
+        finite
     }
 
     /// Linearizes every stage at the iterate (or, with `trial`, at the line search's trial

@@ -9,7 +9,7 @@ use std::sync::Arc;
 
 use mpc_function::RiccatiSettings;
 use mpc_function::qp::{Outcome, QpShape, Target};
-use mpc_function::riccati::WarmStart;
+use mpc_function::riccati::{RiccatiSolver, WarmStart};
 use mpc_function::sqp::{SqpSettings, SqpSolver};
 use mpc_protocol::{Rows, Status};
 use nalgebra::DVector;
@@ -178,6 +178,87 @@ fn a_longer_horizons_solution_starts_a_shorter_one_from_its_iterate_and_lineariz
             check_plan(&d, x0, r, &warmed);
             assert_same_answer_in_fewer_iterations(&cold, &warmed);
         }
+    }
+}
+
+#[test]
+fn the_linear_mpc_a_longer_horizon_proved_infeasible_is_not_solved_again() {
+    // One chain, longest first, as the engine runs it. A horizon that starts cold (no
+    // solution before it) gives exactly the answer of a solve on its own: the linear MPC
+    // that a longer horizon proved infeasible, and the LQR start that horizon
+    // linearized, are taken as they are, which saves iterations and changes no bit.
+    let d = design();
+    let settings = SqpSettings::default();
+    for (x0, r) in [([-0.52, 0.0, 0.0], 0.45), ([-0.3, 0.2, 0.05], 0.45)] {
+        let t = target(&d, r);
+        let mut warm = WarmStart::default();
+        let mut saved = 0;
+        for horizon in (6..=22).rev() {
+            let cold_start = warm.is_empty();
+            let chained = solver(&d, horizon).solve(&x0, &t, &settings, (Some(&mut warm), None));
+            if chained.status == Status::Optimal {
+                check_plan(&d, x0, r, &chained);
+            }
+            if !cold_start {
+                continue;
+            }
+            let alone = solver(&d, horizon).solve(&x0, &t, &settings, (None, None));
+            assert_eq!(
+                (&chained.status, &chained.inputs, &chained.states),
+                (&alone.status, &alone.inputs, &alone.states),
+                "N = {horizon}"
+            );
+            assert_eq!(chained.cost.map(f64::to_bits), alone.cost.map(f64::to_bits));
+            assert!(chained.iterations <= alone.iterations, "N = {horizon}");
+            if chained.iterations < alone.iterations {
+                saved += 1;
+            }
+        }
+        // From [-0.52, 0, 0] the linear MPC has no plan below N = 19; from
+        // [-0.3, 0.2, 0.05] below N = 15.
+        assert!(saved >= 8, "{saved} horizons saved iterations from {x0:?}");
+    }
+}
+
+#[test]
+fn the_linear_mpcs_feasibility_only_grows_with_the_horizon() {
+    // What the chains rely on to skip a linear MPC: the terminal set is invariant for
+    // the design's model under the LQR, within the bounds, so a plan of N stages extends
+    // to one of N + 1; an infeasible horizon has only infeasible shorter ones.
+    for name in ["ball-and-beam-nonlinear", "ball-and-beam"] {
+        let d = Design::new(catalog::get(name).unwrap()).unwrap();
+        let shape = QpShape::new(&d);
+        let mut solvers: Vec<_> = (6..=22)
+            .map(|n| RiccatiSolver::new(&shape, n, &RiccatiSettings::default()).unwrap())
+            .collect();
+        let mut seed = 3u64;
+        let mut uniform = |lo: f64, hi: f64| {
+            seed = seed
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            lo + (hi - lo) * ((seed >> 11) as f64 / (1u64 << 53) as f64)
+        };
+        let mut infeasible = 0;
+        for _ in 0..60 {
+            let x0 = [uniform(-0.54, 0.54), uniform(-1.5, 1.5), uniform(-0.7, 0.7)];
+            let t = target(&d, uniform(-0.45, 0.45));
+            let statuses: Vec<Status> = solvers
+                .iter_mut()
+                .map(|s| s.solve(&shape, &x0, &t).status)
+                .collect();
+            let first_feasible = statuses
+                .iter()
+                .position(|s| *s != Status::Infeasible)
+                .unwrap_or(statuses.len());
+            infeasible += first_feasible;
+            assert!(
+                statuses[first_feasible..]
+                    .iter()
+                    .all(|s| *s != Status::Infeasible),
+                "{name} from {x0:?}: {statuses:?}"
+            );
+        }
+        assert!(infeasible > 0, "{name}: no infeasible horizon was tried");
     }
 }
 

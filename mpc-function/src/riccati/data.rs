@@ -2,7 +2,7 @@
 //! and the layout of the iterate (`z = (v, e)`, `v_k` at `k m`, `e_k` at `N m + k n`)
 //! and of the rows (input bounds stage by stage, state bounds, terminal rows).
 
-use crate::qp::{Linearized, QpShape};
+use crate::qp::{ColdStart, Linearized, QpShape, Target};
 
 use super::dense::{Dims, dot};
 use super::settings::RiccatiSettings;
@@ -105,6 +105,9 @@ pub struct WarmStart {
     /// The SQP's last iterate and its linearization, empty (horizon 0) unless an SQP
     /// left them ([`Self::linearized_mut`]).
     linearized: Linearized,
+    /// What the SQP's cold starts learned for the state and target of the chain; kept
+    /// when the solution is forgotten ([`Self::cold_start`]).
+    cold: ColdStart,
 }
 
 impl WarmStart {
@@ -144,7 +147,15 @@ impl WarmStart {
         &mut self.linearized
     }
 
-    /// Forgets the solution.
+    /// What the SQP's cold starts learned from `x0` towards `target` (emptied first if
+    /// it was learned for others). Forgetting the solution ([`Self::clear`]) leaves it:
+    /// what a cold start learns holds whatever the solves after it found.
+    pub(crate) fn cold_start(&mut self, x0: &[f64], target: &Target) -> &mut ColdStart {
+        self.cold.of(x0, target)
+    }
+
+    /// Forgets the solution (not what the nonlinear MPC's cold starts learned for its
+    /// state and target, which holds whatever the solves after them found).
     pub fn clear(&mut self) {
         self.horizon = 0;
         self.linearized.horizon = 0;
