@@ -182,6 +182,55 @@ fn a_longer_horizons_solution_starts_a_shorter_one_from_its_iterate_and_lineariz
 }
 
 #[test]
+fn the_kkt_test_at_a_qps_solution_saves_the_qp_that_would_confirm_it() {
+    // With `tol_stationarity` out of reach, only the step test can stop the solve: one
+    // more QP, whose step is below `tol_step`, confirms the point. The KKT test at the
+    // QP's solution stops there with the same answer, one QP earlier.
+    let d = design();
+    let by_step_only = SqpSettings {
+        tol_stationarity: f64::MIN_POSITIVE,
+        ..SqpSettings::default()
+    };
+    let sqp_iterations = |out: &Outcome| -> u32 {
+        out.message
+            .as_deref()
+            .and_then(|m| m.strip_prefix("SQP: "))
+            .and_then(|m| m.split(' ').next())
+            .and_then(|n| n.parse().ok())
+            .unwrap()
+    };
+    for (x0, r, horizon) in [
+        ([0.0, 0.0, 0.0], 0.45, 22),
+        ([0.4, 0.1, 0.02], 0.35, 17),
+        ([-0.4, 0.2, -0.2], -0.1, 16),
+    ] {
+        let t = target(&d, r);
+        let kkt = solver(&d, horizon).solve(&x0, &t, &SqpSettings::default(), (None, None));
+        let step = solver(&d, horizon).solve(&x0, &t, &by_step_only, (None, None));
+        check_plan(&d, x0, r, &kkt);
+        check_plan(&d, x0, r, &step);
+        assert_eq!(
+            sqp_iterations(&kkt) + 1,
+            sqp_iterations(&step),
+            "{x0:?}: {:?} vs {:?}",
+            kkt.message,
+            step.message
+        );
+        let (a, b) = (kkt.inputs.as_ref().unwrap(), step.inputs.as_ref().unwrap());
+        for (k, (ua, ub)) in a.iter().zip(b.iter()).enumerate() {
+            assert!(
+                (ua[0] - ub[0]).abs() <= 1e-7,
+                "u[{k}]: {} vs {}",
+                ua[0],
+                ub[0]
+            );
+        }
+        let (ca, cb) = (kkt.cost.unwrap(), step.cost.unwrap());
+        assert!((ca - cb).abs() <= 1e-10 * ca, "cost {ca} vs {cb}");
+    }
+}
+
+#[test]
 fn the_linear_mpc_a_longer_horizon_proved_infeasible_is_not_solved_again() {
     // One chain, longest first, as the engine runs it. A horizon that starts cold (no
     // solution before it) gives exactly the answer of a solve on its own: the linear MPC
