@@ -395,34 +395,42 @@ impl Dynamics {
                 }
                 let tj = &sens[j.min(n - 1) * p..][..p];
                 let tk = &sens[k.min(n - 1) * p..][..p];
+                // The upper triangle only (`r <= c`), mirrored below: each of its
+                // entries gets the same sums in the same order as the full matrix would.
                 match (j < n, k < n) {
                     (true, true) if j == k => {
-                        for (row, &tr) in hs.chunks_exact_mut(p).zip(tj) {
-                            for (h, &tc) in row.iter_mut().zip(tj) {
+                        for (r, &tr) in tj.iter().enumerate() {
+                            let row = &mut hs[r * p..][r..p];
+                            for (h, &tc) in row.iter_mut().zip(&tj[r..]) {
                                 *h += coef * (tr * tc);
                             }
                         }
                     }
                     (true, true) => {
-                        for (row, (&jr, &kr)) in hs.chunks_exact_mut(p).zip(tj.iter().zip(tk)) {
-                            for (h, (&jc, &kc)) in row.iter_mut().zip(tj.iter().zip(tk)) {
+                        for (r, (&jr, &kr)) in tj.iter().zip(tk).enumerate() {
+                            let row = &mut hs[r * p..][r..p];
+                            for (h, (&jc, &kc)) in row.iter_mut().zip(tj[r..].iter().zip(&tk[r..]))
+                            {
                                 *h += coef * (jr * kc + kr * jc);
                             }
                         }
                     }
-                    // t_k = e_k: coef (t_j e_k' + e_k t_j')
+                    // t_k = e_k: coef (t_j e_k' + e_k t_j'), twice on the diagonal
                     (true, false) => {
                         for (r, &t) in tj.iter().enumerate() {
-                            hs[r * p + k] += coef * t;
-                            hs[k * p + r] += coef * t;
+                            if r == k {
+                                hs[k * p + k] += coef * t;
+                            }
+                            hs[r.min(k) * p + r.max(k)] += coef * t;
                         }
                     }
-                    _ if j == k => hs[j * p + j] += coef,
-                    _ => {
-                        hs[j * p + k] += coef;
-                        hs[k * p + j] += coef;
-                    }
+                    _ => hs[j * p + k] += coef,
                 }
+            }
+        }
+        for r in 1..p {
+            for c in 0..r {
+                hs[r * p + c] = hs[c * p + r];
             }
         }
     }

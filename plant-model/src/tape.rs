@@ -447,7 +447,78 @@ impl Builder {
             next += 1;
         }
         let outputs = outputs.iter().map(|&o| renumber[o as usize]).collect();
-        (Tape { loads, consts, ops }, outputs)
+        let small =
+            (next as usize <= SMALL).then(|| ops.iter().map(|&op| SmallOp::of(op)).collect());
+        (
+            Tape {
+                loads,
+                consts,
+                ops,
+                small,
+            },
+            outputs,
+        )
+    }
+}
+
+/// The most slots of a tape whose instructions also have byte operands ([`SmallOp`]).
+const SMALL: usize = 256;
+
+/// An instruction of a tape of at most [`SMALL`] slots, its operands as bytes: reading
+/// them from a `[f64; SMALL]` needs no bounds check (the slots' are otherwise about a
+/// third of an instruction's cost). The same operations as [`Op`], the same bits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum SmallOp {
+    Neg(u8),
+    Add(u8, u8),
+    Sub(u8, u8),
+    Mul(u8, u8),
+    Div(u8, u8),
+    PowI(u8, i32),
+    PowF(u8, f64),
+    Call(Func, u8),
+    Sign(u8),
+}
+
+impl SmallOp {
+    /// `op` with its operands as bytes (of a tape of at most [`SMALL`] slots, with the
+    /// constants and variables loaded before the instructions).
+    fn of(op: Op) -> Self {
+        let b = |s: Slot| u8::try_from(s).expect("a slot of a small tape");
+        match op {
+            Op::Neg(a) => SmallOp::Neg(b(a)),
+            Op::Add(x, y) => SmallOp::Add(b(x), b(y)),
+            Op::Sub(x, y) => SmallOp::Sub(b(x), b(y)),
+            Op::Mul(x, y) => SmallOp::Mul(b(x), b(y)),
+            Op::Div(x, y) => SmallOp::Div(b(x), b(y)),
+            Op::PowI(a, k) => SmallOp::PowI(b(a), k),
+            Op::PowF(a, c) => SmallOp::PowF(b(a), c),
+            Op::Call(f, a) => SmallOp::Call(f, b(a)),
+            Op::Sign(a) => SmallOp::Sign(b(a)),
+            Op::Const(_) | Op::Var(_) => unreachable!("loaded before the instructions"),
+        }
+    }
+
+    #[inline(always)]
+    fn eval(self, v: &[f64; SMALL]) -> f64 {
+        let at = |s: u8| v[usize::from(s)];
+        match self {
+            SmallOp::Neg(a) => -at(a),
+            SmallOp::Add(a, b) => at(a) + at(b),
+            SmallOp::Sub(a, b) => at(a) - at(b),
+            SmallOp::Mul(a, b) => at(a) * at(b),
+            SmallOp::Div(a, b) => at(a) / at(b),
+            SmallOp::PowI(a, k) => at(a).powi(k),
+            SmallOp::PowF(a, c) => at(a).powf(c),
+            SmallOp::Call(f, a) => crate::expr::Real::call(at(a), f),
+            SmallOp::Sign(a) => {
+                if at(a) < 0.0 {
+                    -1.0
+                } else {
+                    1.0
+                }
+            }
+        }
     }
 }
 
@@ -458,6 +529,8 @@ pub(crate) struct Tape {
     loads: Vec<u32>,
     consts: Vec<f64>,
     ops: Vec<Op>,
+    /// The same instructions with byte operands, for a tape of at most [`SMALL`] slots.
+    small: Option<Vec<SmallOp>>,
 }
 
 impl Tape {
@@ -466,23 +539,101 @@ impl Tape {
         self.loads.len() + self.consts.len() + self.ops.len()
     }
 
-    /// Slots with the constants written ([`Self::eval`] keeps them).
+    /// Slots with the constants written ([`Self::eval`] keeps them); [`SMALL`] of them
+    /// at least for a tape with byte operands.
     pub(crate) fn new_slots(&self) -> Vec<f64> {
-        let mut s = vec![0.0; self.slots()];
+        let len = if self.small.is_some() {
+            SMALL
+        } else {
+            self.slots()
+        };
+        let mut s = vec![0.0; len];
         s[self.loads.len()..self.loads.len() + self.consts.len()].copy_from_slice(&self.consts);
         s
     }
 
     /// Runs the tape at `vars = [x..., u...]` into `slots` (from [`Self::new_slots`]).
+    ///
+    /// # Panics
+    ///
+    /// When `slots` is shorter than [`Self::new_slots`] made them.
     #[inline]
     pub(crate) fn eval(&self, vars: &[f64], slots: &mut [f64]) {
         for (slot, &v) in slots.iter_mut().zip(&self.loads) {
             *slot = vars[v as usize];
         }
         let first = self.loads.len() + self.consts.len();
+        if let Some(small) = &self.small {
+            let slots: &mut [f64; SMALL] = (&mut slots[..SMALL]).try_into().expect("SMALL slots");
+            for (i, op) in small.iter().enumerate() {
+                let value = op.eval(slots);
+                // `first + i` is below SMALL: the tape has at most SMALL slots.
+                slots[usize::from((first + i) as u8)] = value;
+            }
+            return;
+        }
         for (i, op) in self.ops.iter().enumerate() {
             let value = op.eval(slots);
             slots[first + i] = value;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `s = x0; s = sin(s x1 + c_k) / (1 + x1²) - c_k` for `k < terms`, as a tape, and
+    /// the same floating-point operations on `f64`.
+    fn chain(terms: usize) -> (Tape, Slot, impl Fn(f64, f64) -> f64) {
+        let mut b = Builder::default();
+        let (x0, x1) = (b.var(0), b.var(1));
+        let one = b.konst(1.0);
+        let sq = b.powi(x1, 2);
+        let den = b.add(one, sq);
+        let mut s = x0;
+        for k in 0..terms {
+            let c = b.konst(0.5 + k as f64);
+            let prod = b.mul(s, x1);
+            let arg = b.add(prod, c);
+            let sin = b.call(Func::Sin, arg);
+            let q = b.div(sin, den);
+            s = b.sub(q, c);
+        }
+        let (tape, out) = b.finish(&[s]);
+        let direct = move |x0: f64, x1: f64| {
+            let den = 1.0 + x1.powi(2);
+            let mut s = x0;
+            for k in 0..terms {
+                let c = 0.5 + k as f64;
+                s = (s * x1 + c).sin() / den - c;
+            }
+            s
+        };
+        (tape, out[0], direct)
+    }
+
+    #[test]
+    fn small_and_large_tapes_compute_the_same_bits_as_the_arithmetic() {
+        for (terms, small) in [(3, true), (40, true), (60, false), (200, false)] {
+            let (tape, out, direct) = chain(terms);
+            assert_eq!(
+                tape.small.is_some(),
+                small,
+                "{terms} terms, {} slots",
+                tape.slots()
+            );
+            assert_eq!(tape.slots() <= SMALL, small);
+            let mut slots = tape.new_slots();
+            for (x0, x1) in [(0.3, -0.7), (-1.25, 0.1), (2.0, 1.5)] {
+                tape.eval(&[x0, x1], &mut slots);
+                let want = direct(x0, x1);
+                assert_eq!(
+                    slots[out as usize].to_bits(),
+                    want.to_bits(),
+                    "{terms} terms"
+                );
+            }
         }
     }
 }
