@@ -104,7 +104,14 @@
 //! - **optimal** when `‖r_p‖∞ <= tol (1 + ‖g‖∞)`, `‖r‖∞ <= tol (1 + scale)` and
 //!   `s'λ <= tol_gap`, and the returned plan passes the plan check every solver's plan
 //!   passes ([`crate::qp::plan_outcome`]); a converged solve whose plan fails it is
-//!   `failed`, never `optimal`.
+//!   `failed`, never `optimal`. A step keeps every slack and multiplier at least
+//!   `1e-14`, the solver's zero, so an active row with a multiplier above `1e5` keeps
+//!   `s λ` above the default `tol_gap` however long the solve goes on: the gap test then
+//!   sums only the rows where neither is at that floor (a row at the floor is
+//!   complementary to it). Without this, the SQP's QPs whose multipliers grow large
+//!   (near infeasibility) stalled at `s'λ = 1.4e-9` with both residuals at `1e-14` until
+//!   the iteration limit, then again convexified: on `mpc-bench --states near`, the
+//!   all-infeasible state's N = 22 took 143 QP iterations instead of 62 at 0.35 m.
 //! - **infeasible** only with a certificate: for `λ ≥ 0` on the state and terminal rows
 //!   (the current multipliers, which grow along a Farkas direction when the QP is
 //!   infeasible), eliminate the states with the costates `μ_{N-1} = H'λ_N`,

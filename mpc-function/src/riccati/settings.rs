@@ -5,7 +5,9 @@
 pub struct RiccatiSettings {
     /// Primal and dual residual tolerance (relative, see the module docs).
     pub tol: f64,
-    /// Absolute tolerance on the complementarity `s'λ` (in the halved objective's units).
+    /// Absolute tolerance on the complementarity `s'λ` (in the halved objective's units;
+    /// the rows whose slack or multiplier is at the floor `1e-14` count as complementary,
+    /// module docs, "Statuses").
     pub tol_gap: f64,
     /// Largest number of iterations; a solve that needs more is `failed`.
     pub max_iter: u32,

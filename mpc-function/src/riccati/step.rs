@@ -161,7 +161,7 @@ impl RiccatiSolver {
             }
             if primal_done
                 && dual.rv_inf <= settings.tol * (1.0 + dual.scale)
-                && sums.gap <= settings.tol_gap
+                && (sums.gap <= settings.tol_gap || self.gap_off_floor() <= settings.tol_gap)
             {
                 return self.finish(shape, x0, target, iteration);
             }
@@ -241,6 +241,19 @@ impl RiccatiSolver {
                 settings.max_iter
             )),
         )
+    }
+
+    /// `s'λ` over the rows whose slack and multiplier are both above
+    /// [`POSITIVE_FLOOR`]: a row with either at the floor is complementary to the floor,
+    /// the solver's zero (an active row of a QP with a large multiplier keeps
+    /// `s λ = 10⁻¹⁴ λ` above `tol_gap` once `λ` passes `10⁵`, and would never stop).
+    fn gap_off_floor(&self) -> f64 {
+        self.s[..self.rows]
+            .iter()
+            .zip(&self.lam[..self.rows])
+            .filter(|&(&s, &l)| s > POSITIVE_FLOOR && l > POSITIVE_FLOOR)
+            .map(|(&s, &l)| s * l)
+            .sum()
     }
 
     /// The starting multipliers from `warm` (a solution of the same shape, see

@@ -286,3 +286,28 @@ fn stages_with_constant_terms_agree_with_clarabel_feasible_or_not() {
         "both feasible and infeasible draws: {statuses:?}"
     );
 }
+
+/// An active row's slack stops at the floor `1e-14`, so `s λ` cannot fall below
+/// `1e-14 λ`: with a gap tolerance under that, the solve still converges (the rows at
+/// the floor are complementary to it) to Clarabel's plan, instead of stalling until
+/// its iteration limit.
+#[test]
+fn an_active_row_whose_slack_reached_the_floor_counts_as_complementary() {
+    let d = design("paper-example");
+    let shape = QpShape::new(&d);
+    let target = shape.target(&d.origin());
+    let x0 = [3.0, 0.15];
+    let reference = HorizonSolver::new(&shape, 12, &SolverSettings::tight())
+        .unwrap()
+        .solve(&shape, &x0, &target);
+    assert_eq!(reference.status, Status::Optimal);
+    let settings = RiccatiSettings {
+        tol_gap: 1e-16,
+        ..RiccatiSettings::default()
+    };
+    let mut solver = RiccatiSolver::new(&shape, 12, &settings).unwrap();
+    let out = solver.solve(&shape, &x0, &target);
+    assert_eq!(out.status, Status::Optimal, "{out:?}");
+    assert!(out.iterations < settings.max_iter, "{out:?}");
+    assert_same_inputs(&out, &reference);
+}
