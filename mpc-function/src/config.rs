@@ -39,7 +39,7 @@ pub struct EngineConfig {
     /// for alone. Off (0) by default, so that in-process users such as the harness, whose
     /// execution-time model counts iterations per horizon as if the horizons ran in
     /// parallel, keep that model's meaning; the `mpc-function` binary uses
-    /// [`EngineConfig::DEFAULT_WARM_CHAINS`] (`--warm-chains`).
+    /// [`EngineConfig::binary_warm_chains`] (`--warm-chains`).
     pub warm_chains: usize,
     /// How many distinct inline specs keep their design and solvers (least recently used
     /// evicted); 0 disables the cache.
@@ -59,12 +59,34 @@ pub struct EngineConfig {
 }
 
 impl EngineConfig {
-    /// [`EngineConfig::warm_chains`] of the `mpc-function` binary and `mpc-bench`.
+    /// [`EngineConfig::warm_chains`] of the `mpc-function` binary and `mpc-bench` with
+    /// two worker threads or more ([`EngineConfig::binary_warm_chains`]).
     pub const DEFAULT_WARM_CHAINS: usize = 2;
     /// Default of [`EngineConfig::inline_cache`].
     pub const DEFAULT_INLINE_CACHE: usize = 16;
     /// Default of [`EngineConfig::max_inline_states`].
     pub const DEFAULT_MAX_INLINE_STATES: usize = 20;
+}
+
+impl EngineConfig {
+    /// The worker threads of `threads` (0: one per core, as [`EngineConfig::threads`]).
+    pub fn worker_threads(threads: usize) -> usize {
+        if threads == 0 {
+            std::thread::available_parallelism().map_or(1, std::num::NonZero::get)
+        } else {
+            threads
+        }
+    }
+
+    /// The warm chains of the `mpc-function` binary and `mpc-bench` when `--warm-chains`
+    /// is not given, for `threads` worker threads (0: one per core):
+    /// [`EngineConfig::DEFAULT_WARM_CHAINS`], but no more chains than threads. A chain
+    /// without a thread of its own only adds a cold start to every request: on one thread
+    /// the nonlinear `mpc-bench --states near` request took 12 % fewer instructions with
+    /// one chain than with two.
+    pub fn binary_warm_chains(threads: usize) -> usize {
+        Self::DEFAULT_WARM_CHAINS.min(Self::worker_threads(threads))
+    }
 }
 
 impl Default for EngineConfig {

@@ -81,11 +81,7 @@ impl Engine {
                 "max_horizons must be at least 1".into(),
             ));
         }
-        let threads = if config.threads == 0 {
-            std::thread::available_parallelism().map_or(1, std::num::NonZero::get)
-        } else {
-            config.threads
-        };
+        let threads = EngineConfig::worker_threads(config.threads);
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .thread_name(|i| format!("mpc-solve-{i}"))
@@ -360,6 +356,16 @@ mod tests {
         // 0: every horizon alone, in the schedule's order.
         assert_eq!(chains(&horizons, &down, 0), [[0], [2], [3], [1], [4]]);
         assert!(chains(&[], &[], 2).is_empty());
+    }
+
+    #[test]
+    fn the_binary_runs_no_more_warm_chains_than_worker_threads() {
+        assert_eq!(EngineConfig::binary_warm_chains(1), 1);
+        assert_eq!(EngineConfig::binary_warm_chains(2), 2);
+        assert_eq!(EngineConfig::binary_warm_chains(8), 2);
+        let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
+        assert_eq!(EngineConfig::worker_threads(0), cores);
+        assert_eq!(EngineConfig::binary_warm_chains(0), cores.min(2));
     }
 
     /// The 17-horizon request near the constraints, every horizon solved, on an engine

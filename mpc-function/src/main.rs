@@ -50,9 +50,10 @@ struct Cli {
     #[arg(long, default_value_t = 0)]
     threads: usize,
     /// Warm-started chains a request's horizons are solved in (0: every horizon starts
-    /// cold); at most this many threads work on one request.
-    #[arg(long, default_value_t = EngineConfig::DEFAULT_WARM_CHAINS)]
-    warm_chains: usize,
+    /// cold); at most this many threads work on one request. Default: 2, or 1 with one
+    /// worker thread.
+    #[arg(long)]
+    warm_chains: Option<usize>,
     /// QP solver: riccati (structure-exploiting interior point, handing undecided horizons
     /// to Clarabel) or clarabel (the reference).
     #[arg(long, default_value_t = SolverKind::Riccati)]
@@ -74,7 +75,9 @@ async fn main() -> anyhow::Result<()> {
             max_horizons: cli.max_horizons,
         },
         threads: cli.threads,
-        warm_chains: cli.warm_chains,
+        warm_chains: cli
+            .warm_chains
+            .unwrap_or_else(|| EngineConfig::binary_warm_chains(cli.threads)),
         max_inline_states: cli.max_inline_states,
         derive_from_shorter: !cli.solve_every_horizon,
         solver: cli.solver,

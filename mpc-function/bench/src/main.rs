@@ -62,9 +62,10 @@ struct Cli {
     /// Worker threads of the engine (0: one per core).
     #[arg(long, global = true, default_value_t = 0)]
     threads: usize,
-    /// Warm-started chains per request (0: every horizon starts cold).
-    #[arg(long, global = true, default_value_t = EngineConfig::DEFAULT_WARM_CHAINS)]
-    warm_chains: usize,
+    /// Warm-started chains per request (0: every horizon starts cold). Default: the
+    /// binary's, 2, or 1 with one worker thread.
+    #[arg(long, global = true)]
+    warm_chains: Option<usize>,
     /// The same reference in every request, or a different one in each.
     #[arg(long, value_enum, global = true, default_value_t = Reference::Fixed)]
     reference: Reference,
@@ -163,14 +164,10 @@ fn main() -> anyhow::Result<()> {
         settings.iterative_refinement = refinement;
     }
     let derive = !cli.solve_every_horizon;
-    let engine = || {
-        engine(
-            &settings,
-            derive,
-            cli.solver,
-            (cli.threads, cli.warm_chains),
-        )
-    };
+    let warm_chains = cli
+        .warm_chains
+        .unwrap_or_else(|| EngineConfig::binary_warm_chains(cli.threads));
+    let engine = || engine(&settings, derive, cli.solver, (cli.threads, warm_chains));
     println!(
         "problem {}, solver {}, {} worker threads, {} warm chains, {}, states {:?}, reference {:?}",
         cli.problem,
@@ -180,7 +177,7 @@ fn main() -> anyhow::Result<()> {
         } else {
             cli.threads.to_string()
         },
-        cli.warm_chains,
+        warm_chains,
         if derive {
             "longer horizons derived where exact"
         } else {
