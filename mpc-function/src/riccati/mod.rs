@@ -111,7 +111,7 @@
 //!   complementary to it). Without this, the SQP's QPs whose multipliers grow large
 //!   (near infeasibility) stalled at `s'λ = 1.4e-9` with both residuals at `1e-14` until
 //!   the iteration limit, then again convexified: on `mpc-bench --states near`, the
-//!   all-infeasible state's N = 22 took 143 QP iterations instead of 62 at 0.35 m.
+//!   all-infeasible state's N = 22 took 143 QP iterations instead of 63 at 0.35 m.
 //! - **infeasible** only with a certificate: for `λ ≥ 0` on the state and terminal rows
 //!   (the current multipliers, which grow along a Farkas direction when the QP is
 //!   infeasible), eliminate the states with the costates `μ_{N-1} = H'λ_N`,

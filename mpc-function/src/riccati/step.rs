@@ -135,6 +135,8 @@ impl RiccatiSolver {
         let settings = self.settings.clone();
         let rows = self.rows as f64;
         let mut alpha = 0.0;
+        // `s'λ` of the iteration before: a gap that stopped falling may be the floor's.
+        let mut last_gap = f64::INFINITY;
         for iteration in 0..=settings.max_iter {
             // The last step's s, λ and G z, then r_p, W, the predictor's t and G'λ, G't.
             let sums = self.residual_rows(d, shape, alpha);
@@ -161,10 +163,12 @@ impl RiccatiSolver {
             }
             if primal_done
                 && dual.rv_inf <= settings.tol * (1.0 + dual.scale)
-                && (sums.gap <= settings.tol_gap || self.gap_off_floor() <= settings.tol_gap)
+                && (sums.gap <= settings.tol_gap
+                    || (sums.gap > 0.5 * last_gap && self.gap_off_floor() <= settings.tol_gap))
             {
                 return self.finish(shape, x0, target, iteration);
             }
+            last_gap = sums.gap;
             if dual.certified {
                 return Outcome::without_plan(
                     Status::Infeasible,
@@ -247,6 +251,9 @@ impl RiccatiSolver {
     /// [`POSITIVE_FLOOR`]: a row with either at the floor is complementary to the floor,
     /// the solver's zero (an active row of a QP with a large multiplier keeps
     /// `s λ = 10⁻¹⁴ λ` above `tol_gap` once `λ` passes `10⁵`, and would never stop).
+    /// Summed only once the gap stopped falling (to more than half the iteration
+    /// before's) with both residuals converged: on every iteration that has them, the
+    /// pass cost the linear request 3 % more instructions.
     fn gap_off_floor(&self) -> f64 {
         self.s[..self.rows]
             .iter()
