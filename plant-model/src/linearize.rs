@@ -555,6 +555,9 @@ mod tests {
                 );
                 let lin = d.linearize_in(&mut ws, &x, &u, None);
                 assert_eq!(lin.f, &tree[..]);
+                let w = draw(&mut rng, d.states(), 3.0);
+                let lin = d.linearize_in(&mut ws, &x, &u, Some(&w));
+                assert_eq!(lin.f, &tree[..], "with the weighted Hessian");
             }
         }
     }
