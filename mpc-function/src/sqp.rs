@@ -44,7 +44,8 @@
 //! towards a far reference have an eigenvalue near -4); the Riccati factorization only
 //! needs the reduced Hessian (on the dynamics) positive definite, and succeeds exactly
 //! then. When it does not (a pivot, or no convergence), the same iteration is solved
-//! again with each stage block's eigenvalues raised to a small positive floor. (Raising
+//! again with each stage block's eigenvalues raised to a small positive floor (from the
+//! blocks already made: the model is not evaluated again). (Raising
 //! them always, or leaving out the curvature, the Gauss-Newton Hessian, converges
 //! linearly: from rest towards +0.45 m at N = 22, 29 and 60 iterations instead of 4.)
 //! With `n + m` above [`plant_model::Dynamics::MAX_HESSIAN_VARIABLES`] the QP takes the
@@ -273,6 +274,9 @@ pub struct SqpSolver {
     /// Hessian of the Lagrangian ((n + m)², row-major).
     ws: Workspace,
     hessian: Vec<f64>,
+    /// Whether the stages' costs are the last [`Self::linearize`]'s (not an adopted
+    /// linearization's, [`Self::adopt`]), for [`Self::convexify`].
+    linearized_here: bool,
     /// One stage's gradient of the Lagrangian (n + m, [`stage_stationarity`]).
     residual: Vec<f64>,
 }
@@ -339,6 +343,7 @@ impl SqpSolver {
             own_warm: WarmStart::default(),
             ws: dynamics.workspace(),
             hessian: vec![0.0; (n + m) * (n + m)],
+            linearized_here: false,
             residual: vec![0.0; n + m],
             dynamics,
         })
@@ -490,7 +495,7 @@ impl SqpSolver {
             if qp.status == Status::Failed && self.exact_hessian {
                 // The exact Hessian's reduced Hessian is not positive definite here (a
                 // Riccati pivot, or no convergence): the same iteration, convexified.
-                self.linearize(target, true, Point::Iterate);
+                self.convexify(target);
                 qp = self.qp.solve_warm(&self.shape, x0, target, warm);
                 qp_iterations = qp_iterations.saturating_add(qp.iterations);
             }
@@ -634,6 +639,7 @@ impl SqpSolver {
         if kept.horizon < horizon || kept.x.get(..n) != Some(x0) {
             return None;
         }
+        self.linearized_here = false;
         let (stages, _, _) = self.shape.stages_mut_with_costs();
         let mut numbers = &kept.stages[..];
         for stage in stages.iter_mut() {
@@ -759,11 +765,46 @@ impl SqpSolver {
                 stage_cost(cost, (q, r), &mut self.hessian, (xk, uk, target), convexify);
             }
         }
+        self.linearized_here = true;
         let mut defects = Defects::of(&self.stage_defects, n);
         if point == Point::FullStep {
             defects.stationarity = Some(stationarity);
         }
         defects
+    }
+
+    /// The stage costs of the iterate's QP with each stage block's eigenvalues raised
+    /// to the floor of [`stage_cost`], from the blocks `H_k` its linearization left in
+    /// them (the same bits as linearizing it again with `convexify`); after an adopted
+    /// linearization, by linearizing it again. The stages' dynamics stay the iterate's.
+    fn convexify(&mut self, target: &Target) {
+        if !self.linearized_here {
+            self.linearize(target, true, Point::Iterate);
+            return;
+        }
+        let (n, m) = (self.n, self.m);
+        let p = n + m;
+        let (stages, q, r) = self.shape.stages_mut_with_costs();
+        for (k, stage) in stages.iter_mut().enumerate() {
+            if let Some(cost) = stage.cost.as_mut() {
+                let h = &mut self.hessian;
+                for i in 0..n {
+                    h[i * p..i * p + n].copy_from_slice(&cost.q[i * n..(i + 1) * n]);
+                }
+                for i in 0..m {
+                    let row = (n + i) * p;
+                    h[row..row + n].copy_from_slice(&cost.s[i * n..(i + 1) * n]);
+                    h[row + n..row + p].copy_from_slice(&cost.r[i * m..(i + 1) * m]);
+                    for j in 0..n {
+                        h[j * p + n + i] = cost.s[i * n + j];
+                    }
+                }
+                floor_eigenvalues(h, p);
+                let xk = &self.x[k * n..(k + 1) * n];
+                let uk = &self.u[k * m..(k + 1) * m];
+                set_stage_cost(cost, (q, r), h, (xk, uk, target));
+            }
+        }
     }
 
     /// The defects of the trial point alone, from one sample of each stage
@@ -994,18 +1035,37 @@ fn stage_cost(
         }
     }
     if convexify {
-        let eigen = nalgebra::SymmetricEigen::new(nalgebra::DMatrix::from_row_slice(p, p, h));
-        let floor = 1e-8 * eigen.eigenvalues.amax().max(1.0);
-        let clipped = eigen.eigenvalues.map(|l| l.max(floor));
-        let floored = &eigen.eigenvectors
-            * nalgebra::DMatrix::from_diagonal(&clipped)
-            * eigen.eigenvectors.transpose();
-        for i in 0..p {
-            for j in 0..p {
-                h[i * p + j] = floored[(i, j)];
-            }
+        floor_eigenvalues(h, p);
+    }
+    set_stage_cost(cost, (q, r), h, (x, u, target));
+}
+
+/// `h` (p x p, symmetric) with its eigenvalues raised to at least
+/// `δ = 1e-8 max(1, |λ|max)`.
+fn floor_eigenvalues(h: &mut [f64], p: usize) {
+    let eigen = nalgebra::SymmetricEigen::new(nalgebra::DMatrix::from_row_slice(p, p, h));
+    let floor = 1e-8 * eigen.eigenvalues.amax().max(1.0);
+    let clipped = eigen.eigenvalues.map(|l| l.max(floor));
+    let floored = &eigen.eigenvectors
+        * nalgebra::DMatrix::from_diagonal(&clipped)
+        * eigen.eigenvectors.transpose();
+    for i in 0..p {
+        for j in 0..p {
+            h[i * p + j] = floored[(i, j)];
         }
     }
+}
+
+/// The stage cost of the QP Hessian block `h` (`H̃` of [`stage_cost`]) at `(x, u)`: its
+/// blocks, and the linear terms that make the QP's gradient there the objective's.
+fn set_stage_cost(
+    cost: &mut StageCost,
+    (q, r): (&[f64], &[f64]),
+    h: &[f64],
+    (x, u, target): (&[f64], &[f64], &Target),
+) {
+    let (n, m) = (x.len(), u.len());
+    let p = n + m;
     // z = [ē; v̄]
     let z = |j: usize| {
         if j < n {
