@@ -468,18 +468,25 @@ impl RiccatiSolver {
             dlam[i] = w[i] * gd + t[i];
             ds[i] = -rp[i] - gd;
         }
-        step_sums([s, lam, ds, dlam, inv_s, inv_lam], cap)
+        let rows = [s, lam, ds, dlam, inv_s, inv_lam];
+        // `Σ Δs Δλ` is the predictor's only (for `μ_aff`).
+        if predictor {
+            step_sums::<true>(rows, cap)
+        } else {
+            step_sums::<false>(rows, cap)
+        }
     }
 }
 
 /// The longest step up to `cap` that keeps `s + α Δs` and `λ + α Δλ` non-negative, and
-/// `Σ s Δλ + λ Δs`, `Σ Δs Δλ`, from equally long `[s, λ, Δs, Δλ, 1/s, 1/λ]`.
+/// `Σ s Δλ + λ Δs` and (with `SQUARE`, else 0) `Σ Δs Δλ`, from equally long
+/// `[s, λ, Δs, Δλ, 1/s, 1/λ]`.
 ///
 /// A row bounds the step by `s / -Δs` where `Δs < 0`, so the longest step is
 /// `1 / max(-Δs/s, -Δλ/λ)` over the rows (the reciprocals are those of the iteration, so
 /// no division per row). That maximum and the sums have no branch and are taken in
 /// [`LANES`] independent accumulators, so the loop vectorizes.
-fn step_sums(rows: [&[f64]; 6], cap: f64) -> StepSums {
+fn step_sums<const SQUARE: bool>(rows: [&[f64]; 6], cap: f64) -> StepSums {
     let [s, lam, ds, dlam, inv_s, inv_lam] = rows;
     let (mut cross, mut square, mut ratio) = ([0.0; LANES], [0.0; LANES], [0.0f64; LANES]);
     let max = |a: f64, b: f64| if b > a { b } else { a };
@@ -493,14 +500,18 @@ fn step_sums(rows: [&[f64]; 6], cap: f64) -> StepSums {
     for (((((s, l), ds), dl), is), il) in chunks {
         for k in 0..LANES {
             cross[k] += s[k] * dl[k] + l[k] * ds[k];
-            square[k] += ds[k] * dl[k];
+            if SQUARE {
+                square[k] += ds[k] * dl[k];
+            }
             ratio[k] = max(max(ratio[k], -ds[k] * is[k]), -dl[k] * il[k]);
         }
     }
     let full = s.len() / LANES * LANES;
     for i in full..s.len() {
         cross[0] += s[i] * dlam[i] + lam[i] * ds[i];
-        square[0] += ds[i] * dlam[i];
+        if SQUARE {
+            square[0] += ds[i] * dlam[i];
+        }
         ratio[0] = max(max(ratio[0], -ds[i] * inv_s[i]), -dlam[i] * inv_lam[i]);
     }
     let ratio = ratio.iter().fold(0.0f64, |a, &b| max(a, b));
