@@ -476,6 +476,9 @@ enum SmallOp {
     Div(u8, u8),
     PowI(u8, i32),
     PowF(u8, f64),
+    // `sin` and `cos` (the ball and beam's) without the dispatch over [`Func`].
+    Sin(u8),
+    Cos(u8),
     Call(Func, u8),
     Sign(u8),
 }
@@ -493,6 +496,8 @@ impl SmallOp {
             Op::Div(x, y) => SmallOp::Div(b(x), b(y)),
             Op::PowI(a, k) => SmallOp::PowI(b(a), k),
             Op::PowF(a, c) => SmallOp::PowF(b(a), c),
+            Op::Call(Func::Sin, a) => SmallOp::Sin(b(a)),
+            Op::Call(Func::Cos, a) => SmallOp::Cos(b(a)),
             Op::Call(f, a) => SmallOp::Call(f, b(a)),
             Op::Sign(a) => SmallOp::Sign(b(a)),
             Op::Const(_) | Op::Var(_) => unreachable!("loaded before the instructions"),
@@ -510,6 +515,8 @@ impl SmallOp {
             SmallOp::Div(a, b) => at(a) / at(b),
             SmallOp::PowI(a, k) => at(a).powi(k),
             SmallOp::PowF(a, c) => at(a).powf(c),
+            SmallOp::Sin(a) => at(a).sin(),
+            SmallOp::Cos(a) => at(a).cos(),
             SmallOp::Call(f, a) => crate::expr::Real::call(at(a), f),
             SmallOp::Sign(a) => {
                 if at(a) < 0.0 {
