@@ -1140,3 +1140,74 @@ fn stage_stationarity(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use plant_model::{Design, catalog};
+
+    use super::*;
+
+    /// The ball and beam's SQP at N = 12, its iterate the LQR rollout from the ball at
+    /// -0.45 m towards +0.4 m, with multipliers that make the exact Hessian indefinite.
+    fn at_an_iterate() -> (SqpSolver, Target) {
+        let d = Design::new(catalog::get("ball-and-beam-nonlinear").unwrap()).unwrap();
+        let shape = QpShape::new(&d);
+        let target = shape.target(&d.equilibrium_for_first_state(0.4).unwrap());
+        let dynamics = Arc::clone(d.spec.dynamics.as_ref().unwrap());
+        let mut sqp = SqpSolver::new(&shape, dynamics, 12, &RiccatiSettings::default()).unwrap();
+        assert!(sqp.start(&[-0.45, 0.0, 0.0], &target, &[]));
+        for (i, nu) in sqp.nu.iter_mut().enumerate() {
+            *nu = 40.0 * ((i as f64) * 0.7).sin();
+        }
+        (sqp, target)
+    }
+
+    fn costs(sqp: &SqpSolver) -> Vec<u64> {
+        (0..sqp.horizon)
+            .filter_map(|k| sqp.shape.stages.at(k).cost.as_ref())
+            .flat_map(|c| [&c.q, &c.s, &c.r, &c.ql, &c.rl])
+            .flatten()
+            .map(|v| v.to_bits())
+            .collect()
+    }
+
+    #[test]
+    fn convexifying_the_blocks_made_is_linearizing_again_convexified() {
+        let (mut sqp, target) = at_an_iterate();
+        sqp.linearize(&target, false, Point::Iterate);
+        let exact = costs(&sqp);
+        sqp.convexify(&target);
+        let floored = costs(&sqp);
+        assert_ne!(
+            floored, exact,
+            "the multipliers make some stage block indefinite"
+        );
+        sqp.linearize(&target, true, Point::Iterate);
+        assert_eq!(costs(&sqp), floored);
+    }
+
+    #[test]
+    fn a_trials_defects_alone_are_its_linearizations() {
+        let (mut sqp, target) = at_an_iterate();
+        sqp.x_try.clone_from(&sqp.x);
+        sqp.u_try.clone_from(&sqp.u);
+        for (i, x) in sqp.x_try.iter_mut().enumerate().skip(3) {
+            *x += 1e-3 * (i as f64).cos();
+        }
+        let alone = sqp.trial_defects();
+        let linearized = sqp.linearize(&target, false, Point::Trial);
+        assert!(alone.sum > 0.0);
+        assert_eq!(
+            (
+                alone.max.to_bits(),
+                alone.sum.to_bits(),
+                alone.staged.to_bits()
+            ),
+            (
+                linearized.max.to_bits(),
+                linearized.sum.to_bits(),
+                linearized.staged.to_bits()
+            )
+        );
+    }
+}
