@@ -447,22 +447,31 @@ impl Builder {
             next += 1;
         }
         let outputs = outputs.iter().map(|&o| renumber[o as usize]).collect();
-        let small =
-            (next as usize <= SMALL).then(|| ops.iter().map(|&op| SmallOp::of(op)).collect());
+        let code = if next as usize <= SMALL {
+            Code::Small(ops.into_iter().map(SmallOp::of).collect())
+        } else {
+            Code::Wide(ops)
+        };
         (
             Tape {
                 loads,
                 consts,
-                ops,
-                small,
+                code,
             },
             outputs,
         )
     }
 }
 
-/// The most slots of a tape whose instructions also have byte operands ([`SmallOp`]).
+/// The most slots of a tape whose instructions have byte operands ([`SmallOp`]).
 const SMALL: usize = 256;
+
+/// A tape's instructions: with byte operands for a tape of at most [`SMALL`] slots.
+#[derive(Debug, Clone, PartialEq)]
+enum Code {
+    Wide(Vec<Op>),
+    Small(Vec<SmallOp>),
+}
 
 /// An instruction of a tape of at most [`SMALL`] slots, its operands as bytes: reading
 /// them from a `[f64; SMALL]` needs no bounds check (the slots' are otherwise about a
@@ -535,24 +544,25 @@ impl SmallOp {
 pub(crate) struct Tape {
     loads: Vec<u32>,
     consts: Vec<f64>,
-    ops: Vec<Op>,
-    /// The same instructions with byte operands, for a tape of at most [`SMALL`] slots.
-    small: Option<Vec<SmallOp>>,
+    code: Code,
 }
 
 impl Tape {
     /// The number of slots an evaluation needs.
     pub(crate) fn slots(&self) -> usize {
-        self.loads.len() + self.consts.len() + self.ops.len()
+        let ops = match &self.code {
+            Code::Wide(ops) => ops.len(),
+            Code::Small(ops) => ops.len(),
+        };
+        self.loads.len() + self.consts.len() + ops
     }
 
     /// Slots with the constants written ([`Self::eval`] keeps them); [`SMALL`] of them
     /// at least for a tape with byte operands.
     pub(crate) fn new_slots(&self) -> Vec<f64> {
-        let len = if self.small.is_some() {
-            SMALL
-        } else {
-            self.slots()
+        let len = match self.code {
+            Code::Wide(_) => self.slots(),
+            Code::Small(_) => SMALL,
         };
         let mut s = vec![0.0; len];
         s[self.loads.len()..self.loads.len() + self.consts.len()].copy_from_slice(&self.consts);
@@ -570,18 +580,22 @@ impl Tape {
             *slot = vars[v as usize];
         }
         let first = self.loads.len() + self.consts.len();
-        if let Some(small) = &self.small {
-            let slots: &mut [f64; SMALL] = (&mut slots[..SMALL]).try_into().expect("SMALL slots");
-            for (i, op) in small.iter().enumerate() {
-                let value = op.eval(slots);
-                // `first + i` is below SMALL: the tape has at most SMALL slots.
-                slots[usize::from((first + i) as u8)] = value;
+        match &self.code {
+            Code::Small(ops) => {
+                let slots: &mut [f64; SMALL] =
+                    (&mut slots[..SMALL]).try_into().expect("SMALL slots");
+                for (i, op) in ops.iter().enumerate() {
+                    let value = op.eval(slots);
+                    // `first + i` is below SMALL: the tape has at most SMALL slots.
+                    slots[usize::from((first + i) as u8)] = value;
+                }
             }
-            return;
-        }
-        for (i, op) in self.ops.iter().enumerate() {
-            let value = op.eval(slots);
-            slots[first + i] = value;
+            Code::Wide(ops) => {
+                for (i, op) in ops.iter().enumerate() {
+                    let value = op.eval(slots);
+                    slots[first + i] = value;
+                }
+            }
         }
     }
 }
@@ -625,7 +639,7 @@ mod tests {
         for (terms, small) in [(3, true), (40, true), (60, false), (200, false)] {
             let (tape, out, direct) = chain(terms);
             assert_eq!(
-                tape.small.is_some(),
+                matches!(tape.code, Code::Small(_)),
                 small,
                 "{terms} terms, {} slots",
                 tape.slots()
