@@ -191,14 +191,6 @@ fn the_kkt_test_at_a_qps_solution_saves_the_qp_that_would_confirm_it() {
         tol_stationarity: f64::MIN_POSITIVE,
         ..SqpSettings::default()
     };
-    let sqp_iterations = |out: &Outcome| -> u32 {
-        out.message
-            .as_deref()
-            .and_then(|m| m.strip_prefix("SQP: "))
-            .and_then(|m| m.split(' ').next())
-            .and_then(|n| n.parse().ok())
-            .unwrap()
-    };
     for (x0, r, horizon) in [
         ([0.0, 0.0, 0.0], 0.45, 22),
         ([0.4, 0.1, 0.02], 0.35, 17),
@@ -216,17 +208,7 @@ fn the_kkt_test_at_a_qps_solution_saves_the_qp_that_would_confirm_it() {
             kkt.message,
             step.message
         );
-        let (a, b) = (kkt.inputs.as_ref().unwrap(), step.inputs.as_ref().unwrap());
-        for (k, (ua, ub)) in a.iter().zip(b.iter()).enumerate() {
-            assert!(
-                (ua[0] - ub[0]).abs() <= 1e-7,
-                "u[{k}]: {} vs {}",
-                ua[0],
-                ub[0]
-            );
-        }
-        let (ca, cb) = (kkt.cost.unwrap(), step.cost.unwrap());
-        assert!((ca - cb).abs() <= 1e-10 * ca, "cost {ca} vs {cb}");
+        assert_same_answer(&kkt, &step, (1e-7, 1e-10));
     }
 }
 
@@ -320,20 +302,32 @@ fn assert_same_answer_in_fewer_iterations(cold: &Outcome, started: &Outcome) {
         started.iterations,
         cold.iterations
     );
-    let (a, b) = (
-        cold.inputs.as_ref().unwrap(),
-        started.inputs.as_ref().unwrap(),
-    );
-    for (k, (ua, ub)) in a.iter().zip(b.iter()).enumerate() {
+    assert_same_answer(cold, started, (1e-6, 1e-8));
+}
+
+/// `b` has `a`'s inputs to `input_tol` and cost to `cost_tol` relative.
+fn assert_same_answer(a: &Outcome, b: &Outcome, (input_tol, cost_tol): (f64, f64)) {
+    let (ua, ub) = (a.inputs.as_ref().unwrap(), b.inputs.as_ref().unwrap());
+    for (k, (x, y)) in ua.iter().zip(ub.iter()).enumerate() {
         assert!(
-            (ua[0] - ub[0]).abs() <= 1e-6,
+            (x[0] - y[0]).abs() <= input_tol,
             "u[{k}]: {} vs {}",
-            ua[0],
-            ub[0]
+            x[0],
+            y[0]
         );
     }
-    let (ca, cb) = (cold.cost.unwrap(), started.cost.unwrap());
-    assert!((ca - cb).abs() <= 1e-8 * ca, "cost {ca} vs {cb}");
+    let (ca, cb) = (a.cost.unwrap(), b.cost.unwrap());
+    assert!((ca - cb).abs() <= cost_tol * ca, "cost {ca} vs {cb}");
+}
+
+/// The SQP iterations of an optimal outcome, from its message ("SQP: 4 iterations, ...").
+fn sqp_iterations(out: &Outcome) -> u32 {
+    out.message
+        .as_deref()
+        .and_then(|m| m.strip_prefix("SQP: "))
+        .and_then(|m| m.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap()
 }
 
 #[test]
@@ -342,13 +336,7 @@ fn an_iteration_limit_is_failed_never_optimal() {
     let (x0, r) = ([0.0, 0.0, 0.0], 0.45);
     let full = solver(&d, 22).solve(&x0, &target(&d, r), &SqpSettings::default(), (None, None));
     check_plan(&d, x0, r, &full);
-    let needed: u32 = full
-        .message
-        .as_deref()
-        .and_then(|m| m.strip_prefix("SQP: "))
-        .and_then(|m| m.split(' ').next())
-        .and_then(|n| n.parse().ok())
-        .unwrap();
+    let needed = sqp_iterations(&full);
     assert!(needed >= 2, "{needed}");
     for max_iter in 1..needed {
         let limited = SqpSettings {
