@@ -66,9 +66,7 @@ impl EngineConfig {
     pub const DEFAULT_INLINE_CACHE: usize = 16;
     /// Default of [`EngineConfig::max_inline_states`].
     pub const DEFAULT_MAX_INLINE_STATES: usize = 20;
-}
 
-impl EngineConfig {
     /// The worker threads of `threads` (0: one per core, as [`EngineConfig::threads`]).
     pub fn worker_threads(threads: usize) -> usize {
         if threads == 0 {

@@ -559,9 +559,14 @@ impl SqpSolver {
                 // its defects for the merit, its stages kept if it is accepted (nine
                 // full steps in ten are). A shorter one only rolls its stages forward
                 // for the defects, the same bits, and is linearized once accepted.
-                let linearized = alpha == 1.0 && !full_step_rejected;
+                let point = if alpha == 1.0 {
+                    Point::FullStep
+                } else {
+                    Point::Trial
+                };
+                let linearized = point == Point::FullStep && !full_step_rejected;
                 let at_trial = if linearized {
-                    self.linearize(target, false, Point::FullStep)
+                    self.linearize(target, false, point)
                 } else {
                     self.trial_defects()
                 };
@@ -573,16 +578,14 @@ impl SqpSolver {
                 if trial.is_finite()
                     && trial <= merit + ARMIJO * alpha * derivative.min(0.0) + rounding
                 {
-                    pending = Some(match (linearized, alpha == 1.0) {
-                        (true, _) => at_trial,
-                        (false, true) => self.linearize(target, false, Point::FullStep),
-                        (false, false) => self.linearize(target, false, Point::Trial),
+                    pending = Some(if linearized {
+                        at_trial
+                    } else {
+                        self.linearize(target, false, point)
                     });
                     break;
                 }
-                if alpha == 1.0 {
-                    full_step_rejected = true;
-                }
+                full_step_rejected |= point == Point::FullStep;
                 alpha *= 0.5;
                 if alpha < MIN_STEP {
                     warm.clear();
@@ -715,9 +718,10 @@ impl SqpSolver {
         finite
     }
 
-    /// Linearizes every stage at the iterate (or, with `trial`, at the line search's trial
-    /// point) into the QP's stages (with the exact Hessian, also each stage's cost: module
-    /// docs, "The Hessian"), and returns the defects `F(x̄_k, ū_k) - x̄_{k+1}`.
+    /// Linearizes every stage at `point` (the iterate, or the line search's trial point)
+    /// into the QP's stages (with the exact Hessian, also each stage's cost: module docs,
+    /// "The Hessian"), and returns the defects `F(x̄_k, ū_k) - x̄_{k+1}`; at the full step,
+    /// also the stationarity of the KKT test there (module docs, "Statuses").
     fn linearize(&mut self, target: &Target, convexify: bool, point: Point) -> Defects {
         let (n, m) = (self.n, self.m);
         let p = n + m;
