@@ -1,5 +1,7 @@
 //! The configuration of an [`Engine`](crate::Engine).
 
+use std::time::Duration;
+
 use mpc_protocol::Limits;
 
 use crate::clarabel::SolverSettings;
@@ -56,6 +58,25 @@ pub struct EngineConfig {
     /// execution-time model counts iterations) see every horizon solved; the
     /// `mpc-function` binary turns it on (`--solve-every-horizon` turns it off).
     pub derive_from_shorter: bool,
+    /// How long the design of one inline spec may take, from when it starts ([`crate::designs`]):
+    /// past it the spec is answered 422 `invalid_spec` (and that answer cached). Keep it
+    /// below the HTTP server-side timeout so that the client gets the reason.
+    pub inline_design_budget: Duration,
+    /// How many inline designs run at once, on threads of their own.
+    pub design_threads: usize,
+    /// How many inline designs may wait for a design thread; a new spec beyond is
+    /// answered 503 `overloaded` at once.
+    pub design_queue: usize,
+    /// How long the design of one spec loaded with [`crate::Engine::load_problems`]
+    /// (`--problems`) may take.
+    pub startup_design_budget: Duration,
+    /// Requests whose estimated work ([`crate::lanes`]) is at least this run on the heavy
+    /// lane's threads, so that they never hold the workers of cheap requests.
+    pub heavy_work: f64,
+    /// Threads of the heavy lane.
+    pub heavy_threads: usize,
+    /// How many heavy requests may wait for a heavy thread; beyond, 503 `overloaded`.
+    pub heavy_queue: usize,
 }
 
 impl EngineConfig {
@@ -66,6 +87,21 @@ impl EngineConfig {
     pub const DEFAULT_INLINE_CACHE: usize = 16;
     /// Default of [`EngineConfig::max_inline_states`].
     pub const DEFAULT_MAX_INLINE_STATES: usize = 20;
+    /// Default of [`EngineConfig::inline_design_budget`]: below the HTTP timeout of 2.5 s.
+    pub const DEFAULT_INLINE_DESIGN_BUDGET: Duration = Duration::from_millis(2000);
+    /// Default of [`EngineConfig::design_threads`]: one, so that designs never take more
+    /// than one core from the solves.
+    pub const DEFAULT_DESIGN_THREADS: usize = 1;
+    /// Default of [`EngineConfig::design_queue`].
+    pub const DEFAULT_DESIGN_QUEUE: usize = 8;
+    /// Default of [`EngineConfig::startup_design_budget`].
+    pub const DEFAULT_STARTUP_DESIGN_BUDGET: Duration = Duration::from_secs(300);
+    /// Default of [`EngineConfig::heavy_work`] (see [`crate::lanes`] for the unit).
+    pub const DEFAULT_HEAVY_WORK: f64 = 1e7;
+    /// Default of [`EngineConfig::heavy_threads`].
+    pub const DEFAULT_HEAVY_THREADS: usize = 1;
+    /// Default of [`EngineConfig::heavy_queue`].
+    pub const DEFAULT_HEAVY_QUEUE: usize = 4;
 
     /// The worker threads of `threads` (0: one per core, as [`EngineConfig::threads`]).
     pub fn worker_threads(threads: usize) -> usize {
@@ -100,6 +136,13 @@ impl Default for EngineConfig {
             inline_cache: Self::DEFAULT_INLINE_CACHE,
             max_inline_states: Self::DEFAULT_MAX_INLINE_STATES,
             derive_from_shorter: false,
+            inline_design_budget: Self::DEFAULT_INLINE_DESIGN_BUDGET,
+            design_threads: Self::DEFAULT_DESIGN_THREADS,
+            design_queue: Self::DEFAULT_DESIGN_QUEUE,
+            startup_design_budget: Self::DEFAULT_STARTUP_DESIGN_BUDGET,
+            heavy_work: Self::DEFAULT_HEAVY_WORK,
+            heavy_threads: Self::DEFAULT_HEAVY_THREADS,
+            heavy_queue: Self::DEFAULT_HEAVY_QUEUE,
         }
     }
 }

@@ -4,6 +4,7 @@
 //! [`crate::solvers`].
 
 use std::fmt;
+use std::panic::AssertUnwindSafe;
 use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
@@ -12,15 +13,16 @@ use mpc_protocol::{ProblemRef, ProblemsResponse, SolveRequest, SolveResponse, co
 use plant_model::{Design, catalog};
 
 use crate::config::EngineConfig;
+use crate::designs::Waiting;
 use crate::error::{ApiError, EngineError};
-use crate::registry::Registry;
+use crate::lanes::{Lane, Lanes};
+use crate::registry::{Entry, Problem, Registry};
 use crate::schedule::{micros, solve_horizons};
 
 struct Inner {
     config: EngineConfig,
-    threads: usize,
     registry: Registry,
-    pool: rayon::ThreadPool,
+    lanes: Lanes,
 }
 
 /// The MPC function's handler: `Clone + Send + Sync`, cheap to clone (an `Arc` inside).
@@ -38,7 +40,7 @@ impl fmt::Debug for Engine {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.debug_struct("Engine")
             .field("config", &self.inner.config)
-            .field("threads", &self.inner.threads)
+            .field("threads", &self.inner.lanes.workers.threads)
             .field("problems", &self.inner.registry.names())
             .finish_non_exhaustive()
     }
@@ -82,11 +84,6 @@ impl Engine {
             ));
         }
         let threads = EngineConfig::worker_threads(config.threads);
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .thread_name(|i| format!("mpc-solve-{i}"))
-            .build()
-            .map_err(|e| EngineError::Config(format!("cannot start worker threads: {e}")))?;
         let designer = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .thread_name(|i| format!("mpc-design-{i}"))
@@ -94,10 +91,9 @@ impl Engine {
             .map_err(|e| EngineError::Config(format!("cannot start design threads: {e}")))?;
         Ok(Self {
             inner: Arc::new(Inner {
-                threads,
-                registry: Registry::new(&config, designer),
+                lanes: Lanes::new(&config)?,
+                registry: Registry::new(&config, designer).map_err(EngineError::Config)?,
                 config,
-                pool,
             }),
         })
     }
@@ -105,7 +101,7 @@ impl Engine {
     /// Worker threads for the horizons of a request.
     #[must_use]
     pub fn threads(&self) -> usize {
-        self.inner.threads
+        self.inner.lanes.workers.threads
     }
 
     /// The configuration this engine was built with.
@@ -129,7 +125,9 @@ impl Engine {
     }
 
     /// As [`Engine::solve`], with the deadline and `total_time_us` counted from
-    /// `received` (when the request arrived, before it was read and parsed).
+    /// `received` (when the request arrived, before it was read and parsed). The calling
+    /// thread waits for an inline spec's design and, on a heavy request, for the heavy
+    /// lane ([`crate::lanes`]).
     ///
     /// # Errors
     ///
@@ -139,22 +137,82 @@ impl Engine {
         request: &SolveRequest,
         received: Instant,
     ) -> Result<SolveResponse, ApiError> {
-        self.solve_cancellable(request, received, &|| false)
+        let problem = match self.resolve(request)? {
+            Resolved::Named(entry) => entry_problem(&entry)?,
+            Resolved::Inline(waiting) => waiting.wait()?,
+        };
+        let lane = self.inner.lanes.of(&problem.design.spec, &request.horizons);
+        let _ticket = lane.admit()?;
+        let solve = || self.solve_problem(&problem, lane, request, received, &|| false);
+        if Arc::ptr_eq(lane, &self.inner.lanes.workers) {
+            // On the caller's thread and the workers, as the horizons always ran.
+            solve()
+        } else {
+            lane.pool.install(solve)
+        }
     }
 
-    /// As [`Engine::solve_since`]; once `cancelled` returns true (the client is gone),
-    /// the horizons not yet started are skipped instead of solved.
-    pub(crate) fn solve_cancellable(
+    /// As [`Engine::solve_since`] without blocking the caller: an inline design is awaited
+    /// (holding no thread), then the solve runs on its lane's threads ([`crate::lanes`]).
+    /// Dropping the future (a server-side timeout, a client gone) withdraws the request:
+    /// its design is cancelled if nobody else waits for it, and its horizons not yet
+    /// started are skipped.
+    pub(crate) async fn solve_async(
         &self,
-        request: &SolveRequest,
+        request: SolveRequest,
         received: Instant,
-        cancelled: &(dyn Fn() -> bool + Sync),
     ) -> Result<SolveResponse, ApiError> {
-        let problem = match request.problem_ref()? {
+        let lanes = &self.inner.lanes;
+        let (problem, lane) = match self.resolve(&request)? {
+            Resolved::Named(entry) => {
+                let lane = entry
+                    .spec()
+                    .map_or(&lanes.workers, |spec| lanes.of(spec, &request.horizons));
+                (Err(entry), Arc::clone(lane))
+            }
+            Resolved::Inline(waiting) => {
+                let problem = waiting.wait_async().await?;
+                let lane = Arc::clone(lanes.of(&problem.design.spec, &request.horizons));
+                (Ok(problem), lane)
+            }
+        };
+        let ticket = lane.admit()?;
+        let (tx, rx) = tokio::sync::oneshot::channel();
+        let engine = self.clone();
+        let on = Arc::clone(&lane);
+        let job = move || {
+            let _ticket = ticket;
+            let run = || -> Result<SolveResponse, ApiError> {
+                let problem = match problem {
+                    Ok(problem) => problem,
+                    // A catalog problem is designed here on first use (trusted, once).
+                    Err(entry) => entry_problem(&entry)?,
+                };
+                engine.solve_problem(&problem, &on, &request, received, &|| tx.is_closed())
+            };
+            // A panic must not take the worker thread (rayon aborts on an uncaught one).
+            let result = std::panic::catch_unwind(AssertUnwindSafe(run));
+            let _ = tx.send(result);
+        };
+        lane.pool.spawn_fifo(job);
+        match rx.await {
+            Ok(Ok(result)) => result,
+            Ok(Err(_)) | Err(_) => Err(ApiError::new(
+                500,
+                code::INTERNAL,
+                "the solve failed unexpectedly (a bug); the request itself may be fine",
+            )),
+        }
+    }
+
+    /// The problem a request names, or the inline spec's design to wait for.
+    fn resolve(&self, request: &SolveRequest) -> Result<Resolved, ApiError> {
+        match request.problem_ref()? {
             ProblemRef::Named(name) => self
                 .inner
                 .registry
                 .problem(name)
+                .map(Resolved::Named)
                 .ok_or_else(|| {
                     ApiError::new(
                         404,
@@ -164,11 +222,27 @@ impl Engine {
                             self.inner.registry.names().join(", ")
                         ),
                     )
-                })?
-                .get()
-                .map_err(|e| ApiError::new(500, code::INTERNAL, format!("cannot design {e}")))?,
-            ProblemRef::Inline(spec) => self.inner.registry.inline_problem(spec)?,
-        };
+                }),
+            ProblemRef::Inline(spec) => self
+                .inner
+                .registry
+                .inline
+                .request(spec)
+                .map(Resolved::Inline),
+        }
+    }
+
+    /// Validates the request against `problem` and solves its horizons on `lane`;
+    /// once `cancelled` returns true (the client is gone), the horizons not yet started
+    /// are skipped instead of solved.
+    fn solve_problem(
+        &self,
+        problem: &Problem,
+        lane: &Lane,
+        request: &SolveRequest,
+        received: Instant,
+        cancelled: &(dyn Fn() -> bool + Sync),
+    ) -> Result<SolveResponse, ApiError> {
         let valid = request.validate(problem.dims, self.inner.config.limits)?;
         let eq = match valid.reference() {
             None => problem.design.origin(),
@@ -178,10 +252,10 @@ impl Engine {
         };
         let target = problem.shape.target(&eq);
         let results = solve_horizons(
-            &self.inner.pool,
-            self.inner.threads,
+            &lane.pool,
+            lane.threads,
             &self.inner.config,
-            &problem,
+            problem,
             &target,
             &valid,
             received,
@@ -228,11 +302,19 @@ impl Engine {
     pub fn design(&self, name: &str) -> Option<Arc<Design>> {
         self.inner.registry.design(name)
     }
+}
 
-    /// Runs `job` on the engine's worker threads (for async callers that must not block).
-    pub(crate) fn spawn<F: FnOnce() + Send + 'static>(&self, job: F) {
-        self.inner.pool.spawn_fifo(job);
-    }
+/// What a request names: a registered problem, or an inline spec's design.
+enum Resolved {
+    Named(Arc<Entry>),
+    Inline(Waiting),
+}
+
+/// A registered problem's design (designed now on first use), or 500 if it has none.
+fn entry_problem(entry: &Entry) -> Result<Arc<Problem>, ApiError> {
+    entry
+        .get()
+        .map_err(|e| ApiError::new(500, code::INTERNAL, format!("cannot design {e}")))
 }
 
 #[cfg(test)]
@@ -530,9 +612,9 @@ mod tests {
         for (x, y) in a.results.iter().zip(&b.results) {
             assert_eq!((x.status, &x.inputs), (y.status, &y.inputs));
         }
-        assert_eq!(e.inner.registry.inline_cached(), 1);
+        assert_eq!(e.inner.registry.inline.cached_count(), 1);
         e.solve(&inline).unwrap();
-        assert_eq!(e.inner.registry.inline_cached(), 1);
+        assert_eq!(e.inner.registry.inline.cached_count(), 1);
     }
 
     #[test]

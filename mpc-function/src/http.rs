@@ -20,7 +20,6 @@
 //! [`mpc_protocol::code`] for the codes.
 
 use std::future::Future;
-use std::panic::AssertUnwindSafe;
 use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use std::{fmt, io};
@@ -90,6 +89,15 @@ pub struct AppOptions {
     pub log_requests: bool,
     /// Serve `POST /events`, where `lambda_http` routes raw (non-HTTP) invocations.
     pub lambda_pass_through: bool,
+    /// [`serve`] closes a connection that has not sent a complete request head within
+    /// this time. hyper starts the timer whenever it waits for a head, so it also bounds
+    /// how long a kept-alive connection may stay idle before its next request. Must be
+    /// above zero. Not used in Lambda mode (no connections).
+    pub header_read_timeout: Duration,
+    /// Most connections [`serve`] holds open at once (at least 1). At the cap it stops
+    /// accepting: new connections wait in the kernel's listen backlog, holding no
+    /// descriptor of the process, until an open one closes. Not used in Lambda mode.
+    pub max_connections: usize,
 }
 
 impl AppOptions {
@@ -97,6 +105,24 @@ impl AppOptions {
     pub const DEFAULT_BODY_LIMIT_BYTES: usize = 1 << 20;
     /// Default of [`AppOptions::timeout`]: below AWS Lambda's default of 3 s.
     pub const DEFAULT_TIMEOUT: Duration = Duration::from_millis(2500);
+    /// Default of [`AppOptions::header_read_timeout`]: 10 s. A client's request head
+    /// arrives within one round trip, and the function's clients send one every sample
+    /// (50 ms at 20 Hz), so only a stalled or hostile client, or a controller that
+    /// stopped asking, waits that long; four times the request timeout.
+    pub const DEFAULT_HEADER_READ_TIMEOUT: Duration = Duration::from_secs(10);
+    /// The largest default of [`AppOptions::max_connections`]; see
+    /// [`AppOptions::default_max_connections`].
+    pub const DEFAULT_MAX_CONNECTIONS: usize = 1024;
+
+    /// Default of [`AppOptions::max_connections`]: [`Self::DEFAULT_MAX_CONNECTIONS`], or
+    /// half the process's soft limit of open descriptors (`RLIMIT_NOFILE`, read from
+    /// `/proc/self/limits`) when that is lower, so that connections never take the
+    /// descriptors that files and the runtime need. Where the limit cannot be read,
+    /// [`Self::DEFAULT_MAX_CONNECTIONS`].
+    #[must_use]
+    pub fn default_max_connections() -> usize {
+        max_connections_for(open_files_limit())
+    }
 }
 
 impl Default for AppOptions {
@@ -107,8 +133,39 @@ impl Default for AppOptions {
             timeout: Self::DEFAULT_TIMEOUT,
             log_requests: true,
             lambda_pass_through: false,
+            header_read_timeout: Self::DEFAULT_HEADER_READ_TIMEOUT,
+            max_connections: Self::default_max_connections(),
         }
     }
+}
+
+/// [`AppOptions::default_max_connections`] for a soft descriptor limit (`None`: unknown
+/// or unlimited).
+fn max_connections_for(open_files: Option<u64>) -> usize {
+    let ceiling = AppOptions::DEFAULT_MAX_CONNECTIONS;
+    open_files.map_or(ceiling, |limit| {
+        usize::try_from(limit / 2).map_or(ceiling, |half| half.clamp(1, ceiling))
+    })
+}
+
+/// The process's soft limit of open descriptors (`RLIMIT_NOFILE`), from
+/// `/proc/self/limits`; `None` where there is no such file (not Linux) or the limit is
+/// `unlimited`.
+#[must_use]
+pub fn open_files_limit() -> Option<u64> {
+    std::fs::read_to_string("/proc/self/limits")
+        .ok()
+        .as_deref()
+        .and_then(soft_open_files_limit)
+}
+
+/// The soft limit of the `Max open files` row of a `/proc/<pid>/limits` text.
+fn soft_open_files_limit(limits: &str) -> Option<u64> {
+    limits
+        .lines()
+        .find_map(|line| line.strip_prefix("Max open files"))
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|soft| soft.parse().ok())
 }
 
 /// What the router serves with: the engine and the HTTP options.
@@ -361,30 +418,13 @@ async fn respond(
     }
 }
 
-/// Runs the solve on the engine's worker threads, so that no async worker blocks on it.
+/// Runs the solve without blocking an async worker ([`Engine::solve_async`]).
 async fn solve_on_workers(
     engine: &Engine,
     request: SolveRequest,
     received: Instant,
 ) -> Result<mpc_protocol::SolveResponse, ApiError> {
-    let (tx, rx) = tokio::sync::oneshot::channel();
-    let worker = engine.clone();
-    engine.spawn(move || {
-        // A panic must not take the worker thread (rayon aborts on an uncaught one).
-        // After a timeout the receiver is gone: skip the horizons not yet started.
-        let result = std::panic::catch_unwind(AssertUnwindSafe(|| {
-            worker.solve_cancellable(&request, received, &|| tx.is_closed())
-        }));
-        let _ = tx.send(result);
-    });
-    match rx.await {
-        Ok(Ok(result)) => result,
-        Ok(Err(_)) | Err(_) => Err(ApiError::new(
-            500,
-            code::INTERNAL,
-            "the solve failed unexpectedly (a bug); the request itself may be fine",
-        )),
-    }
+    engine.solve_async(request, received).await
 }
 
 fn check_json_content_type(headers: &HeaderMap) -> Result<(), ApiError> {
@@ -576,31 +616,124 @@ fn at_non_finite_token(bytes: &[u8], index: usize) -> bool {
 /// Serves `state` on `listener` until `shutdown` completes, then stops accepting and
 /// lets in-flight requests finish for at most `grace`.
 ///
+/// Each connection is a hyper HTTP/1 connection with
+/// [`AppOptions::header_read_timeout`]; at most [`AppOptions::max_connections`] are open
+/// at once, and while that many are, no connection is accepted (the kernel holds new
+/// ones in the listen backlog). On shutdown the listener is closed (connections still in
+/// its backlog are reset), idle connections are closed at once and busy ones after
+/// their response.
+///
 /// # Errors
 ///
-/// An I/O error of the listener.
+/// None so far: a failed `accept` is retried (after 1 s when it is not the peer's
+/// doing, such as the process being out of descriptors), as `axum::serve` did.
 pub async fn serve(
     listener: tokio::net::TcpListener,
     state: AppState,
     shutdown: impl Future<Output = ()> + Send + 'static,
     grace: Duration,
 ) -> io::Result<()> {
-    let (stopping_tx, mut stopping_rx) = tokio::sync::watch::channel(false);
-    let server = axum::serve(listener, app(state)).with_graceful_shutdown(async move {
-        shutdown.await;
-        let _ = stopping_tx.send(true);
-    });
-    let forced = async move {
-        let _ = stopping_rx.wait_for(|&stopping| stopping).await;
-        tokio::time::sleep(grace).await;
-    };
-    tokio::select! {
-        result = server.into_future() => result,
-        () = forced => {
-            eprintln!("mpc-function: in-flight requests did not finish within {} s; stopping", grace.as_secs());
-            Ok(())
+    let header_read_timeout = state.options.header_read_timeout;
+    let slots = Arc::new(tokio::sync::Semaphore::new(
+        state
+            .options
+            .max_connections
+            .clamp(1, tokio::sync::Semaphore::MAX_PERMITS),
+    ));
+    let router = app(state);
+    // `true` once shutdown began: every connection then shuts down gracefully.
+    let (stopping_tx, stopping_rx) = tokio::sync::watch::channel(false);
+    // Every connection holds a receiver; the sender is closed when all are gone.
+    let (open_tx, open_rx) = tokio::sync::watch::channel(());
+    let mut shutdown = std::pin::pin!(shutdown);
+    loop {
+        let slot = tokio::select! {
+            biased;
+            () = &mut shutdown => break,
+            slot = Arc::clone(&slots).acquire_owned() => slot,
+        };
+        let Ok(slot) = slot else {
+            unreachable!("the connection semaphore is never closed")
+        };
+        let accepted = tokio::select! {
+            biased;
+            () = &mut shutdown => break,
+            accepted = listener.accept() => accepted,
+        };
+        match accepted {
+            Ok((stream, _)) => {
+                tokio::spawn(serve_connection(
+                    stream,
+                    router.clone(),
+                    header_read_timeout,
+                    stopping_rx.clone(),
+                    (open_rx.clone(), slot),
+                ));
+            }
+            Err(e) if is_peer_error(&e) => {}
+            Err(e) => {
+                eprintln!("mpc-function: cannot accept a connection ({e}); retrying in 1 s");
+                tokio::select! {
+                    () = &mut shutdown => break,
+                    () = tokio::time::sleep(Duration::from_secs(1)) => {}
+                }
+            }
         }
     }
+    drop(listener);
+    let _ = stopping_tx.send(true);
+    drop(open_rx);
+    if tokio::time::timeout(grace, open_tx.closed()).await.is_err() {
+        eprintln!(
+            "mpc-function: in-flight requests did not finish within {} s; stopping",
+            grace.as_secs()
+        );
+    }
+    Ok(())
+}
+
+/// An `accept` error caused by the peer (it went away before it was accepted): the next
+/// connection can be accepted at once.
+fn is_peer_error(e: &io::Error) -> bool {
+    matches!(
+        e.kind(),
+        io::ErrorKind::ConnectionRefused
+            | io::ErrorKind::ConnectionAborted
+            | io::ErrorKind::ConnectionReset
+    )
+}
+
+/// Serves one connection until it closes: the client closes it, a request head does not
+/// arrive within `header_read_timeout`, an error, or shutdown (`stopping`) once it is
+/// idle. `_open` (the drain's receiver and the connection's slot under the cap) is
+/// released when it ends.
+async fn serve_connection(
+    stream: tokio::net::TcpStream,
+    router: Router,
+    header_read_timeout: Duration,
+    mut stopping: tokio::sync::watch::Receiver<bool>,
+    _open: (
+        tokio::sync::watch::Receiver<()>,
+        tokio::sync::OwnedSemaphorePermit,
+    ),
+) {
+    let mut builder = hyper::server::conn::http1::Builder::new();
+    builder
+        .timer(hyper_util::rt::TokioTimer::new())
+        .header_read_timeout(header_read_timeout);
+    let connection = builder.serve_connection(
+        hyper_util::rt::TokioIo::new(stream),
+        hyper_util::service::TowerToHyperService::new(router),
+    );
+    let mut connection = std::pin::pin!(connection);
+    tokio::select! {
+        // A header-read timeout, a malformed request or a reset: nothing to answer.
+        _ = connection.as_mut() => return,
+        // Also when `serve` is gone (the sender dropped): shut down too.
+        _ = stopping.wait_for(|&stopping| stopping) => {}
+    }
+    connection.as_mut().graceful_shutdown();
+    let _ = connection.await;
 }
 
 #[cfg(test)]
@@ -696,6 +829,38 @@ mod tests {
         assert_eq!(format!("{key:?}"), "ApiKey(<redacted>)");
         assert!(ApiKey::new("").is_none());
         assert!(ApiKey::new("new\nline").is_none());
+    }
+
+    #[test]
+    fn the_soft_open_files_limit_is_read_from_proc_limits() {
+        let limits = "Limit                     Soft Limit           Hard Limit           Units     \n\
+                      Max cpu time              unlimited            unlimited            seconds   \n\
+                      Max open files            20000                40000                files     \n\
+                      Max locked memory         8388608              8388608              bytes     \n";
+        assert_eq!(soft_open_files_limit(limits), Some(20000));
+        let unlimited = limits.replace("20000                40000", "unlimited unlimited");
+        assert_eq!(soft_open_files_limit(&unlimited), None);
+        assert_eq!(
+            soft_open_files_limit("Max cpu time unlimited unlimited"),
+            None
+        );
+        // This process's (Linux: the file exists).
+        if std::path::Path::new("/proc/self/limits").exists() {
+            assert!(open_files_limit().is_some_and(|n| n > 0));
+        }
+    }
+
+    #[test]
+    fn the_default_connection_cap_is_at_most_half_the_descriptor_limit() {
+        assert_eq!(max_connections_for(Some(20_000)), 1024);
+        assert_eq!(max_connections_for(Some(2048)), 1024);
+        assert_eq!(max_connections_for(Some(1024)), 512);
+        assert_eq!(max_connections_for(Some(1)), 1);
+        assert_eq!(max_connections_for(None), 1024);
+        assert_eq!(
+            AppOptions::default().max_connections,
+            max_connections_for(open_files_limit())
+        );
     }
 
     #[test]

@@ -14,6 +14,15 @@ use mpc_protocol::Limits;
 /// How long in-flight requests may take to finish after SIGTERM or SIGINT.
 const SHUTDOWN_GRACE: Duration = Duration::from_secs(10);
 
+/// Default of `--header-read-timeout-ms`.
+#[allow(clippy::cast_possible_truncation)] // 10 000 ms
+const DEFAULT_HEADER_READ_TIMEOUT_MS: u64 =
+    AppOptions::DEFAULT_HEADER_READ_TIMEOUT.as_millis() as u64;
+
+/// Descriptors kept for everything but connections (stdio, the runtime, the listener,
+/// spec files) when `--max-connections` is checked against the open-files limit.
+const RESERVED_DESCRIPTORS: u64 = 64;
+
 /// The stateless MPC function (HTTP/JSON; AWS Lambda compatible).
 #[derive(Debug, Parser)]
 #[command(name = "mpc-function", version)]
@@ -46,9 +55,40 @@ struct Cli {
     /// below the platform's.
     #[arg(long, default_value_t = 2500)]
     timeout_ms: u64,
+    /// Close a connection that has not sent a complete request head within this many
+    /// milliseconds (also the longest a kept-alive connection waits idle between requests).
+    #[arg(long, default_value_t = DEFAULT_HEADER_READ_TIMEOUT_MS)]
+    header_read_timeout_ms: u64,
+    /// Most connections open at once; beyond it new connections wait in the listen
+    /// backlog until one closes [default: 1024, or half the open-files limit when lower].
+    #[arg(long, value_name = "N")]
+    max_connections: Option<usize>,
     /// Worker threads for the horizons of a request (0: one per core).
     #[arg(long, default_value_t = 0)]
     threads: usize,
+    /// Time budget of one inline spec's design in milliseconds: past it the spec is
+    /// answered 422 (keep it below --timeout-ms so that the client gets the reason).
+    #[arg(long, default_value_t = millis(EngineConfig::DEFAULT_INLINE_DESIGN_BUDGET), value_parser = clap::value_parser!(u64).range(1..))]
+    inline_design_budget_ms: u64,
+    /// Threads that design inline specs (designs never run on the solve workers).
+    #[arg(long, default_value_t = EngineConfig::DEFAULT_DESIGN_THREADS, value_parser = counts(1, 64))]
+    design_threads: usize,
+    /// Inline specs that may wait for a design thread; a new one beyond gets 503.
+    #[arg(long, default_value_t = EngineConfig::DEFAULT_DESIGN_QUEUE, value_parser = counts(0, 4096))]
+    design_queue: usize,
+    /// Time budget of each --problems spec's design at start-up, in seconds.
+    #[arg(long, default_value_t = EngineConfig::DEFAULT_STARTUP_DESIGN_BUDGET.as_secs(), value_parser = clap::value_parser!(u64).range(1..))]
+    startup_design_budget_s: u64,
+    /// Estimated work of a request (sum over its horizons of N (n + m)^3, plus the
+    /// model's evaluations for a nonlinear spec) from which it runs on the heavy lane.
+    #[arg(long, default_value_t = EngineConfig::DEFAULT_HEAVY_WORK)]
+    heavy_work: f64,
+    /// Threads of the heavy lane (requests at or above --heavy-work).
+    #[arg(long, default_value_t = EngineConfig::DEFAULT_HEAVY_THREADS, value_parser = counts(1, 64))]
+    heavy_threads: usize,
+    /// Heavy requests that may wait for a heavy thread; beyond, 503 at once.
+    #[arg(long, default_value_t = EngineConfig::DEFAULT_HEAVY_QUEUE, value_parser = counts(0, 4096))]
+    heavy_queue: usize,
     /// Warm-started chains a request's horizons are solved in (0: every horizon starts
     /// cold); at most this many threads work on one request. Default: 2, or 1 with one
     /// worker thread.
@@ -69,6 +109,9 @@ struct Cli {
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
+    if !(cli.heavy_work.is_finite() && cli.heavy_work >= 0.0) {
+        bail!("--heavy-work must be a finite number at least 0");
+    }
     let engine = Engine::with_catalog(EngineConfig {
         limits: Limits {
             max_horizon: cli.max_horizon,
@@ -81,6 +124,13 @@ async fn main() -> anyhow::Result<()> {
         max_inline_states: cli.max_inline_states,
         derive_from_shorter: !cli.solve_every_horizon,
         solver: cli.solver,
+        inline_design_budget: Duration::from_millis(cli.inline_design_budget_ms),
+        design_threads: cli.design_threads,
+        design_queue: cli.design_queue,
+        startup_design_budget: Duration::from_secs(cli.startup_design_budget_s),
+        heavy_work: cli.heavy_work,
+        heavy_threads: cli.heavy_threads,
+        heavy_queue: cli.heavy_queue,
         ..EngineConfig::default()
     })
     .context("cannot start the engine")?;
@@ -104,12 +154,32 @@ async fn main() -> anyhow::Result<()> {
     if cli.timeout_ms == 0 {
         bail!("--timeout-ms must be at least 1");
     }
+    if cli.header_read_timeout_ms == 0 {
+        bail!("--header-read-timeout-ms must be at least 1");
+    }
+    let max_connections = match cli.max_connections {
+        None => AppOptions::default_max_connections(),
+        Some(0) => bail!("--max-connections must be at least 1"),
+        Some(n) => {
+            let usable = mpc_function::http::open_files_limit()
+                .map(|limit| limit.saturating_sub(RESERVED_DESCRIPTORS));
+            if let Some(usable) = usable.filter(|&usable| n as u64 > usable) {
+                bail!(
+                    "--max-connections {n} is above the open-files limit less {RESERVED_DESCRIPTORS} \
+                     descriptors kept for the rest ({usable}); raise `ulimit -n` or lower it"
+                );
+            }
+            n
+        }
+    };
     let options = AppOptions {
         api_key,
         body_limit_bytes: cli.body_limit_bytes,
         timeout: Duration::from_millis(cli.timeout_ms),
         log_requests: !cli.quiet,
         lambda_pass_through: false,
+        header_read_timeout: Duration::from_millis(cli.header_read_timeout_ms),
+        max_connections,
     };
 
     if lambda::is_lambda() {
@@ -136,6 +206,17 @@ async fn main() -> anyhow::Result<()> {
     .context("server failed")?;
     println!("mpc-function: stopped");
     Ok(())
+}
+
+/// A duration's milliseconds, for a flag's default.
+#[allow(clippy::cast_possible_truncation)] // the defaults are seconds
+const fn millis(duration: Duration) -> u64 {
+    duration.as_millis() as u64
+}
+
+/// The parser of a count flag within `min..=max`.
+fn counts(min: u64, max: u64) -> clap::builder::RangedU64ValueParser<usize> {
+    clap::builder::RangedU64ValueParser::new().range(min..=max)
 }
 
 /// Completes on SIGTERM (what Knative, Cloud Run and container runtimes send) or SIGINT.

@@ -15,16 +15,15 @@
 //! a waiting request can never be the worker the design needs (see `design_apart`).
 
 use std::collections::HashMap;
-use std::num::NonZeroUsize;
 use std::path::Path;
 use std::sync::{Arc, Mutex, OnceLock, PoisonError, RwLock};
 
-use lru::LruCache;
-use mpc_protocol::{ProblemDims, ProblemSummary, ProblemsResponse, Status, code};
-use plant_model::{Design, ProblemSpec};
+use mpc_protocol::{ProblemDims, ProblemSummary, ProblemsResponse, Status};
+use plant_model::{Budget, Design, ProblemSpec};
 
 use crate::config::EngineConfig;
-use crate::error::{ApiError, EngineError};
+use crate::designs::InlineDesigns;
+use crate::error::EngineError;
 use crate::qp::{Outcome, QpShape, Target, precheck};
 use crate::riccati::WarmStart;
 use crate::solvers::SolverSet;
@@ -45,7 +44,7 @@ pub(crate) struct Problem {
 }
 
 impl Problem {
-    fn new(design: Design, max_horizon: u32) -> Self {
+    pub(crate) fn new(design: Design, max_horizon: u32) -> Self {
         let dims = ProblemDims {
             states: design.spec.states(),
             inputs: design.spec.inputs(),
@@ -143,6 +142,17 @@ impl Entry {
         }
     }
 
+    /// Its spec (`None` only for a lazy entry whose design failed).
+    pub(crate) fn spec(&self) -> Option<&ProblemSpec> {
+        if let Some((spec, _)) = &self.lazy {
+            return Some(spec);
+        }
+        match self.problem.get() {
+            Some(Ok(problem)) => Some(&problem.design.spec),
+            _ => None,
+        }
+    }
+
     /// The designed problem, designing it now if no one has yet (concurrent callers
     /// wait for the one that designs it); the design error's message if it has none.
     pub(crate) fn get(&self) -> Result<Arc<Problem>, String> {
@@ -214,47 +224,36 @@ struct Entries {
     by_name: HashMap<String, usize>,
 }
 
-/// 422 `invalid_spec` naming the problem with an inline spec.
-fn invalid_spec(message: &dyn std::fmt::Display) -> ApiError {
-    ApiError::new(
-        422,
-        code::INVALID_SPEC,
-        format!("invalid inline spec: {message}"),
-    )
-}
-
-/// The design of one inline spec, or why it has none; set by the first request of it.
-type InlineDesign = OnceLock<Result<Arc<Problem>, ApiError>>;
-
 /// Every problem an engine serves: registered ones ([`Entries`]) and the inline specs
-/// designed so far.
+/// ([`InlineDesigns`]).
 pub(crate) struct Registry {
     entries: RwLock<Entries>,
-    /// Inline specs by their canonical JSON text, least recently used evicted (`None`
-    /// when the cache is off). Each holds the design once it is done: the first request
-    /// of a spec designs it, and the requests that arrive meanwhile (the FMU's per-horizon
-    /// fan-out sends one per horizon at once) wait for that design instead of each
-    /// designing it again.
-    inline: Mutex<Option<LruCache<String, Arc<InlineDesign>>>>,
+    /// The inline specs' designs: cache, queue and design threads ([`crate::designs`]).
+    pub(crate) inline: InlineDesigns,
     /// [`mpc_protocol::Limits::max_horizon`]: how many solver pools a problem has.
     max_horizon: u32,
-    /// [`EngineConfig::max_inline_states`].
-    max_inline_states: usize,
     /// The threads that design problems on first use (see [`design_apart`]).
     designer: Arc<rayon::ThreadPool>,
+    /// [`EngineConfig::startup_design_budget`].
+    startup_budget: std::time::Duration,
 }
 
 impl Registry {
     /// No problems yet, with the limits of `config`; first-use designs run on
     /// `designer`.
-    pub(crate) fn new(config: &EngineConfig, designer: rayon::ThreadPool) -> Self {
-        Self {
+    ///
+    /// # Errors
+    ///
+    /// A message when the inline design threads cannot be started.
+    pub(crate) fn new(config: &EngineConfig, designer: rayon::ThreadPool) -> Result<Self, String> {
+        let designer = Arc::new(designer);
+        Ok(Self {
             entries: RwLock::new(Entries::default()),
-            inline: Mutex::new(NonZeroUsize::new(config.inline_cache).map(LruCache::new)),
+            inline: InlineDesigns::new(config, Arc::clone(&designer))?,
             max_horizon: config.limits.max_horizon,
-            max_inline_states: config.max_inline_states,
-            designer: Arc::new(designer),
-        }
+            designer,
+            startup_budget: config.startup_design_budget,
+        })
     }
 
     /// [`crate::Engine::load_problems`].
@@ -292,8 +291,9 @@ impl Registry {
                 source,
             })?;
             let name = format!("{} ({})", spec.name, file.display());
-            let design =
-                Design::new(spec).map_err(|source| EngineError::Design { name, source })?;
+            let budget = Budget::of(self.startup_budget);
+            let design = Design::within(spec, &budget)
+                .map_err(|source| EngineError::Design { name, source })?;
             designs.push(design);
         }
         self.insert(designs)
@@ -338,16 +338,6 @@ impl Registry {
         Ok(names)
     }
 
-    /// How many inline specs are cached.
-    #[cfg(test)]
-    pub(crate) fn inline_cached(&self) -> usize {
-        self.inline
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .as_ref()
-            .map_or(0, LruCache::len)
-    }
-
     /// [`crate::Engine::design_all`].
     pub(crate) fn design_all(&self) -> Vec<String> {
         let entries: Vec<Arc<Entry>> = self
@@ -385,66 +375,6 @@ impl Registry {
         let problem = self.problem(name)?.get().ok()?;
         Some(Arc::clone(&problem.design))
     }
-
-    /// The problem of an inline spec, from the cache or designed now (once, however
-    /// many requests of it arrive while it is designed).
-    pub(crate) fn inline_problem(
-        &self,
-        value: &serde_json::Value,
-    ) -> Result<Arc<Problem>, ApiError> {
-        // Keyed by the spec's JSON text as parsed (keys sorted, no spacing), computed
-        // outside the lock; a spec without one is designed and not cached.
-        let key = serde_json::to_string(value).ok();
-        let cached = |key: &String| {
-            let mut cache = self.inline.lock().unwrap_or_else(PoisonError::into_inner);
-            cache
-                .as_mut()
-                .and_then(|cache| cache.get(key).map(Arc::clone))
-        };
-        if let Some(cell) = key.as_ref().and_then(cached) {
-            // Designed, or being designed by the request that put it there (the closure
-            // only runs if that one panicked).
-            return cell
-                .get_or_init(|| self.parse_inline(value).and_then(|s| self.design_inline(s)))
-                .clone();
-        }
-        // Invalid specs are answered without taking a place in the cache.
-        let spec = self.parse_inline(value)?;
-        let cell = key.and_then(|key| {
-            let mut cache = self.inline.lock().unwrap_or_else(PoisonError::into_inner);
-            let cache = cache.as_mut()?;
-            Some(Arc::clone(
-                cache.get_or_insert(key, || Arc::new(InlineDesign::default())),
-            ))
-        });
-        match cell {
-            // Designed outside the cache's lock (a terminal set can take seconds);
-            // requests of the same spec wait here for the one design.
-            Some(cell) => cell.get_or_init(|| self.design_inline(spec)).clone(),
-            None => self.design_inline(spec),
-        }
-    }
-
-    /// An inline spec, parsed and within [`EngineConfig::max_inline_states`].
-    fn parse_inline(&self, value: &serde_json::Value) -> Result<ProblemSpec, ApiError> {
-        let spec = ProblemSpec::from_json_value(value).map_err(|e| invalid_spec(&e))?;
-        let max_states = self.max_inline_states;
-        if spec.states() > max_states {
-            return Err(invalid_spec(&format!(
-                "A: {} states, at most {max_states} are accepted in an inline spec (load larger problems with --problems)",
-                spec.states()
-            )));
-        }
-        Ok(spec)
-    }
-
-    fn design_inline(&self, spec: ProblemSpec) -> Result<Arc<Problem>, ApiError> {
-        match design_apart(&self.designer, spec) {
-            Ok(Ok(design)) => Ok(Arc::new(Problem::new(design, self.max_horizon))),
-            Ok(Err(e)) => Err(invalid_spec(&e)),
-            Err(e) => Err(ApiError::new(500, code::INTERNAL, e)),
-        }
-    }
 }
 
 #[cfg(test)]
@@ -470,57 +400,5 @@ mod tests {
         assert_eq!(job, None);
         let panicked = std::panic::catch_unwind(|| apart(|| panic!("design failed")));
         assert!(panicked.is_err(), "a panic reaches the caller");
-    }
-
-    #[test]
-    fn concurrent_requests_of_a_new_inline_spec_share_one_design() {
-        let registry = Registry::new(&EngineConfig::default(), designer());
-        let mut spec =
-            serde_json::to_value(plant_model::catalog::raw("ball-and-beam").unwrap()).unwrap();
-        spec["name"] = "inline-beam".into();
-        let barrier = std::sync::Barrier::new(4);
-        let problems: Vec<Arc<Problem>> = std::thread::scope(|scope| {
-            let workers: Vec<_> = (0..4)
-                .map(|_| {
-                    scope.spawn(|| {
-                        barrier.wait();
-                        registry.inline_problem(&spec).unwrap()
-                    })
-                })
-                .collect();
-            workers.into_iter().map(|w| w.join().unwrap()).collect()
-        });
-        assert!(problems.iter().all(|p| Arc::ptr_eq(p, &problems[0])));
-        assert_eq!(registry.inline_cached(), 1);
-        // A spec that parses but has no design (no state is weighted, so the LQR does
-        // not stabilize the unstable ball) is answered 422, and the answer is kept.
-        spec["Q"] = serde_json::json!([[0, 0, 0], [0, 0, 0], [0, 0, 0]]);
-        let first = registry.inline_problem(&spec).map(|_| ()).unwrap_err();
-        assert_eq!(first.status, 422, "{first:?}");
-        assert_eq!(registry.inline_cached(), 2, "{first:?}");
-        let second = registry.inline_problem(&spec).map(|_| ()).unwrap_err();
-        assert_eq!(first, second);
-        // A spec that does not parse takes no place in the cache.
-        spec["no_such_field"] = 1.into();
-        let third = registry.inline_problem(&spec).map(|_| ()).unwrap_err();
-        assert!(third.message.contains("no_such_field"), "{third:?}");
-        assert_eq!(registry.inline_cached(), 2);
-    }
-
-    #[test]
-    fn without_a_cache_every_request_designs_its_spec() {
-        let registry = Registry::new(
-            &EngineConfig {
-                inline_cache: 0,
-                ..EngineConfig::default()
-            },
-            designer(),
-        );
-        let spec =
-            serde_json::to_value(plant_model::catalog::raw("paper-example").unwrap()).unwrap();
-        let a = registry.inline_problem(&spec).unwrap();
-        let b = registry.inline_problem(&spec).unwrap();
-        assert!(!Arc::ptr_eq(&a, &b));
-        assert_eq!(registry.inline_cached(), 0);
     }
 }

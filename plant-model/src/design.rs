@@ -24,8 +24,11 @@
 //! ([`STEADY_STATE_MARGIN`] of each half-range); its slice at `θ = 0` is exactly the
 //! maximal positively invariant set of the regulator problem.
 
+use std::time::Duration;
+
 use nalgebra::{DMatrix, DVector};
 
+use crate::budget::{Budget, Exhausted};
 use crate::dynamics::Dynamics;
 use crate::linalg::{self, DareError};
 use crate::polytope::{self, LpOutcome, LpSolver, Polytope};
@@ -48,6 +51,9 @@ pub enum DesignError {
     /// The spec itself is invalid.
     #[error(transparent)]
     Spec(#[from] SpecError),
+    /// The design's [`Budget`] was spent or cancelled before it was done.
+    #[error("{0}")]
+    Budget(#[from] Exhausted),
 }
 
 fn field_error(field: &str, message: impl Into<String>) -> DesignError {
@@ -223,9 +229,79 @@ fn interval_of(rows: impl Iterator<Item = (f64, f64)>) -> Option<(f64, f64)> {
     (lo <= hi).then_some((lo, hi))
 }
 
+/// The least time a spec's design takes, estimated before it starts
+/// ([`Design::work_floor`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct WorkFloor {
+    /// The estimate.
+    pub time: Duration,
+    /// What it counts, for a message.
+    pub what: String,
+}
+
+/// Nanoseconds per unit of [`Design::work_floor`]: one integrator step of the
+/// linearization error bound costs this per byte of `f` and per variable. Measured on
+/// the ball and beam with 1000 sub-steps (`work_floor_is_a_floor` checks that the
+/// estimate stays below the time taken), and lowered by a factor of four so that a
+/// faster machine is not refused what it can do.
+const NS_PER_ENCLOSURE_UNIT: f64 = 0.25;
+
 impl Design {
-    /// Derives LQR, equilibria and terminal set from a spec.
+    /// The least time [`Design::new`] takes on `spec`, from the sizes alone: for a
+    /// nonlinear spec with a terminal set, one linearization error bound
+    /// ([`robust::linearization_error_bound`]) integrates `n + m + 1` dual-interval
+    /// samples over each of its `SUBDIVISIONS^(n + m)` boxes, and the robust set needs at
+    /// least one. Other designs are counted as free (their cost is in LPs whose number
+    /// depends on the set: the [`Budget`] bounds them).
+    #[must_use]
+    pub fn work_floor(spec: &ProblemSpec) -> WorkFloor {
+        let free = WorkFloor {
+            time: Duration::ZERO,
+            what: "no robust terminal set".into(),
+        };
+        let (Some(d), TerminalKind::Invariant) = (&spec.dynamics, spec.terminal) else {
+            return free;
+        };
+        let dims = spec.states() + spec.inputs();
+        let boxes = (robust::SUBDIVISIONS as f64).powi(i32::try_from(dims).unwrap_or(i32::MAX));
+        let integrator = d.integrator();
+        let evaluations = match integrator.method {
+            crate::dynamics::Method::Rk4 => 4.0,
+            crate::dynamics::Method::Euler => 1.0,
+        };
+        let size: usize = d.f_text().iter().map(String::len).sum();
+        let samples = boxes * (dims + 1) as f64;
+        let units =
+            samples * f64::from(integrator.substeps) * evaluations * size as f64 * dims as f64;
+        let ns = units * NS_PER_ENCLOSURE_UNIT;
+        WorkFloor {
+            time: Duration::try_from_secs_f64(ns * 1e-9).unwrap_or(Duration::MAX),
+            what: format!(
+                "one bound of the linearization error: {samples:.0} samples of {} sub-steps over {size} bytes of f",
+                integrator.substeps
+            ),
+        }
+    }
+
+    /// Derives LQR, equilibria and terminal set from a spec, without a time budget
+    /// ([`Design::within`] with [`Budget::unlimited`]).
+    ///
+    /// # Errors
+    ///
+    /// [`DesignError::Spec`] when the spec has no valid design, naming the field.
     pub fn new(spec: ProblemSpec) -> Result<Design, DesignError> {
+        Self::within(spec, &Budget::unlimited())
+    }
+
+    /// [`Design::new`] within `budget` ([`crate::budget`]): checked between the steps of
+    /// the terminal set, so that a design stops soon after its time runs out or it is
+    /// cancelled.
+    ///
+    /// # Errors
+    ///
+    /// [`DesignError::Spec`] as [`Design::new`]; [`DesignError::Budget`] when the budget
+    /// was spent first.
+    pub fn within(spec: ProblemSpec, budget: &Budget) -> Result<Design, DesignError> {
         let dare = linalg::dare(&spec.a, &spec.b, &spec.q, &spec.r).map_err(|e| match e {
             DareError::NotStabilizing(_) => field_error("Q", e.to_string()),
             _ => field_error("R", e.to_string()),
@@ -252,11 +328,12 @@ impl Design {
         };
         if design.spec.terminal == TerminalKind::Invariant {
             if let Some(dynamics) = design.spec.dynamics.clone() {
-                let (set, robust) = design.robust_invariant_set(&dynamics)?;
+                let (set, robust) = design.robust_invariant_set(&dynamics, budget)?;
                 design.terminal = Some(set);
                 design.robust = Some(robust);
             } else {
-                design.terminal = Some(design.invariant_set(&Bounds::of(&design.spec), None)?);
+                let bounds = Bounds::of(&design.spec);
+                design.terminal = Some(design.invariant_set(&bounds, None, budget)?);
             }
         }
         Ok(design)
@@ -359,7 +436,11 @@ impl Design {
 
     /// The robust terminal set of a nonlinear spec: the set of the first box, in the
     /// shrinking of [`crate::robust`], whose set is not empty, with what it allows.
-    fn robust_invariant_set(&self, d: &Dynamics) -> Result<(TerminalSet, RobustSet), DesignError> {
+    fn robust_invariant_set(
+        &self,
+        d: &Dynamics,
+        budget: &Budget,
+    ) -> Result<(TerminalSet, RobustSet), DesignError> {
         let base = Bounds::of(&self.spec);
         let finite = |v: &DVector<f64>| v.iter().all(|x| x.is_finite());
         if !(finite(&base.x_min)
@@ -399,28 +480,35 @@ impl Design {
                 "the first state cannot be set at an equilibrium",
             )
         })?;
-        let error_at = |scales: &[f64]| {
+        let error_at = |scales: &[f64]| -> Result<_, Exhausted> {
             let bounds = base.scaled_each(scales);
-            robust::linearization_error_bound(
+            Ok(robust::linearization_error_bound(
                 d,
                 &self.spec.a,
                 &self.spec.b,
                 &pairs(&bounds.x_min, &bounds.x_max),
                 &pairs(&bounds.u_min, &bounds.u_max),
                 &half,
-            )
+                budget,
+            )?
             .map(|w| {
                 (
                     w.iter().zip(&half).map(|(w, h)| w / h).sum::<f64>(),
                     w,
                     bounds,
                 )
-            })
+            }))
         };
         let mut scales = vec![1.0; n + m];
         for _ in 0..robust::MAX_SHRINKS {
-            if let Some((_, w, bounds)) = error_at(&scales) {
-                if let Ok(set) = self.invariant_set(&bounds, Some(&w)) {
+            if let Some((_, w, bounds)) = error_at(&scales)? {
+                // An empty or undetermined set is a reason to shrink; a spent budget
+                // ends the design.
+                let set = match self.invariant_set(&bounds, Some(&w), budget) {
+                    Err(DesignError::Budget(spent)) => return Err(spent.into()),
+                    other => other,
+                };
+                if let Ok(set) = set {
                     let gg = &set.g * &g;
                     if let Some((lo, hi)) = interval_of((0..set.rows()).map(|i| (gg[i], set.h[i])))
                     {
@@ -449,7 +537,7 @@ impl Design {
             for j in 0..n + m {
                 let mut trial = scales.clone();
                 trial[j] *= robust::SHRINK;
-                let Some((err, ..)) = error_at(&trial) else {
+                let Some((err, ..)) = error_at(&trial)? else {
                     continue;
                 };
                 let err = if j == 0 { err * 1.5 } else { err };
@@ -635,6 +723,7 @@ impl Design {
         &self,
         bounds: &Bounds,
         w_bar: Option<&[f64]>,
+        budget: &Budget,
     ) -> Result<TerminalSet, DesignError> {
         let n = self.spec.states();
         let p = self.reference_dim();
@@ -727,6 +816,7 @@ impl Design {
                         continue;
                     }
                 }
+                budget.check()?;
                 let redundant = matches!(
                     lp.maximize(row.as_slice()),
                     LpOutcome::Max(v) if v <= bound + tol
@@ -757,7 +847,7 @@ impl Design {
             ));
         };
         let (hm, hv) = build(&h_rows, &h_rhs);
-        let pruned = Polytope::new(hm, hv).remove_redundant(REDUNDANCY_TOL);
+        let pruned = Polytope::new(hm, hv).remove_redundant_within(REDUNDANCY_TOL, budget)?;
         if pruned.rows() == 0 || matches!(pruned.maximize(&vec![0.0; dim]), LpOutcome::Empty) {
             return Err(field_error(
                 "terminal",

@@ -32,6 +32,7 @@
 //! * The MPC QP of horizon N (paper eq. 1) built from these is stated in `mpc-function`'s
 //!   module `qp`.
 
+pub mod budget;
 pub mod catalog;
 mod compiled;
 pub mod design;
@@ -49,7 +50,8 @@ pub mod spec;
 pub mod tape;
 pub mod tolerance;
 
-pub use design::{Design, DesignError, Equilibrium, ReferenceError, TerminalSet};
+pub use budget::{Budget, Exhausted};
+pub use design::{Design, DesignError, Equilibrium, ReferenceError, TerminalSet, WorkFloor};
 pub use dynamics::{Dynamics, RawDynamics, SecondOrder};
 pub use linearize::{Linearization, Workspace};
 pub use plant::{Disturbances, Plant, PlantConfig, PlantError};

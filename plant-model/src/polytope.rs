@@ -8,6 +8,8 @@ use clarabel::solver::{
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
+use crate::budget::{Budget, Exhausted};
+
 /// `{z : H z <= h}`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Polytope {
@@ -262,6 +264,22 @@ impl Polytope {
     /// The same set with redundant halfspaces removed (one LP per row) and rows
     /// scaled to unit norm. Duplicate rows are dropped first without an LP.
     pub fn remove_redundant(&self, tol: f64) -> Polytope {
+        match self.remove_redundant_within(tol, &Budget::unlimited()) {
+            Ok(polytope) => polytope,
+            Err(_) => unreachable!("an unlimited budget is never spent"),
+        }
+    }
+
+    /// [`Polytope::remove_redundant`] within `budget`, checked before every LP.
+    ///
+    /// # Errors
+    ///
+    /// [`Exhausted`] once the budget is spent.
+    pub fn remove_redundant_within(
+        &self,
+        tol: f64,
+        budget: &Budget,
+    ) -> Result<Polytope, Exhausted> {
         let dim = self.dim();
         // Normalize rows and drop exact duplicates (keep the tightest).
         let mut rows: Vec<(DVector<f64>, f64)> = Vec::new();
@@ -313,9 +331,11 @@ impl Polytope {
             .with_min_len(16)
             .map_init(
                 || LpSolver::new(&h, &hv),
-                |lp, (pos, &i)| is_needed(lp, pos, &rows[i], tol),
+                // Once the budget is spent the remaining rows are not tested.
+                |lp, (pos, &i)| budget.check().is_err() || is_needed(lp, pos, &rows[i], tol),
             )
             .collect();
+        budget.check()?;
         // Phase 2, in order: drop the candidates one at a time, re-testing each against
         // what is left, since two nearly parallel rows may each be redundant only
         // because of the other.
@@ -326,6 +346,7 @@ impl Polytope {
             .map(|(&i, _)| i)
             .collect();
         for i in candidates {
+            budget.check()?;
             let (h, hv) = active(&keep);
             let pos = (0..i).filter(|&j| keep[j]).count();
             let mut lp = LpSolver::new(&h, &hv);
@@ -334,10 +355,10 @@ impl Polytope {
             }
         }
         let kept: Vec<usize> = (0..rows.len()).filter(|&i| keep[i]).collect();
-        Polytope {
+        Ok(Polytope {
             h_mat: DMatrix::from_fn(kept.len(), dim, |r, c| rows[kept[r]].0[c]),
             h_vec: DVector::from_fn(kept.len(), |r, _| rows[kept[r]].1),
-        }
+        })
     }
 
     /// Vertices of a bounded 2-D polytope, counter-clockwise from the smallest angle.

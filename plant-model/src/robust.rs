@@ -73,6 +73,7 @@
 
 use nalgebra::DMatrix;
 
+use crate::budget::{Budget, Exhausted};
 use crate::dynamics::Dynamics;
 use crate::interval::{Dual, Interval};
 
@@ -112,12 +113,16 @@ pub struct RobustSet {
 pub const SUBDIVISIONS: usize = 2;
 
 /// `w̄` over the box `x ∈ x_box`, `u ∈ u_box` (deviations), for the model `d` with
-/// linearization `(a, b)`; `None` when the enclosure is not finite there.
+/// linearization `(a, b)`; `Ok(None)` when the enclosure is not finite there or the
+/// sub-boxes cannot be counted (`SUBDIVISIONS^(n+m)` above `usize`).
 ///
 /// Per sub-box `B` with centre `c` ([`SUBDIVISIONS`] parts per variable):
 /// `|w_i(z)| <= |w_i(c)| + Σ_j sup_B |J_ij - J_ij(0)| · |z_j - c_j|`, since
 /// `w(z) - w(c) = ∫_0^1 (J(c + t (z - c)) - J(0)) dt (z - c)` along a segment inside `B`.
-#[must_use]
+///
+/// # Errors
+///
+/// [`Exhausted`] when `budget` runs out; it is checked before every sub-box.
 pub fn linearization_error_bound(
     d: &Dynamics,
     a: &DMatrix<f64>,
@@ -125,15 +130,22 @@ pub fn linearization_error_bound(
     x_box: &[(f64, f64)],
     u_box: &[(f64, f64)],
     half_ranges: &[f64],
-) -> Option<Vec<f64>> {
+    budget: &Budget,
+) -> Result<Option<Vec<f64>>, Exhausted> {
     let n = d.states();
     let m = d.inputs();
     let ranges: Vec<(f64, f64)> = x_box.iter().chain(u_box).copied().collect();
     let dims = n + m;
     let mut bound = vec![0.0f64; n];
     let parts = SUBDIVISIONS.max(1);
-    let count = parts.pow(u32::try_from(dims).ok()?);
+    let Some(count) = u32::try_from(dims)
+        .ok()
+        .and_then(|dims| parts.checked_pow(dims))
+    else {
+        return Ok(None);
+    };
     for index in 0..count {
+        budget.check()?;
         let mut rest = index;
         let sub: Vec<(f64, f64)> = ranges
             .iter()
@@ -185,7 +197,7 @@ pub fn linearization_error_bound(
                 let j0 = if k < n { a[(i, k)] } else { b[(i, k - n)] };
                 let jac = next[i].eps;
                 if !jac.is_finite() {
-                    return None;
+                    return Ok(None);
                 }
                 local[i] += (jac.hi - j0).abs().max((jac.lo - j0).abs()) * radius;
             }
@@ -199,5 +211,5 @@ pub fn linearization_error_bound(
         .zip(half_ranges)
         .map(|(w, h)| w * (1.0 + ERROR_MARGIN) + ERROR_MARGIN * h)
         .collect();
-    out.iter().all(|v| v.is_finite()).then_some(out)
+    Ok(out.iter().all(|v| v.is_finite()).then_some(out))
 }

@@ -40,6 +40,9 @@ pub mod code {
     pub const METHOD_NOT_ALLOWED: &str = "method_not_allowed";
     /// The request took longer than the server-side timeout (503).
     pub const TIMEOUT: &str = "timeout";
+    /// The function is busy with costly work of other requests (inline designs, heavy
+    /// solves) and queues no more of it; cheap requests are still answered (503).
+    pub const OVERLOADED: &str = "overloaded";
     /// A bug: the solve panicked or its worker vanished (500).
     pub const INTERNAL: &str = "internal";
 }
