@@ -431,7 +431,7 @@ mod tests {
             inline_design_budget: Duration::from_millis(100),
             ..EngineConfig::default()
         });
-        let spec = crate::testing::chain_spec(20);
+        let spec = test_support::linear_chain_spec(20);
         let started = Instant::now();
         let err = designs
             .request(&spec)
@@ -469,7 +469,7 @@ mod tests {
             design_threads: 1,
             ..EngineConfig::default()
         });
-        let costly = crate::testing::chain_spec(20);
+        let costly = test_support::linear_chain_spec(20);
         let waiting = designs.request(&costly).unwrap();
         assert_eq!(designs.cached_count(), 1);
         std::thread::sleep(Duration::from_millis(200));
@@ -499,11 +499,15 @@ mod tests {
             design_queue: 1,
             ..EngineConfig::default()
         });
-        let running = designs.request(&crate::testing::chain_spec(20)).unwrap();
+        let running = designs
+            .request(&test_support::linear_chain_spec(20))
+            .unwrap();
         std::thread::sleep(Duration::from_millis(100));
-        let queued = designs.request(&crate::testing::chain_spec(19)).unwrap();
+        let queued = designs
+            .request(&test_support::linear_chain_spec(19))
+            .unwrap();
         let err = designs
-            .request(&crate::testing::chain_spec(18))
+            .request(&test_support::linear_chain_spec(18))
             .map(|_| ())
             .unwrap_err();
         assert_eq!(

@@ -47,20 +47,21 @@ impl From<ProtocolError> for ApiError {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum EngineError {
     /// A spec file is invalid.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Spec {
         /// The file.
         path: PathBuf,
-        /// What is wrong with it.
-        source: SpecError,
+        /// What is wrong with it (in the message, not a separate source, so that a
+        /// printed cause chain says it once).
+        error: SpecError,
     },
     /// A spec has no control design (no invariant set, not stabilizable).
-    #[error("{name}: {source}")]
+    #[error("{name}: {error}")]
     Design {
         /// Problem name (and file, if loaded from one).
         name: String,
-        /// What is wrong with it.
-        source: DesignError,
+        /// What is wrong with it (in the message, as [`EngineError::Spec`]'s).
+        error: DesignError,
     },
     /// A directory or file could not be read.
     #[error("cannot read {path}: {message}")]

@@ -161,7 +161,7 @@ mod tests {
         assert!(Arc::ptr_eq(lanes.of(&nonlinear, &horizons), &lanes.workers));
         assert!(Arc::ptr_eq(lanes.of(&beam, &horizons), &lanes.workers));
         // 50 states and one input at N = 200.
-        let large = ProblemSpec::from_json_value(&crate::testing::chain_spec(50)).unwrap();
+        let large = ProblemSpec::from_json_value(&test_support::linear_chain_spec(50)).unwrap();
         assert!((2.6e7..2.7e7).contains(&work(&large, &[200])));
         assert!(Arc::ptr_eq(lanes.of(&large, &[200]), &lanes.heavy));
     }

@@ -71,41 +71,6 @@ pub mod schedule;
 pub mod solvers;
 pub mod sqp;
 
-#[cfg(test)]
-pub(crate) mod testing {
-    /// A linear chain of `states` states driven by one input at its end, every state
-    /// bounded: its terminal set takes long to design (about a second at 20 states).
-    pub(crate) fn chain_spec(states: usize) -> serde_json::Value {
-        let n = states;
-        let a: Vec<Vec<f64>> = (0..n)
-            .map(|i| {
-                (0..n)
-                    .map(|j| match j.cmp(&i) {
-                        std::cmp::Ordering::Equal => 0.98,
-                        std::cmp::Ordering::Greater if j == i + 1 => 0.1,
-                        _ => 0.0,
-                    })
-                    .collect()
-            })
-            .collect();
-        let b: Vec<Vec<f64>> = (0..n)
-            .map(|i| vec![if i + 1 == n { 0.1 } else { 0.0 }])
-            .collect();
-        let eye = |k: usize| -> Vec<Vec<f64>> {
-            (0..k)
-                .map(|i| (0..k).map(|j| f64::from(u8::from(i == j))).collect())
-                .collect()
-        };
-        serde_json::json!({
-            "name": format!("costly-{n}"),
-            "dt": 0.05,
-            "A": a, "B": b, "Q": eye(n), "R": eye(1),
-            "x_min": vec![-1.0; n], "x_max": vec![1.0; n],
-            "u_min": [-0.5], "u_max": [0.5],
-        })
-    }
-}
-
 pub use clarabel::SolverSettings;
 pub use config::EngineConfig;
 pub use engine::Engine;

@@ -4,6 +4,7 @@
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
+use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::{Context, bail};
@@ -106,9 +107,29 @@ struct Cli {
     quiet: bool,
 }
 
+/// Start-up errors (a flag, a `--problems` spec, the engine) exit with status 2 and one
+/// line; a server that fails after it started exits with status 1.
 #[tokio::main]
-async fn main() -> anyhow::Result<()> {
+async fn main() -> ExitCode {
     let cli = Cli::parse();
+    let (engine, options) = match start(&cli) {
+        Ok(started) => started,
+        Err(e) => {
+            eprintln!("mpc-function: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
+    match run(&cli, engine, options).await {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("mpc-function: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// The engine with its problems loaded, and the HTTP options, from the flags.
+fn start(cli: &Cli) -> anyhow::Result<(Engine, AppOptions)> {
     if !(cli.heavy_work.is_finite() && cli.heavy_work >= 0.0) {
         bail!("--heavy-work must be a finite number at least 0");
     }
@@ -137,7 +158,7 @@ async fn main() -> anyhow::Result<()> {
     for path in &cli.problems {
         let names = engine
             .load_problems(path)
-            .with_context(|| format!("cannot load --problems {}", path.display()))?;
+            .context("cannot load --problems")?;
         println!(
             "mpc-function: loaded {} from {}",
             names.join(", "),
@@ -181,7 +202,11 @@ async fn main() -> anyhow::Result<()> {
         header_read_timeout: Duration::from_millis(cli.header_read_timeout_ms),
         max_connections,
     };
+    Ok((engine, options))
+}
 
+/// Serves Lambda invocations or HTTP until a shutdown signal.
+async fn run(cli: &Cli, engine: Engine, options: AppOptions) -> anyhow::Result<()> {
     if lambda::is_lambda() {
         println!("mpc-function: serving AWS Lambda invocations");
         return lambda::run(engine, options).await.map_err(Into::into);

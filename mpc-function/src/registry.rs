@@ -286,14 +286,14 @@ impl Registry {
         };
         let mut designs = Vec::new();
         for file in files {
-            let spec = ProblemSpec::from_path(&file).map_err(|source| EngineError::Spec {
+            let spec = ProblemSpec::from_path(&file).map_err(|error| EngineError::Spec {
                 path: file.clone(),
-                source,
+                error,
             })?;
             let name = format!("{} ({})", spec.name, file.display());
             let budget = Budget::of(self.startup_budget);
             let design = Design::within(spec, &budget)
-                .map_err(|source| EngineError::Design { name, source })?;
+                .map_err(|error| EngineError::Design { name, error })?;
             designs.push(design);
         }
         self.insert(designs)

@@ -229,3 +229,248 @@ async fn sigterm_lets_an_in_flight_request_finish() {
     let solved = position("path=\"/v1/solve\"").expect("request logged");
     assert!(shutdown < solved, "{lines:?}");
 }
+
+/// The inline request of `spec` from the zero state, horizons 6 and 10.
+fn inline(spec: serde_json::Value) -> SolveRequest {
+    let states = spec["dynamics"]["states"]
+        .as_array()
+        .map_or_else(|| spec["A"].as_array().map_or(0, Vec::len), Vec::len);
+    serde_json::from_value(serde_json::json!({
+        "spec": spec, "state": vec![0.0; states], "horizons": [6, 10],
+    }))
+    .unwrap()
+}
+
+/// The catalog's nonlinear ball and beam with `substeps` integrator steps per sample
+/// (1000: about half a minute of design).
+fn substeps_spec(substeps: u32) -> serde_json::Value {
+    let mut spec =
+        serde_json::to_value(plant_model::catalog::raw("ball-and-beam-nonlinear").unwrap())
+            .unwrap();
+    spec["name"] = format!("substeps-{substeps}").into();
+    spec["dynamics"]["integrator"]["substeps"] = substeps.into();
+    spec
+}
+
+/// Sends `count` normal requests one after another while `busy` is not finished;
+/// returns every status (200 as `Ok`).
+async fn normal_requests_meanwhile<T>(
+    client: &Client,
+    busy: &tokio::task::JoinHandle<T>,
+) -> Vec<Result<(), ClientError>> {
+    let mut answers = Vec::new();
+    while !busy.is_finished() {
+        answers.push(client.solve(&paper_example()).await.map(|_| ()));
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    answers
+}
+
+/// Three distinct costly inline specs: two 20- and 19-state chains whose terminal sets
+/// take seconds, and a nonlinear spec with 1000 sub-steps (half a minute).
+fn costly_requests() -> Vec<SolveRequest> {
+    vec![
+        inline(test_support::linear_chain_spec(20)),
+        inline(test_support::linear_chain_spec(19)),
+        inline(substeps_spec(1000)),
+    ]
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn costly_inline_specs_do_not_starve_normal_requests_and_are_answered_with_why() {
+    let server = Server::start(&["--listen", "127.0.0.1:0", "--quiet"], &[]).await;
+    let client = server.client(None);
+    let costly = costly_requests();
+    let started = std::time::Instant::now();
+    let busy = {
+        let client = server.client(None);
+        tokio::spawn(async move {
+            let mut answers = Vec::new();
+            let handles: Vec<_> = costly
+                .into_iter()
+                .map(|request| {
+                    let client = client.clone();
+                    tokio::spawn(async move { client.solve(&request).await })
+                })
+                .collect();
+            for handle in handles {
+                answers.push(handle.await.unwrap());
+            }
+            answers
+        })
+    };
+    let normal = normal_requests_meanwhile(&client, &busy).await;
+    let costly = busy.await.unwrap();
+    assert!(normal.len() >= 10, "{} normal requests", normal.len());
+    assert!(normal.iter().all(Result::is_ok), "{normal:?}");
+    // Each costly request got a clear answer within the server-side timeout: 422 when
+    // its design ran out of budget (or was refused at once), 503 when it waited longer.
+    for answer in &costly {
+        match answer {
+            Err(ClientError::Status {
+                status,
+                code,
+                message,
+            }) => {
+                assert!(
+                    (*status == 422 && code == "invalid_spec" && message.contains("budget"))
+                        || (*status == 503 && (code == "timeout" || code == "overloaded")),
+                    "{status} {code}: {message}"
+                );
+            }
+            other => panic!("a costly spec was answered {other:?}"),
+        }
+    }
+    assert!(
+        started.elapsed() < Duration::from_secs(5),
+        "{:?}",
+        started.elapsed()
+    );
+    // A refusal for the budget is kept: asked again, that spec is answered at once.
+    let refused = costly
+        .iter()
+        .position(|answer| matches!(answer, Err(ClientError::Status { status: 422, .. })))
+        .expect("one design ran out of its budget");
+    let again = std::time::Instant::now();
+    let err = client.solve(&costly_requests()[refused]).await.unwrap_err();
+    assert!(
+        matches!(&err, ClientError::Status { status: 422, message, .. } if message.contains("time budget of 2000 ms")),
+        "{err}"
+    );
+    assert!(
+        again.elapsed() < Duration::from_millis(500),
+        "{:?}",
+        again.elapsed()
+    );
+    assert!(client.health().await.unwrap().is_ok());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn heavy_solves_run_beside_normal_requests() {
+    // A 50-state chain loaded at start-up (no terminal set), asked for N = 200 twice at
+    // once: heavy requests, solved on the heavy lane.
+    let dir = std::env::temp_dir().join(format!("mpc-e2e-heavy-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut spec = test_support::linear_chain_spec(50);
+    spec["name"] = "chain-50".into();
+    spec["terminal"] = "none".into();
+    // The input drives every state (the chain's end alone leaves the first states all
+    // but uncontrollable in floating point).
+    spec["B"] = serde_json::json!(vec![[0.1]; 50]);
+    let path = dir.join("chain-50.json");
+    std::fs::write(&path, spec.to_string()).unwrap();
+    let server = Server::start(
+        &[
+            "--listen",
+            "127.0.0.1:0",
+            "--quiet",
+            "--problems",
+            path.to_str().unwrap(),
+            "--timeout-ms",
+            "60000",
+        ],
+        &[],
+    )
+    .await;
+    let client = server.client(None);
+    let heavy = SolveRequest {
+        problem: Some("chain-50".into()),
+        state: vec![0.5; 50],
+        horizons: vec![200, 199],
+        ..SolveRequest::default()
+    };
+    let busy = {
+        let client = server.client(None);
+        tokio::spawn(async move {
+            let (a, b) = tokio::join!(client.solve(&heavy), client.solve(&heavy));
+            (a.map(|_| ()), b.map(|_| ()))
+        })
+    };
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    let normal = normal_requests_meanwhile(&client, &busy).await;
+    let (a, b) = busy.await.unwrap();
+    assert!(a.is_ok() && b.is_ok(), "{a:?} {b:?}");
+    assert!(!normal.is_empty());
+    assert!(normal.iter().all(Result::is_ok), "{normal:?}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_problems_spec_past_the_startup_budget_stops_the_start_with_exit_2() {
+    let dir = std::env::temp_dir().join(format!("mpc-e2e-budget-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("slow.json");
+    std::fs::write(&path, substeps_spec(1000).to_string()).unwrap();
+    let started = std::time::Instant::now();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_mpc-function"))
+        .args(["--listen", "127.0.0.1:0", "--startup-design-budget-s", "1"])
+        .arg("--problems")
+        .arg(&path)
+        .env_remove("AWS_LAMBDA_RUNTIME_API")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.contains("slow.json") && stderr.contains("budget"),
+        "{stderr}"
+    );
+    assert!(
+        started.elapsed() < Duration::from_secs(10),
+        "{:?}",
+        started.elapsed()
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stalled_client_is_cut_off_and_the_connection_cap_holds_new_ones_back() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let server = Server::start(
+        &[
+            "--listen",
+            "127.0.0.1:0",
+            "--quiet",
+            "--header-read-timeout-ms",
+            "500",
+            "--max-connections",
+            "2",
+        ],
+        &[],
+    )
+    .await;
+    let addr = server.url.trim_start_matches("http://").to_owned();
+    // Two connections that send half a request head and stall: they hold both places.
+    let mut stalled = Vec::new();
+    for _ in 0..2 {
+        let mut stream = tokio::net::TcpStream::connect(&addr).await.unwrap();
+        stream
+            .write_all(b"GET /health HTTP/1.1\r\nHost: x\r\n")
+            .await
+            .unwrap();
+        stalled.push(stream);
+    }
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    // A third is not served while they are open...
+    let quick = Client::new(ClientConfig {
+        timeout: Duration::from_millis(200),
+        ..ClientConfig::new(server.url.clone())
+    })
+    .unwrap();
+    assert!(quick.health().await.is_err(), "served beyond the cap");
+    // ...and the stalled ones are closed after the header-read timeout, which frees
+    // the places.
+    let cut = std::time::Instant::now();
+    for stream in &mut stalled {
+        let mut buf = Vec::new();
+        let read = tokio::time::timeout(Duration::from_secs(5), stream.read_to_end(&mut buf)).await;
+        assert!(read.is_ok(), "a stalled connection stayed open");
+    }
+    assert!(
+        cut.elapsed() < Duration::from_secs(2),
+        "{:?}",
+        cut.elapsed()
+    );
+    assert!(server.client(None).health().await.unwrap().is_ok());
+}

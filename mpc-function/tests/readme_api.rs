@@ -419,6 +419,35 @@ async fn the_error_table_lists_every_code_with_the_status_answered() {
         );
         covered.insert(code.to_owned());
     }
+    // `overloaded`: one design thread and no queue; while it designs one inline spec, a
+    // second is refused at once.
+    {
+        let engine = mpc_function::Engine::with_catalog(EngineConfig {
+            design_threads: 1,
+            design_queue: 0,
+            ..EngineConfig::default()
+        })
+        .unwrap();
+        let router = app(AppState::new(engine, quiet()));
+        let busy = |states: usize| {
+            serde_json::json!({
+                "spec": test_support::linear_chain_spec(states),
+                "state": vec![0.0; states],
+                "horizons": [3],
+            })
+            .to_string()
+        };
+        let first = tokio::spawn(send(router.clone(), solve(&busy(20))));
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        let (status, body) = send(router, solve(&busy(19))).await;
+        let text = String::from_utf8_lossy(&body);
+        let error: ErrorBody =
+            serde_json::from_slice(&body).unwrap_or_else(|e| panic!("{e}: {text}"));
+        assert_eq!(error.error.code, "overloaded", "{text}");
+        assert_eq!(Some(&status), documented.get("overloaded"), "{text}");
+        covered.insert("overloaded".to_owned());
+        first.abort();
+    }
     // The crate docs of mpc-protocol list the same codes with the same statuses.
     let crate_docs: String = PROTOCOL_LIB_RS
         .lines()
@@ -483,6 +512,27 @@ fn the_limits_are_the_defaults_of_the_code() {
     assert_eq!(
         defaults["`--timeout-ms`"],
         format!("{} ms", AppOptions::DEFAULT_TIMEOUT.as_millis())
+    );
+    assert_eq!(
+        defaults["`--inline-design-budget-ms`"],
+        format!("{} ms", config.inline_design_budget.as_millis())
+    );
+    assert_eq!(
+        defaults["`--design-queue`"],
+        config.design_queue.to_string()
+    );
+    assert_eq!(
+        defaults["`--startup-design-budget-s`"],
+        format!("{} s", config.startup_design_budget.as_secs())
+    );
+    assert_eq!(defaults["`--heavy-queue`"], config.heavy_queue.to_string());
+    assert_eq!(
+        defaults["`--header-read-timeout-ms`"].replace(' ', ""),
+        format!("{}ms", AppOptions::DEFAULT_HEADER_READ_TIMEOUT.as_millis())
+    );
+    assert_eq!(
+        defaults["`--max-connections`"],
+        AppOptions::DEFAULT_MAX_CONNECTIONS.to_string()
     );
 }
 

@@ -239,12 +239,13 @@ pub struct WorkFloor {
     pub what: String,
 }
 
-/// Nanoseconds per unit of [`Design::work_floor`]: one integrator step of the
-/// linearization error bound costs this per byte of `f` and per variable. Measured on
-/// the ball and beam with 1000 sub-steps (`work_floor_is_a_floor` checks that the
-/// estimate stays below the time taken), and lowered by a factor of four so that a
-/// faster machine is not refused what it can do.
-const NS_PER_ENCLOSURE_UNIT: f64 = 0.25;
+/// Nanoseconds per unit of [`Design::work_floor`] (one sub-step of one dual-interval
+/// sample, per byte of `f` and per variable): a quarter of what one error bound of the
+/// ball and beam with 40 sub-steps takes (5.7 ns per unit, 10.5 ms per bound, on a 2-core
+/// development machine), so that a faster machine is not refused what it can do. The
+/// test `the_work_floor_stays_below_the_design_time_and_refuses_what_takes_minutes`
+/// checks that it stays below a design's time.
+const NS_PER_ENCLOSURE_UNIT: f64 = 1.4;
 
 impl Design {
     /// The least time [`Design::new`] takes on `spec`, from the sizes alone: for a

@@ -149,3 +149,67 @@ fn the_governed_lqr_keeps_every_bound_on_the_nonlinear_plant_from_the_boundary()
     // The state never left the set of the reference it was governed to.
     assert_eq!(fallbacks, 0, "samples outside every set");
 }
+
+/// The ball and beam's nonlinear spec with `substeps` integrator steps per sample.
+fn with_substeps(substeps: u32) -> plant_model::ProblemSpec {
+    let mut raw = catalog::raw("ball-and-beam-nonlinear").unwrap();
+    raw.dynamics.as_mut().unwrap().integrator.substeps = Some(substeps);
+    plant_model::ProblemSpec::from_raw(&raw).unwrap()
+}
+
+#[test]
+fn the_work_floor_stays_below_the_design_time_and_refuses_what_takes_minutes() {
+    // A floor: never above what the design takes (or a spec that designs in time
+    // would be refused), measured here on a design of about a second.
+    let spec = with_substeps(40);
+    let floor = Design::work_floor(&spec);
+    let started = std::time::Instant::now();
+    Design::new(spec).unwrap();
+    let took = started.elapsed();
+    eprintln!("substeps 40: floor {:?}, design {took:?}", floor.time);
+    assert!(
+        floor.time <= took,
+        "floor {floor:?} above the design's {took:?}"
+    );
+    // And it refuses what would take hours: a 16-state nonlinear chain has 2^17 boxes.
+    let costly = Design::work_floor(&nonlinear_chain(16));
+    eprintln!("16-state chain: floor {:?}", costly.time);
+    assert!(
+        costly.time > std::time::Duration::from_secs(60),
+        "{costly:?}"
+    );
+    assert!(costly.what.contains("4 sub-steps"), "{}", costly.what);
+}
+
+/// A chain of `n` states, `x_i' = x_(i+1) - x_i + 0.1 sin(x_i)`, the last driven by `u`,
+/// every state within +-1.
+fn nonlinear_chain(n: usize) -> plant_model::ProblemSpec {
+    let eye: Vec<String> = (0..n)
+        .map(|i| {
+            let row: Vec<&str> = (0..n).map(|j| if i == j { "1.0" } else { "0.0" }).collect();
+            format!("[{}]", row.join(", "))
+        })
+        .collect();
+    let ones = |v: &str| vec![v; n].join(", ");
+    let states: Vec<String> = (1..=n).map(|i| format!("\"x{i}\"")).collect();
+    let f: Vec<String> = (1..=n)
+        .map(|i| {
+            if i < n {
+                format!("\"x{} - x{i} + 0.1*sin(x{i})\"", i + 1)
+            } else {
+                format!("\"u - x{i}\"")
+            }
+        })
+        .collect();
+    let toml = format!(
+        "name = \"chain\"\ndt = 0.05\nQ = [{}]\nR = [[1.0]]\nx_min = [{}]\nx_max = [{}]\n\
+         u_min = [-1.0]\nu_max = [1.0]\n[dynamics]\nstates = [{}]\ninputs = [\"u\"]\nf = [{}]\n\
+         [dynamics.integrator]\nmethod = \"rk4\"\nsubsteps = 4\n",
+        eye.join(", "),
+        ones("-1.0"),
+        ones("1.0"),
+        states.join(", "),
+        f.join(", ")
+    );
+    plant_model::ProblemSpec::from_toml(&toml).unwrap()
+}

@@ -65,7 +65,7 @@ pub fn run(engine: &Engine, requests: &[SolveRequest], n: usize) -> anyhow::Resu
 
 /// User plus system CPU time of this process so far, in seconds (`/proc/self/stat`, in
 /// the kernel's clock ticks).
-fn cpu_seconds() -> anyhow::Result<f64> {
+pub fn cpu_seconds() -> anyhow::Result<f64> {
     let stat = procfs::process::Process::myself()
         .and_then(|p| p.stat())
         .context("cannot read this process's CPU time from /proc/self/stat")?;

@@ -7,6 +7,7 @@
 //! cargo run --release -p mpc-bench -- load --rate 200 --duration-s 60
 //! cargo run --release -p mpc-bench -- tolerances   # settings sweep
 //! cargo run --release -p mpc-bench -- cold-start   # process start to answer
+//! cargo run --release -p mpc-bench -- costly       # normal requests while costly specs design
 //! ```
 //!
 //! The request ([`workload`]): `ball-and-beam`, horizons 6..22 (17 QPs), reference 0.52,
@@ -20,9 +21,11 @@
 //! Lambda, see [`lambda`]), [`http`] and [`load`] (they start the server in this process
 //! on 127.0.0.1:0, or use `--url`; the load mode sends at a constant rate whatever the
 //! latency, open loop, so slow responses cannot hold back later requests, and times
-//! each request from its send), [`tolerances`] and [`cold_start`].
+//! each request from its send), [`costly`] (normal requests while six costly inline
+//! specs are designed), [`tolerances`] and [`cold_start`].
 
 mod cold_start;
+mod costly;
 mod http;
 mod in_process;
 mod lambda;
@@ -120,6 +123,13 @@ enum Command {
         #[arg(long)]
         server_pid: Option<u32>,
     },
+    /// Normal requests over loopback HTTP while six costly inline specs are designed;
+    /// then the CPU time one second after the last costly answer.
+    Costly {
+        /// Normal requests per second.
+        #[arg(long, default_value_t = 40.0)]
+        rate: f64,
+    },
     /// Iterations, time and input error against a 1e-9 solve for candidate settings.
     Tolerances,
     /// Spawns the `mpc-function` binary next to this one and times process start to the
@@ -151,6 +161,7 @@ fn main() -> anyhow::Result<()> {
         Command::Load {
             rate, duration_s, ..
         } => (rate * duration_s) as usize + 200,
+        Command::Costly { .. } => 100,
         Command::Tolerances | Command::ColdStart { .. } => 1,
     };
     let requests = workload::requests(&cli.problem, cli.states, cli.reference, count);
@@ -223,6 +234,12 @@ fn main() -> anyhow::Result<()> {
                     None => http::start_server(engine()?).await?,
                 };
                 load::run(&url, &requests, rate, duration_s, server_pid).await
+            })?;
+        }
+        Command::Costly { rate } => {
+            runtime()?.block_on(async {
+                let url = http::start_server(engine()?).await?;
+                costly::run(&url, &requests, rate).await
             })?;
         }
         Command::Tolerances => tolerances::run()?,

@@ -119,6 +119,7 @@
 //! | `invalid_reference`      | 422    | `reference` is not an equilibrium of the model     | function |
 //! | `internal`               | 500    | a bug in the function                              | function |
 //! | `timeout`                | 503    | past the function's server-side time limit         | function |
+//! | `overloaded`             | 503    | too many costly designs or solves queued; retry later | function |
 //!
 //! Malformed JSON and missing required fields (`state`, `horizons`) fail earlier, in
 //! `serde_json`, and are the HTTP layer's to answer (400); so are numbers that JSON
