@@ -354,8 +354,16 @@ async fn heavy_solves_run_beside_normal_requests() {
     let mut spec = test_support::linear_chain_spec(50);
     spec["name"] = "chain-50".into();
     spec["terminal"] = "none".into();
-    // The input drives every state (the chain's end alone leaves the first states all
-    // but uncontrollable in floating point).
+    // Fifty decoupled stable modes (0.5..0.99), each driven by the input: the chain's
+    // couplings alone make its DARE too ill-conditioned at 50 states.
+    let a: Vec<Vec<f64>> = (0..50)
+        .map(|i| {
+            (0..50)
+                .map(|j| if i == j { 0.5 + 0.01 * f64::from(i) } else { 0.0 })
+                .collect()
+        })
+        .collect();
+    spec["A"] = serde_json::json!(a);
     spec["B"] = serde_json::json!(vec![[0.1]; 50]);
     let path = dir.join("chain-50.json");
     std::fs::write(&path, spec.to_string()).unwrap();
