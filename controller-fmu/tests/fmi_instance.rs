@@ -1,8 +1,8 @@
 //! The FMU instance driven through its safe API, as the ABI shims drive it: call
 //! sequences, variables, closed loops against the simulated ball and beam (local, and
-//! assisted by the MPC engine in process), transports that fail, FMU states. One file
-//! (about 900 lines) because every test shares the instance fixtures and the simulated
-//! plant above them.
+//! assisted by the MPC engine in process), transports that fail, FMU states, numbers
+//! that are not finite. One file (about 1000 lines) because every test shares the
+//! instance fixtures and the simulated plant above them.
 
 use std::cell::RefCell;
 use std::ffi::{CStr, CString};
@@ -915,4 +915,97 @@ fn an_fmu_for_a_two_input_spec_steps_and_refuses_other_dimensions() {
     );
     // The step size is this spec's, 0.1 s.
     assert_eq!(inst.do_step(0.1, 0.05, true), Status::Error);
+}
+
+#[test]
+fn a_measurement_that_overflows_the_estimate_is_the_error_state_never_a_silent_zero() {
+    let mut fmu = Fmu::new("overflow");
+    assert_eq!(fmu.init(&[], &[]), Status::Ok);
+    for _ in 0..3 {
+        assert_eq!(fmu.step(&[0.2, 0.01], 0.0), Status::Ok);
+    }
+    let saved = fmu.inst.get_fmu_state(None).unwrap();
+    let t_saved = fmu.t;
+    let before = outputs(&fmu);
+    assert_ne!(fmu.real("u[1]"), 0.0);
+    // y = 1e308 is finite, so fmi2SetReal takes it; the estimate overflows in the step.
+    assert_eq!(fmu.step(&[1e308, 1e308], 0.0), Status::Error);
+    let message = fmu.last_error();
+    assert!(
+        message.starts_with(
+            "fmi2DoStep: the state estimate is not finite after the measurement \
+             y = [1e308, 1e308]: x_hat = ["
+        ),
+        "{message}"
+    );
+    assert!(
+        message.ends_with(
+            "; the outputs keep their last values; the instance is now in the error state \
+             (fmi2Reset or fmi2SetFMUstate to go on)"
+        ),
+        "{message}"
+    );
+    assert_eq!(fmu.inst.phase(), Phase::Error);
+    // The outputs are readable, finite and the last ones decided: not a silent u = 0.
+    assert_eq!(outputs(&fmu), before);
+    assert_eq!(fmu.inst.do_step(fmu.t, DT, true), Status::Error);
+    assert!(fmu.last_error().contains("illegal call sequence"));
+    // A state taken before goes on from there, as fmi2Reset does from the start.
+    assert_eq!(fmu.inst.set_fmu_state(saved), Status::Ok);
+    assert_eq!(fmu.inst.phase(), Phase::StepComplete);
+    fmu.t = t_saved;
+    assert_eq!(fmu.step(&[0.2, 0.01], 0.0), Status::Ok);
+    assert_eq!(fmu.inst.reset(), Status::Ok);
+    fmu.t = 0.0;
+    assert_eq!(fmu.init(&[], &[]), Status::Ok);
+    // f64::MAX at the first step: C⁺ y itself overflows.
+    assert_eq!(fmu.step(&[f64::MAX, f64::MAX], 0.0), Status::Error);
+    assert!(
+        fmu.last_error().starts_with(
+            "fmi2DoStep: the state estimate is not finite after the measurement \
+             y = [1.7976931348623157e308, 1.7976931348623157e308]"
+        ),
+        "{}",
+        fmu.last_error()
+    );
+    assert_eq!(outputs(&fmu), vec![0.0, 1.0, 0.0, 0.0, 0.0]);
+    assert_eq!(fmu.inst.phase(), Phase::Error);
+}
+
+#[test]
+fn a_model_that_is_not_finite_at_the_estimate_is_named_in_the_error() {
+    // The nonlinear ball and beam with a term that is NaN for |r| > 0.1.
+    let dir = std::env::temp_dir().join(format!("fmi-nan-spec-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("nan-beam.json");
+    let mut raw = catalog::raw("ball-and-beam-nonlinear").unwrap();
+    raw.name = "nan-beam".into();
+    raw.dynamics.as_mut().unwrap().f[1] =
+        "5/7*(r*(0.44*V)^2 - g*sin(a)) + 0*sqrt(0.01 - r^2)".into();
+    raw.terminal = Some("none".into());
+    std::fs::write(&path, serde_json::to_string(&raw).unwrap()).unwrap();
+    let mut fmu = Fmu::new("nan-model");
+    assert_eq!(
+        fmu.init(&[("problem", path.to_str().unwrap())], &[]),
+        Status::Ok,
+        "{}",
+        fmu.last_error()
+    );
+    assert_eq!(fmu.step(&[0.05, 0.0], 0.0), Status::Ok);
+    let before = outputs(&fmu);
+    assert_eq!(fmu.step(&[0.3, 0.0], 0.0), Status::Error);
+    let message = fmu.last_error();
+    assert!(
+        // The estimate after the jump from 0.05: r̂ near 0.3 (the measured position).
+        message.starts_with("fmi2DoStep: the model is not finite at x = [0.29"),
+        "{message}"
+    );
+    assert!(
+        message.contains("(the prediction): one sample of its integrator gives [NaN, NaN"),
+        "{message}"
+    );
+    assert!(!message.contains("overflow"), "{message}");
+    assert_eq!(fmu.inst.phase(), Phase::Error);
+    assert_eq!(outputs(&fmu), before);
+    std::fs::remove_dir_all(&dir).unwrap();
 }

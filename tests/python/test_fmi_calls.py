@@ -74,6 +74,38 @@ def test_non_finite_inputs_are_refused_and_outputs_kept(make_fmu):
     fmu.step([0.1, 0.0], 0.0)
 
 
+def test_a_measurement_that_overflows_the_estimate_is_an_error_never_a_silent_zero(make_fmu):
+    # y = 1e308 is finite, so fmi2SetReal takes it; the observer's estimate overflows in
+    # the step (it used to be fmi2OK with the output silently kept at u = 0).
+    log = LogCapture("overflow")
+    fmu = make_fmu("overflow")
+    fmu.init()
+    for _ in range(3):
+        fmu.step([0.2, 0.01], 0.0)
+    before = fmu.real("u[1]", "beta", "x_hat[1]", "x_hat[2]", "x_hat[3]")
+    assert before[0] != 0.0
+    fmu.slave.setReal([fmu.vr["y[1]"], fmu.vr["y[2]"]], [1e308, 1e308])
+    expect_error(fmu.slave.doStep, fmu.t, DT)
+    errors = log.errors()
+    assert errors[-1].startswith(
+        "fmi2DoStep: the state estimate is not finite after the measurement "
+        "y = [1e308, 1e308]: x_hat = ["), errors
+    assert errors[-1].endswith(
+        "; the outputs keep their last values; the instance is now in the error state "
+        "(fmi2Reset or fmi2SetFMUstate to go on)"), errors
+    assert all(c == "logStatusError" for s, c, _ in log.messages if s == ERROR)
+    # The outputs are the last ones decided, finite; the instance steps no more.
+    after = fmu.real("u[1]", "beta", "x_hat[1]", "x_hat[2]", "x_hat[3]")
+    assert after == before and all(math.isfinite(v) for v in after)
+    expect_error(fmu.slave.doStep, fmu.t, DT)
+    assert "illegal call sequence" in log.errors()[-1]
+    fmu.slave.reset()
+    fmu.t = 0.0
+    fmu.init()
+    fmu.step([0.2, 0.01], 0.0)
+    assert math.isfinite(fmu.real("u[1]"))
+
+
 def test_log_messages_are_passed_as_data_not_as_formats(make_fmu):
     log = LogCapture("log")
     fmu = make_fmu("log")

@@ -18,7 +18,10 @@
 //!    `plant_model::Dynamics::step`), and every state of the result
 //!    must match its `x̄_k` to [`MODEL_TOL`]. A plan whose states were predicted by
 //!    another model (a skewed actuator gain, a version skew between controller and
-//!    function) or invented is not a plan for this model.
+//!    function) or invented is not a plan for this model; nor is one under which the
+//!    model is not finite (the message names the state and input where it is not): it
+//!    came from the network, so it is discarded like any plan that cannot be certified,
+//!    and the controller goes on without it.
 //! 5. **State bounds** ([`DiscardReason::StateBound`]): the controller's own `x̄_1 ..
 //!    x̄_N` (not the result's) within `[x_min, x_max]` to [`BOUND_TOL`]. With
 //!    `terminal: "none"` the MPC does not bound `x_N`, so only `x̄_1 .. x̄_{N-1}` are
@@ -378,7 +381,19 @@ pub(crate) fn certify(
         let claimed = &states[k + 1];
         for i in 0..n {
             let (ours, theirs) = (x[i], claimed[i]);
-            if !ours.is_finite() || (theirs - ours).abs() > allowance(MODEL_TOL, ours) {
+            if !ours.is_finite() {
+                // `next` holds x̄_k again (swapped above): the model is not finite at a
+                // finite state and input (not defined there, or it overflows).
+                return Err((
+                    DiscardReason::Model,
+                    format!(
+                        "horizon {h}: the model is not finite at x = {:?}, u = {u:?} (step {k} \
+                         of this controller's rollout of the plan's inputs): it gives {x:?}",
+                        &next[..]
+                    ),
+                ));
+            }
+            if (theirs - ours).abs() > allowance(MODEL_TOL, ours) {
                 return Err((
                     DiscardReason::Model,
                     format!(

@@ -14,7 +14,10 @@
 //!   `{u : u_min <= u <= u_max, x_min <= A x̂ + B u <= x_max}`, a QP of `m` variables
 //!   solved with Clarabel only on the samples that need it;
 //! * if no input keeps `x+` inside (the set is empty, or the solver cannot decide), the
-//!   blend is applied: the guard never makes the input worse than eq. (gradual).
+//!   blend is applied: the guard never makes the input worse than eq. (gradual);
+//! * if the model's `x+` under `u_b` is not finite (a nonlinear model that is not
+//!   defined there, or an overflow), nothing can be said of it: the guard reports it, and
+//!   the controller fails the sample rather than apply an input it cannot check.
 //!
 //! For a spec with nonlinear `dynamics`, `x+ = F(x̂, u)` (one sample of the spec's
 //! integrator); the projection's constraints are its linearization in `u` at `u_b`,
@@ -43,6 +46,8 @@ pub(crate) enum Guarded {
     Moved(DVector<f64>),
     /// No input keeps it inside; the blend stays.
     Impossible,
+    /// The model's next state under the blend, which is not finite.
+    NotFinite(DVector<f64>),
 }
 
 /// Applies the rule of the [module docs](self) to the blended input `u_b` at the state
@@ -50,6 +55,9 @@ pub(crate) enum Guarded {
 pub(crate) fn guard(design: &Design, x: &DVector<f64>, u_b: &DVector<f64>) -> Guarded {
     let spec = &design.spec;
     let next = spec.model_step(x, u_b);
+    if next.iter().any(|v| !v.is_finite()) {
+        return Guarded::NotFinite(next);
+    }
     if design.state_admissible(&next, 0.0) {
         return Guarded::Kept;
     }

@@ -86,6 +86,21 @@
 //! `x̂ = y` when `C` is the identity; otherwise a steady-state Kalman filter with the
 //! noise model of [`ObserverConfig`], started from `C⁺ y_0`. The observer always uses
 //! the input actually applied (the previous output).
+//!
+//! # Numbers that are not finite
+//!
+//! The controller never acts on a number that is not finite, and never replaces one
+//! silently. Finite inputs can still give one: a measurement near `f64::MAX` overflows
+//! the estimate, `K x̂` overflows for an absurd estimate, a nonlinear model can be NaN
+//! at a finite state (`sqrt` of a negative number). Each is a [`StepError::Numerical`]
+//! whose message names what was not finite, with the numbers: the state estimate after
+//! the measurement `y`; the model at `x`, `u` (the prediction, or the transition
+//! mode's next state under its blended input); the equilibrium of a set-point; the local
+//! set-point; the LQR input. [`Controller::begin_step`] refuses the sample then and
+//! changes nothing. [`Controller::finish_step`] (the transition mode's next state) keeps
+//! the output as it was and the controller has failed ([`Controller::failure`]), so that
+//! the next `begin_step` says so. A plan from the network under which the model is not
+//! finite is discarded ([`certify`]), not an error: the controller goes on without it.
 
 pub mod certify;
 mod config;
@@ -206,9 +221,32 @@ pub enum StepError {
         /// Why it has no equilibrium.
         source: ReferenceError,
     },
-    /// The estimate or the equilibrium overflowed (a measurement or set-point too large).
-    #[error("{0} overflowed; is the measurement or set-point far outside the model's range?")]
-    Overflow(&'static str),
+    /// A number the controller computed from finite inputs is not finite, and the
+    /// controller does not act on it: the state estimate after a measurement (it
+    /// overflowed), the model's next state at a finite state and input (the model is not
+    /// finite there, or overflows), the equilibrium of the set-point, the reference
+    /// governor's set-point, the LQR input, the transition mode's next state. The
+    /// message names which, with the numbers. [`Controller::begin_step`] commits nothing
+    /// then; from [`Controller::finish_step`] it is the controller's
+    /// [`failure`](Controller::failure).
+    #[error("{0}")]
+    Numerical(String),
+    /// The last [`Controller::finish_step`] could not decide (its
+    /// [`failure`](Controller::failure)): no sample begins until a state is restored.
+    #[error(
+        "the controller has failed: the decision of the previous sample could not be made ({0})"
+    )]
+    Failed(Box<StepError>),
+}
+
+impl StepError {
+    /// Whether the controller's own arithmetic failed ([`StepError::Numerical`], or
+    /// [`StepError::Failed`] after it) rather than an input being refused. The FMU
+    /// answers the first with its error state and the second by refusing the step alone.
+    #[must_use]
+    pub fn is_failure(&self) -> bool {
+        matches!(self, StepError::Numerical(_) | StepError::Failed(_))
+    }
 }
 
 /// The request of the current sample, waiting for its answers.
@@ -266,7 +304,32 @@ pub struct Controller {
     stats: Stats,
     /// The discards of the last [`Controller::finish_step`].
     discards: Vec<Discard>,
+    /// Why the last [`Controller::finish_step`] could not decide, once it could not.
+    failure: Option<StepError>,
     scratch: Scratch,
+}
+
+/// What [`Controller::finish_step`] decided, applied only when every number is finite.
+struct Decision {
+    u: DVector<f64>,
+    mode: Mode,
+    horizon: u32,
+    beta: f64,
+    plan: PlanUpdate,
+    /// An assisted sample whose plan came from the edge node.
+    from_edge: bool,
+    /// A transition sample whose blend the one-step guard moved.
+    guarded: bool,
+}
+
+/// The plan in use after a decision.
+enum PlanUpdate {
+    /// The newly certified plan (assisted).
+    New(Plan),
+    /// The one in use (transition).
+    Keep,
+    /// None (local).
+    Clear,
 }
 
 impl Controller {
@@ -329,6 +392,7 @@ impl Controller {
             output,
             stats: Stats::default(),
             discards: Vec::new(),
+            failure: None,
         })
     }
 
@@ -359,8 +423,11 @@ impl Controller {
     ///
     /// # Errors
     ///
-    /// [`StepError`] for a mis-sized or non-finite `y`, a non-finite `r`, or a set-point
-    /// without equilibrium. Nothing changes then: the output stays as it was.
+    /// [`StepError`] for a mis-sized or non-finite `y`, a non-finite `r`, a set-point
+    /// without equilibrium, a number computed from them that is not finite
+    /// ([`StepError::Numerical`]: the estimate, the model's prediction, an equilibrium,
+    /// the LQR input), or a controller that has [failed](Controller::failure)
+    /// ([`StepError::Failed`]). Nothing changes then: the output stays as it was.
     pub fn begin_step(&mut self, y: &[f64], r: f64) -> Result<Vec<Outgoing>, StepError> {
         let result = self.try_begin_step(y, r);
         if result.is_err() {
@@ -370,6 +437,9 @@ impl Controller {
     }
 
     fn try_begin_step(&mut self, y: &[f64], r: f64) -> Result<Vec<Outgoing>, StepError> {
+        if let Some(failure) = &self.failure {
+            return Err(StepError::Failed(Box::new(failure.clone())));
+        }
         if y.len() != self.outputs {
             return Err(StepError::Dimension {
                 got: y.len(),
@@ -387,11 +457,18 @@ impl Controller {
             Some(prior) => self.observer.correct(prior, &y),
             None => self.observer.initial(&y),
         };
-        let spec = &self.design.spec;
+        if !all_finite(&x_hat) {
+            return Err(StepError::Numerical(format!(
+                "the state estimate is not finite after the measurement y = {:?}: x_hat = {:?}",
+                y.as_slice(),
+                x_hat.as_slice()
+            )));
+        }
+        // `output.u` is finite (an invariant of every output, checked by restore_state).
         let u_now = DVector::from_column_slice(&self.output.u);
-        let x_pred = spec.model_step(&x_hat, &u_now);
-        if x_pred.iter().any(|v| !v.is_finite()) {
-            return Err(StepError::Overflow("the state estimate"));
+        let x_pred = self.design.spec.model_step(&x_hat, &u_now);
+        if !all_finite(&x_pred) {
+            return Err(self.model_not_finite(&x_hat, &u_now, &x_pred, "the prediction"));
         }
         // A nonlinear spec's robust design: the function's MPC tracks the nearest set-point
         // of the safe range (beyond it the terminal set is empty, so no plan could be
@@ -407,11 +484,22 @@ impl Controller {
         if let Some(governed) = self.design.governed_setpoint(&x_pred, r_local) {
             r_local = governed;
         }
+        if !r_local.is_finite() {
+            return Err(StepError::Numerical(format!(
+                "the local set-point (limited, governed) is not finite at the predicted state \
+                 x_hat = {:?}: {r_local}",
+                x_pred.as_slice()
+            )));
+        }
         let eq_local = if r_local == r {
             eq_cloud.clone()
         } else {
             self.equilibrium(r_local)?
         };
+        // The LQR input of local and transition mode, checked here so that
+        // `finish_step` has a finite one whatever arrives (it is recomputed there: the
+        // same numbers, and the saved state stays as it is).
+        self.lqr_input(&x_pred, &eq_local, r_local)?;
 
         // Accepted: commit.
         let seq = self.next_seq;
@@ -450,10 +538,57 @@ impl Controller {
             .design
             .equilibrium_for_first_state(r)
             .map_err(|source| StepError::Reference { r, source })?;
-        if eq.x.iter().chain(eq.u.iter()).any(|v| !v.is_finite()) {
-            return Err(StepError::Overflow("the equilibrium of the set-point"));
+        if !(all_finite(&eq.x) && all_finite(&eq.u)) {
+            return Err(StepError::Numerical(format!(
+                "the equilibrium of the set-point r = {r:?} is not finite: x_r = {:?}, u_r = {:?}",
+                eq.x.as_slice(),
+                eq.u.as_slice()
+            )));
         }
         Ok(eq)
+    }
+
+    /// The unsaturated LQR input `u_r - K (x - x_r)` at `x` for the equilibrium `eq` of
+    /// the set-point `r`, or the error naming it when it is not finite.
+    fn lqr_input(
+        &self,
+        x: &DVector<f64>,
+        eq: &Equilibrium,
+        r: f64,
+    ) -> Result<DVector<f64>, StepError> {
+        let u = self.design.lqr_input(x, eq);
+        if all_finite(&u) {
+            Ok(u)
+        } else {
+            Err(StepError::Numerical(format!(
+                "the LQR input u_r - K (x_hat - x_r) is not finite at the predicted state \
+                 x_hat = {:?} (set-point {r:?}): u = {:?}",
+                x.as_slice(),
+                u.as_slice()
+            )))
+        }
+    }
+
+    /// The error for a model whose next state `next` from the finite `x` under `u` is
+    /// not finite; `what` says which step of the controller asked.
+    fn model_not_finite(
+        &self,
+        x: &DVector<f64>,
+        u: &DVector<f64>,
+        next: &DVector<f64>,
+        what: &str,
+    ) -> StepError {
+        let how = if self.design.spec.dynamics.is_some() {
+            "one sample of its integrator gives"
+        } else {
+            "A x + B u overflows to"
+        };
+        StepError::Numerical(format!(
+            "the model is not finite at x = {:?}, u = {:?} ({what}): {how} {:?}",
+            x.as_slice(),
+            u.as_slice(),
+            next.as_slice()
+        ))
     }
 
     /// For a spec with nonlinear dynamics, the start the function's SQP gets for sample
@@ -522,6 +657,13 @@ impl Controller {
     /// The responses that arrived in time; decides `u_{k+1}` (selection, validation,
     /// gradual shift, local). Without a preceding [`Controller::begin_step`] it changes
     /// nothing (the responses are counted as stale).
+    ///
+    /// A decision that cannot be made with finite numbers (the transition mode's next
+    /// state is not finite under the blended input; the LQR input of a restored pending
+    /// sample is not finite) is not applied: the output keeps its last values, and the
+    /// controller has failed ([`Controller::failure`]): every later
+    /// [`Controller::begin_step`] is refused with [`StepError::Failed`] until
+    /// [`Controller::restore_state`].
     pub fn finish_step(&mut self, arrived: Vec<Arrived>) -> &Output {
         self.stats.responses += arrived.len() as u64;
         self.discards.clear();
@@ -530,69 +672,136 @@ impl Controller {
             return &self.output;
         };
         let best = self.select(&pending, arrived);
+        match self.decide(&pending, best) {
+            Ok(decision) => self.commit(&pending, decision),
+            Err(failure) => self.failure = Some(failure),
+        }
+        &self.output
+    }
+
+    /// The input for the sample of `pending` from the selected plan `best`, the plan in
+    /// use or the LQR, with every number finite (or the error naming the one that is not).
+    fn decide(
+        &self,
+        pending: &Pending,
+        best: Option<(Node, certify::CertifiedPlan)>,
+    ) -> Result<Decision, StepError> {
         let m = self.dims.inputs;
-        let lqr = || {
-            self.design
-                .saturate(&self.design.lqr_input(&pending.x_pred, &pending.eq_local))
+        let lqr = || -> Result<DVector<f64>, StepError> {
+            let u = self.lqr_input(&pending.x_pred, &pending.eq_local, pending.r_local)?;
+            Ok(self.design.saturate(&u))
         };
-        let (u, mode, horizon, beta) = if let Some((node, plan)) = best {
-            let horizon = plan.horizon();
-            let u = self
-                .design
-                .saturate(&DVector::from_column_slice(plan.first_input()));
-            if node == Node::Edge {
-                self.stats.edge_used += 1;
-            }
-            self.plan = Some(Plan {
-                horizon,
-                first_seq: pending.seq,
-                inputs: plan.into_inputs(),
-            });
-            (u, Mode::Assisted, horizon, 0.0)
-        } else if let Some((plan, j)) = self.plan.as_ref().and_then(|plan| {
+        let in_use = self.plan.as_ref().and_then(|plan| {
             // Samples since the plan's first input; within the plan while j < horizon.
             let j = pending.seq.checked_sub(plan.first_seq)?;
             let j = usize::try_from(j).ok()?;
             (j < plan.horizon as usize && plan.inputs.len() >= (j + 1) * m).then_some((plan, j))
-        }) {
+        });
+        let decision = if let Some((node, plan)) = best {
+            let horizon = plan.horizon();
+            let u = self
+                .design
+                .saturate(&DVector::from_column_slice(plan.first_input()));
+            Decision {
+                u,
+                mode: Mode::Assisted,
+                horizon,
+                beta: 0.0,
+                plan: PlanUpdate::New(Plan {
+                    horizon,
+                    first_seq: pending.seq,
+                    inputs: plan.into_inputs(),
+                }),
+                from_edge: node == Node::Edge,
+                guarded: false,
+            }
+        } else if let Some((plan, j)) = in_use {
             let u_mpc = DVector::from_column_slice(&plan.inputs[j * m..(j + 1) * m]);
             let beta = self.config.gradual.beta(j);
             let blend = self
                 .design
-                .saturate(&(lqr() * beta + self.design.saturate(&u_mpc) * (1.0 - beta)));
-            let horizon = plan.horizon;
-            let u = match guard::guard(&self.design, &pending.x_pred, &blend) {
-                Guarded::Kept | Guarded::Impossible => blend,
-                Guarded::Moved(u) => {
-                    self.stats.guarded += 1;
-                    u
+                .saturate(&(lqr()? * beta + self.design.saturate(&u_mpc) * (1.0 - beta)));
+            let (u, guarded) = match guard::guard(&self.design, &pending.x_pred, &blend) {
+                Guarded::Kept | Guarded::Impossible => (blend, false),
+                Guarded::Moved(u) => (u, true),
+                Guarded::NotFinite(next) => {
+                    return Err(self.model_not_finite(
+                        &pending.x_pred,
+                        &blend,
+                        &next,
+                        "the next state of transition mode's blend of the LQR and the plan",
+                    ));
                 }
             };
-            (u, Mode::Transition, horizon, beta)
+            Decision {
+                u,
+                mode: Mode::Transition,
+                horizon: plan.horizon,
+                beta,
+                plan: PlanUpdate::Keep,
+                from_edge: false,
+                guarded,
+            }
         } else {
-            self.plan = None;
-            (lqr(), Mode::Local, 0, 1.0)
+            Decision {
+                u: lqr()?,
+                mode: Mode::Local,
+                horizon: 0,
+                beta: 1.0,
+                plan: PlanUpdate::Clear,
+                from_edge: false,
+                guarded: false,
+            }
         };
-        if u.iter().all(|v| v.is_finite()) {
-            self.output.u.copy_from_slice(u.as_slice());
-            self.output.mode = mode;
-            self.output.horizon = horizon;
-            self.output.beta = beta;
+        if all_finite(&decision.u) && decision.beta.is_finite() {
+            Ok(decision)
         } else {
-            // Unreachable with finite estimates and equilibria (checked in begin_step);
-            // kept so that no NaN ever reaches an actuator.
-            self.plan = None;
-            self.output.mode = Mode::Local;
-            self.output.horizon = 0;
-            self.output.beta = 1.0;
+            // Not reached with the checks above (a certified plan is finite, the blend of
+            // finite inputs is, the guard's input is checked); kept so that no NaN ever
+            // reaches an actuator, and never silently.
+            Err(StepError::Numerical(format!(
+                "the {:?} mode's input u = {:?} (beta = {}) is not finite at the predicted state \
+                 x_hat = {:?}",
+                decision.mode,
+                decision.u.as_slice(),
+                decision.beta,
+                pending.x_pred.as_slice()
+            )))
         }
-        match self.output.mode {
+    }
+
+    /// Applies a decision: the output, the plan and the counters.
+    fn commit(&mut self, pending: &Pending, decision: Decision) {
+        match decision.plan {
+            PlanUpdate::New(plan) => self.plan = Some(plan),
+            PlanUpdate::Keep => {}
+            PlanUpdate::Clear => self.plan = None,
+        }
+        if decision.from_edge {
+            self.stats.edge_used += 1;
+        }
+        if decision.guarded {
+            self.stats.guarded += 1;
+        }
+        self.output.u.copy_from_slice(decision.u.as_slice());
+        self.output.mode = decision.mode;
+        self.output.horizon = decision.horizon;
+        self.output.beta = decision.beta;
+        match decision.mode {
             Mode::Local => self.stats.local += 1,
             Mode::Assisted => self.stats.assisted += 1,
             Mode::Transition => self.stats.transition += 1,
         }
         self.output.x_hat.copy_from_slice(pending.x_pred.as_slice());
-        &self.output
+    }
+
+    /// Why the last [`Controller::finish_step`] could not decide an input, if it could
+    /// not (a [`StepError::Numerical`]); `None` otherwise. The output kept its last values
+    /// then, and every [`Controller::begin_step`] is refused with [`StepError::Failed`]
+    /// until [`Controller::restore_state`] succeeds.
+    #[must_use]
+    pub fn failure(&self) -> Option<&StepError> {
+        self.failure.as_ref()
     }
 
     /// Certifies every arrived result and returns the selected certified plan and the
@@ -740,7 +949,8 @@ impl Controller {
     ///
     /// [`StateError`] for bytes that are not such a state (wrong tag or version,
     /// dimensions of another problem, truncated, trailing or non-finite data). The
-    /// controller is unchanged then.
+    /// controller is unchanged then. A restored controller has not
+    /// [failed](Controller::failure), whatever it had before.
     pub fn restore_state(&mut self, bytes: &[u8]) -> Result<(), StateError> {
         state::restore(self, bytes)
     }
@@ -765,4 +975,9 @@ fn limit_setpoint(r: f64, x1: f64, limit: f64) -> f64 {
     } else {
         r
     }
+}
+
+/// Whether every entry of `v` is finite.
+fn all_finite(v: &DVector<f64>) -> bool {
+    v.iter().all(|x| x.is_finite())
 }

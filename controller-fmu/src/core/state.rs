@@ -234,5 +234,6 @@ pub(super) fn restore(c: &mut Controller, bytes: &[u8]) -> Result<(), StateError
     c.plan = plan;
     c.stats = stats;
     c.discards.clear();
+    c.failure = None;
     Ok(())
 }

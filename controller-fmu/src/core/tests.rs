@@ -14,6 +14,9 @@ use test_support::{lqr_rollout as rollout, rollout as honest};
 
 use super::*;
 
+// Numbers that are not finite: the estimate, the model, the LQR, the transition.
+mod numerical;
+
 fn design(name: &str) -> Arc<Design> {
     static PAPER: OnceLock<Arc<Design>> = OnceLock::new();
     static BALL: OnceLock<Arc<Design>> = OnceLock::new();
@@ -517,7 +520,11 @@ fn bad_measurements_are_rejected_and_the_output_stays() {
         (vec![1.0, f64::NAN], 0.0, "y[2] is not a finite number"),
         (vec![f64::INFINITY, 0.0], 0.0, "y[1] is not a finite number"),
         (vec![1.0, 0.0], f64::NAN, "r is not a finite number"),
-        (vec![1e308, 1e308], 0.0, "overflowed"),
+        (
+            vec![1e308, 1e308],
+            0.0,
+            "the model is not finite at x = [1e308, 1e308], u = [",
+        ),
     ] {
         let err = c.begin_step(&y, r).unwrap_err().to_string();
         assert!(err.contains(needle), "{err}");
@@ -875,6 +882,9 @@ fn the_guard_moves_a_blend_that_would_leave_the_bounds_to_the_nearest_safe_input
                     }
                     guard::Guarded::Impossible => {
                         assert!(safe.is_empty(), "{name} {x} {u_b}: safe inputs exist");
+                    }
+                    guard::Guarded::NotFinite(next) => {
+                        panic!("{name} {x} {u_b}: the model is finite here, not {next}")
                     }
                 }
             }

@@ -7,10 +7,12 @@
 //!
 //! Errors are answered the FMI way: the method logs a message naming the function and
 //! the problem, and returns [`Status::Error`]. Bad arguments (illegal call sequence,
-//! unknown value reference, non-finite input, bad parameter value) are rejected without
-//! any change; a failure of the model itself (initialization that cannot build the
-//! controller, an internal error) moves the instance to [`Phase::Error`], from which
-//! only reading, `fmi2Reset`, restoring an FMU state and freeing are allowed.
+//! unknown value reference, non-finite input, bad parameter value, a set-point without
+//! equilibrium) are rejected without any change; a failure of the model itself
+//! (initialization that cannot build the controller, a number of the controller that is
+//! not finite in `fmi2DoStep`, an internal error) moves the instance to [`Phase::Error`],
+//! from which only reading, `fmi2Reset`, restoring an FMU state and freeing are allowed.
+//! The outputs keep their last values in both cases: never a non-finite one.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -340,6 +342,10 @@ impl Instance {
     /// waits at most `deadline_ms` of wall time for the answers and sets the outputs for
     /// `t + h`. `h` must be the problem's sample period and `t` the end of the previous
     /// step. No answer, a late one or a bad one only means local or transition mode.
+    /// A number of the controller that is not finite (the state estimate, the model's
+    /// prediction, the LQR input, the transition mode's next state: see
+    /// [`StepError::Numerical`](crate::core::StepError::Numerical)) is the error state,
+    /// with a message naming it; the outputs keep their last values.
     pub fn do_step(&mut self, t: f64, h: f64, no_set_prior: bool) -> Status {
         let call = Call::DoStep;
         if let Err(s) = self.life.enter(call, || {
@@ -360,7 +366,13 @@ impl Instance {
             Ok(outgoing) => outgoing,
             Err(e) => {
                 let message = format!("{e}; the outputs keep their last values");
-                return self.life.reject(call, &message);
+                // A number the controller computed is not finite: the model failed, as
+                // the plant FMU's non-finite state does. A refused input changes nothing.
+                return if e.is_failure() {
+                    self.life.fail(call, &message)
+                } else {
+                    self.life.reject(call, &message)
+                };
             }
         };
         let arrived = match run.transport.as_mut() {
@@ -368,6 +380,10 @@ impl Instance {
             _ => Vec::new(),
         };
         let outputs = outputs_of(run.controller.finish_step(arrived));
+        if let Some(failure) = run.controller.failure() {
+            let message = format!("{failure}; the outputs keep their last values");
+            return self.life.fail(call, &message);
+        }
         if !(outputs
             .u
             .iter()
