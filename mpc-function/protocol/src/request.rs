@@ -9,7 +9,7 @@ use crate::error::{ProtocolError, check_finite, check_len, check_matrix};
 ///
 /// Unknown fields are ignored, so that newer clients can talk to older functions.
 /// Validate with [`SolveRequest::validate`] (or [`ValidSolveRequest::try_from`]) once the
-/// problem is known.
+/// problem is known, or [`SolveRequest::validate_linear`] when its model is linear.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct SolveRequest {
     /// Name of a loaded problem (catalog or `--problems`). Exactly one of `problem` and
@@ -48,7 +48,10 @@ pub struct SolveRequest {
     /// by one sample). Each horizon's SQP starts from its rows for the stages they cover
     /// (the LQR after them) instead of the linear MPC's plan; the answer is the same
     /// without it, to the SQP's tolerance (a different start can in principle find
-    /// another local optimum). Ignored for a linear spec.
+    /// another local optimum). Ignored for a linear spec, whose QP needs no start: only
+    /// its size is checked there, at most `max_horizon` rows, as for every spec (it is
+    /// untrusted input); the lengths and numbers of its rows are checked only where they
+    /// are used ([`SolveRequest::validate_linear`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub initial_inputs: Option<Rows>,
 }
@@ -78,7 +81,9 @@ impl SolveRequest {
         }
     }
 
-    /// Checks this request against the dimensions of its problem and the function's limits.
+    /// Checks this request against the dimensions of its problem and the function's
+    /// limits, for a problem that uses `initial_inputs` (a spec with nonlinear
+    /// `dynamics`): 1 to `max_horizon` rows of `m` finite numbers, if given.
     ///
     /// # Errors
     ///
@@ -91,6 +96,33 @@ impl SolveRequest {
     ) -> Result<ValidSolveRequest, ProtocolError> {
         ValidSolveRequest::try_from((self, dims, limits))
     }
+
+    /// As [`SolveRequest::validate`], for a problem with a linear model, which ignores
+    /// `initial_inputs` (its QP needs no start): only their size is checked, at most
+    /// `max_horizon` rows as for every problem, since they are untrusted input; the
+    /// rows' lengths and numbers are not (an empty list, rows of another length or a
+    /// non-finite number are accepted and ignored), and the valid request holds none.
+    ///
+    /// # Errors
+    ///
+    /// As [`SolveRequest::validate`]; for `initial_inputs` only more than `max_horizon`
+    /// rows.
+    pub fn validate_linear(
+        &self,
+        dims: ProblemDims,
+        limits: Limits,
+    ) -> Result<ValidSolveRequest, ProtocolError> {
+        validated(self, dims, limits, Start::Ignored)
+    }
+}
+
+/// What a problem does with a request's `initial_inputs`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Start {
+    /// The nonlinear MPC starts from them: they must fit the problem.
+    Used,
+    /// A linear problem ignores them: only their size is bounded.
+    Ignored,
 }
 
 /// Sizes of a problem: `n` states and `m` inputs.
@@ -181,73 +213,100 @@ impl ValidSolveRequest {
         self.seq
     }
 
-    /// The initial guess of input rows, 1 to `max_horizon` rows of `m` finite entries.
+    /// The initial guess of input rows, 1 to `max_horizon` rows of `m` finite entries;
+    /// always `None` when validated for a linear problem
+    /// ([`SolveRequest::validate_linear`]), which ignores them.
     #[must_use]
     pub fn initial_inputs(&self) -> Option<&Rows> {
         self.initial_inputs.as_ref()
     }
 }
 
+/// [`SolveRequest::validate`]: the request for a problem that uses `initial_inputs`.
 impl TryFrom<(&SolveRequest, ProblemDims, Limits)> for ValidSolveRequest {
     type Error = ProtocolError;
 
     fn try_from(
         (request, dims, limits): (&SolveRequest, ProblemDims, Limits),
     ) -> Result<Self, Self::Error> {
-        request.problem_ref()?;
-
-        check_len("state", request.state.len(), dims.states)?;
-        check_finite("state", &request.state)?;
-
-        if let Some(reference) = &request.reference {
-            check_len("reference", reference.len(), dims.states)?;
-            check_finite("reference", reference)?;
-        }
-
-        let count = request.horizons.len();
-        if count == 0 {
-            return Err(ProtocolError::EmptyHorizons);
-        }
-        if count > limits.max_horizons {
-            return Err(ProtocolError::TooManyHorizons {
-                count,
-                max_horizons: limits.max_horizons,
-            });
-        }
-        if let Some((index, &horizon)) = request
-            .horizons
-            .iter()
-            .enumerate()
-            .find(|&(_, &h)| h == 0 || h > limits.max_horizon)
-        {
-            return Err(ProtocolError::InvalidHorizon {
-                index,
-                horizon,
-                max_horizon: limits.max_horizon,
-            });
-        }
-
-        if let Some(deadline_ms) = request.deadline_ms {
-            if !(deadline_ms.is_finite() && deadline_ms >= 0.0) {
-                return Err(ProtocolError::InvalidDeadline { deadline_ms });
-            }
-        }
-
-        if let Some(rows) = &request.initial_inputs {
-            let count = rows.len().clamp(1, limits.max_horizon as usize);
-            check_matrix("initial_inputs", rows, count, dims.inputs)?;
-        }
-
-        Ok(Self {
-            state: request.state.clone(),
-            reference: request.reference.clone(),
-            horizons: request.horizons.clone(),
-            deadline_ms: request.deadline_ms,
-            request_id: request.request_id.clone(),
-            seq: request.seq,
-            initial_inputs: request.initial_inputs.clone(),
-        })
+        validated(request, dims, limits, Start::Used)
     }
+}
+
+fn validated(
+    request: &SolveRequest,
+    dims: ProblemDims,
+    limits: Limits,
+    start: Start,
+) -> Result<ValidSolveRequest, ProtocolError> {
+    request.problem_ref()?;
+
+    check_len("state", request.state.len(), dims.states)?;
+    check_finite("state", &request.state)?;
+
+    if let Some(reference) = &request.reference {
+        check_len("reference", reference.len(), dims.states)?;
+        check_finite("reference", reference)?;
+    }
+
+    let count = request.horizons.len();
+    if count == 0 {
+        return Err(ProtocolError::EmptyHorizons);
+    }
+    if count > limits.max_horizons {
+        return Err(ProtocolError::TooManyHorizons {
+            count,
+            max_horizons: limits.max_horizons,
+        });
+    }
+    if let Some((index, &horizon)) = request
+        .horizons
+        .iter()
+        .enumerate()
+        .find(|&(_, &h)| h == 0 || h > limits.max_horizon)
+    {
+        return Err(ProtocolError::InvalidHorizon {
+            index,
+            horizon,
+            max_horizon: limits.max_horizon,
+        });
+    }
+
+    if let Some(deadline_ms) = request.deadline_ms {
+        if !(deadline_ms.is_finite() && deadline_ms >= 0.0) {
+            return Err(ProtocolError::InvalidDeadline { deadline_ms });
+        }
+    }
+
+    let max_rows = limits.max_horizon as usize;
+    let initial_inputs = match (&request.initial_inputs, start) {
+        (None, _) => None,
+        (Some(rows), Start::Used) => {
+            check_matrix(
+                "initial_inputs",
+                rows,
+                rows.len().clamp(1, max_rows),
+                dims.inputs,
+            )?;
+            Some(rows.clone())
+        }
+        (Some(rows), Start::Ignored) => {
+            if rows.len() > max_rows {
+                check_len("initial_inputs", rows.len(), max_rows)?;
+            }
+            None
+        }
+    };
+
+    Ok(ValidSolveRequest {
+        state: request.state.clone(),
+        reference: request.reference.clone(),
+        horizons: request.horizons.clone(),
+        deadline_ms: request.deadline_ms,
+        request_id: request.request_id.clone(),
+        seq: request.seq,
+        initial_inputs,
+    })
 }
 
 #[cfg(test)]
@@ -539,6 +598,81 @@ mod tests {
         assert!(short(vec![vec![0.0]; 3]).validate(DIMS, limits).is_ok());
         let none = request().validate(DIMS, Limits::default()).unwrap();
         assert!(none.initial_inputs().is_none());
+    }
+
+    #[test]
+    fn a_linear_problem_ignores_initial_inputs_and_bounds_only_their_size() {
+        let with = |rows: Vec<Vec<f64>>| SolveRequest {
+            initial_inputs: Some(Rows::from(rows)),
+            ..request()
+        };
+        let limits = Limits {
+            max_horizon: 3,
+            ..Limits::default()
+        };
+        let short = |rows| SolveRequest {
+            horizons: vec![1, 3],
+            ..with(rows)
+        };
+        // What `validate` refuses for a problem that uses them, a linear one ignores.
+        for rows in [
+            vec![vec![1.0, 2.0]],
+            vec![vec![0.0], vec![f64::NAN]],
+            vec![vec![0.0], vec![]],
+            vec![],
+            vec![vec![f64::INFINITY; 5]; 3],
+        ] {
+            let request = short(rows.clone());
+            assert!(request.validate(DIMS, limits).is_err(), "{rows:?}");
+            let valid = request.validate_linear(DIMS, limits).unwrap();
+            assert!(valid.initial_inputs().is_none(), "{rows:?}");
+            assert_eq!(
+                valid,
+                short(vec![vec![0.0]])
+                    .validate_linear(DIMS, limits)
+                    .unwrap()
+            );
+        }
+        // Rows that fit are ignored too.
+        let fits = short(vec![vec![0.5]; 3]);
+        assert!(
+            fits.validate(DIMS, limits)
+                .unwrap()
+                .initial_inputs()
+                .is_some()
+        );
+        assert!(
+            fits.validate_linear(DIMS, limits)
+                .unwrap()
+                .initial_inputs()
+                .is_none()
+        );
+        // Their number is bounded for every problem: the same error either way.
+        let long = short(vec![vec![0.0]; 4]);
+        for err in [
+            long.validate(DIMS, limits).unwrap_err(),
+            long.validate_linear(DIMS, limits).unwrap_err(),
+        ] {
+            assert_eq!(err.to_string(), "initial_inputs has length 4, expected 3");
+            assert_eq!(err.code(), "invalid_dimension");
+        }
+        // The rest of the request is checked as by `validate`.
+        let bad_state = SolveRequest {
+            state: vec![0.0; 2],
+            ..with(vec![vec![1.0, 2.0]])
+        };
+        assert_eq!(
+            bad_state
+                .validate_linear(DIMS, Limits::default())
+                .unwrap_err()
+                .to_string(),
+            "state has length 2, expected 3"
+        );
+        let plain = request();
+        assert_eq!(
+            plain.validate_linear(DIMS, Limits::default()),
+            plain.validate(DIMS, Limits::default())
+        );
     }
 
     #[test]
