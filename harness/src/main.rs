@@ -1,7 +1,19 @@
 //! The `harness` command line. Every failure is one line on stderr: exit code 2 for
-//! bad input (arguments, unknown names, bad files), 1 when running failed (an endpoint
-//! unreachable, a file that cannot be written).
+//! bad input (arguments, unknown names, bad files, a count beyond its cap), 1 when
+//! running failed (an endpoint unreachable, a file that cannot be written).
+//!
+//! Counts a user gives are capped before anything is allocated or run, each cap named
+//! in `--help`: `sweep --seeds` at most [`MAX_SEEDS`], `--param` at most
+//! [`harness::sweep::MAX_PARAM_VALUES`] values, a sweep at most
+//! [`harness::sweep::MAX_RUNS`] runs (seeds times values), `probe --count` at most
+//! [`MAX_PROBES`].
+//!
+//! When the reader of stdout goes away (`harness design x | head -c 1`), the command
+//! stops quietly with exit code 0: whatever it writes to files is written before its
+//! first line on stdout, and a reader that stopped reading wanted no more. Messages on
+//! stderr are dropped the same way when stderr is closed.
 
+use std::io::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -14,6 +26,11 @@ use harness::progress::Progress;
 use harness::results::Outcome;
 use harness::scenario::Scenario;
 use harness::sim::{Prepared, Problems, RunOptions};
+use harness::sweep::MAX_SEEDS;
+
+/// The most probes `harness probe --count` takes: at the default 50 ms apart, 14 hours
+/// of them.
+const MAX_PROBES: u64 = 1_000_000;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -83,14 +100,16 @@ enum Command {
         /// Output directory (created).
         #[arg(long, value_name = "DIR")]
         out: PathBuf,
-        /// Number of seeds.
-        #[arg(long, default_value_t = 20)]
+        /// Number of seeds, 1 to 10000; with --param, seeds times values is at most
+        /// 100000 runs.
+        #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..=MAX_SEEDS))]
         seeds: u64,
-        /// First seed.
+        /// First seed (the seeds are first_seed, first_seed + 1, ...).
         #[arg(long, default_value_t = 1)]
         first_seed: u64,
         /// A scenario field and its values: PATH=V1,V2,... or PATH=start:end:step
-        /// (e.g. cloud.latency.offset_ms=0,10,14,20; split on ';' if present).
+        /// (e.g. cloud.latency.offset_ms=0,10,14,20; split on ';' if present); at most
+        /// 1000 values.
         #[arg(long, value_name = "PATH=VALUES")]
         param: Option<String>,
         #[command(flatten)]
@@ -114,8 +133,8 @@ enum Command {
         /// Output CSV.
         #[arg(long, value_name = "FILE")]
         out: PathBuf,
-        /// Number of probes.
-        #[arg(long, default_value_t = 200)]
+        /// Number of probes, 1 to 1000000.
+        #[arg(long, default_value_t = 200, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=MAX_PROBES))]
         count: usize,
         /// Time between probes, ms.
         #[arg(long, default_value_t = 50.0)]
@@ -141,6 +160,53 @@ enum Command {
         /// Print this scenario's file.
         name: Option<String>,
     },
+}
+
+/// Writes to stdout; [`StdoutClosed`] when its reader has gone.
+macro_rules! out {
+    ($($arg:tt)*) => {
+        write_stdout(&format!($($arg)*))
+    };
+}
+
+/// [`out!`] with a newline.
+macro_rules! outln {
+    ($($arg:tt)*) => {
+        write_stdout(&format!("{}\n", format_args!($($arg)*)))
+    };
+}
+
+/// A line on stderr, dropped when stderr is closed (`eprintln!` would panic).
+macro_rules! note {
+    ($($arg:tt)*) => {
+        write_stderr(&format!("{}\n", format_args!($($arg)*)))
+    };
+}
+
+/// Stdout's reader has gone (a broken pipe): the command stops, quietly and with
+/// success (module docs).
+#[derive(Debug, thiserror::Error)]
+#[error("stdout was closed by its reader")]
+struct StdoutClosed;
+
+fn write_stdout(text: &str) -> anyhow::Result<()> {
+    let mut stdout = std::io::stdout().lock();
+    match stdout
+        .write_all(text.as_bytes())
+        .and_then(|()| stdout.flush())
+    {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Err(StdoutClosed.into()),
+        Err(e) => Err(anyhow::Error::new(e).context("writing to stdout")),
+    }
+}
+
+fn write_stderr(text: &str) {
+    let mut stderr = std::io::stderr().lock();
+    // Nowhere left to report a failure to write the report of one.
+    let _ = stderr
+        .write_all(text.as_bytes())
+        .and_then(|()| stderr.flush());
 }
 
 /// Bad input: exit code 2.
@@ -214,15 +280,15 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let design = harness::design_doc::load_design(&problem).map_err(usage)?;
             if json {
                 let doc = harness::design_doc::design_json(&design).map_err(usage)?;
-                println!(
+                outln!(
                     "{}",
                     serde_json::to_string(&doc).context("encoding the design")?
-                );
+                )?;
             } else {
-                print!(
+                out!(
                     "{}",
                     harness::design_doc::design_text(&design).map_err(usage)?
-                );
+                )?;
             }
             Ok(())
         }
@@ -245,7 +311,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let files = harness::files::write_paper(&result, &out)?;
             progress.finish();
             if !quiet {
-                eprintln!(
+                note!(
                     "harness: wrote {} files to {} in {:.1} s (simulation {:.1} s); open {}",
                     files.len(),
                     out.display(),
@@ -254,10 +320,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     out.join("report.html").display()
                 );
             }
-            print!(
+            out!(
                 "{}",
                 std::fs::read_to_string(out.join("table1.csv")).unwrap_or_default()
-            );
+            )?;
             Ok(())
         }
         Command::Run {
@@ -300,17 +366,17 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             };
             harness::files::write_run(&outcome, &out)?;
             if let Some(w) = outcome.endpoint_warning() {
-                eprintln!("{w}");
+                note!("{w}");
             }
             let m = &outcome.metrics;
-            println!("{}", harness::output::TABLE1_HEADER);
-            println!("{}", harness::output::table1_line(m));
-            eprintln!(
+            outln!("{}", harness::output::TABLE1_HEADER)?;
+            outln!("{}", harness::output::table1_line(m))?;
+            note!(
                 "harness: {}: plant: {}",
                 m.scenario,
                 outcome.run.prepared.plant_source().describe()
             );
-            eprintln!(
+            note!(
                 "harness: {}: max |x1| {:.4}, IAE {:.3}, {} invocations ({} delivered, {} late); wrote {}",
                 m.scenario,
                 m.max_abs_x1,
@@ -337,10 +403,17 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 .map(harness::sweep::parse_param)
                 .transpose()
                 .map_err(usage)?;
-            if seeds == 0 {
-                return Err(usage(harness::sweep::SweepError::NoSeeds));
+            // Capped before anything is allocated: seeds by clap, values by parse_param,
+            // their product here.
+            let values = param.as_ref().map_or(1, |p| p.values.len());
+            let runs = harness::sweep::runs(seeds, values).map_err(usage)?;
+            if first_seed.checked_add(seeds - 1).is_none() {
+                return Err(usage(format!(
+                    "--first-seed {first_seed} with --seeds {seeds}: the last seed would exceed {}",
+                    u64::MAX
+                )));
             }
-            let seed_list: Vec<u64> = (0..seeds).map(|i| first_seed.saturating_add(i)).collect();
+            let seed_list: Vec<u64> = (0..seeds).map(|i| first_seed + i).collect();
             // Check every override before the long run starts (sweep::run checks
             // every variant's problem before its first run).
             if let Some(p) = &param {
@@ -357,8 +430,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 cloud: s.cloud,
                 edge: s.edge,
             };
-            let runs = seed_list.len() * param.as_ref().map_or(1, |p| p.values.len());
-            let progress = Progress::new(runs as u64, "sweep", quiet);
+            let progress = Progress::new(runs, "sweep", quiet);
             let result = harness::sweep::run(
                 &scenario,
                 param.as_ref(),
@@ -371,14 +443,17 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             progress.finish();
             result.write(&out)?;
             for f in &result.failed {
-                eprintln!(
+                note!(
                     "harness: sweep: {}={} seed {} failed: {}",
-                    result.parameter, f.value, f.seed, f.message
+                    result.parameter,
+                    f.value,
+                    f.seed,
+                    f.message
                 );
             }
-            print!("{}", result.summary_csv());
+            out!("{}", result.summary_csv())?;
             if !quiet {
-                eprintln!(
+                note!(
                     "harness: {runs} runs in {:.1} s; wrote sweep.csv, sweep_summary.csv, sweep.svg/png to {}",
                     result.elapsed_s,
                     out.display()
@@ -440,7 +515,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             progress.finish();
             std::fs::write(&out, &result.csv)
                 .with_context(|| format!("writing {}", out.display()))?;
-            println!("{}", result.summary());
+            outln!("{}", result.summary())?;
             Ok(())
         }
         Command::Scenarios { name } => {
@@ -448,7 +523,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 None => {
                     for n in harness::scenario::builtin_names() {
                         let s = Scenario::builtin(n).context("built-in scenario")?;
-                        println!("{n:24} {}", s.file.description);
+                        outln!("{n:24} {}", s.file.description)?;
                     }
                 }
                 Some(n) => {
@@ -458,7 +533,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                             harness::scenario::builtin_names().join(", ")
                         ))
                     })?;
-                    print!("{text}");
+                    out!("{text}")?;
                 }
             }
             Ok(())
@@ -481,7 +556,7 @@ fn usage_error(e: &clap::Error) -> ExitCode {
             ExitCode::SUCCESS
         }
         ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
-            eprintln!("error: a subcommand is required; see `harness --help`");
+            note!("error: a subcommand is required; see `harness --help`");
             ExitCode::from(2)
         }
         _ => {
@@ -491,7 +566,7 @@ fn usage_error(e: &clap::Error) -> ExitCode {
                 .take_while(|l| !l.trim().is_empty())
                 .map(str::trim)
                 .collect();
-            eprintln!("{}", summary.join(" "));
+            note!("{}", summary.join(" "));
             ExitCode::from(2)
         }
     }
@@ -504,8 +579,9 @@ fn main() -> ExitCode {
     };
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if e.downcast_ref::<StdoutClosed>().is_some() => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {}", one_line(&e));
+            note!("error: {}", one_line(&e));
             if e.downcast_ref::<Usage>().is_some() {
                 ExitCode::from(2)
             } else {

@@ -35,6 +35,15 @@ use crate::sim::{Prepared, Problems, RunOptions};
 use crate::stats::{MeanCi, mean_ci};
 use crate::text::num;
 
+/// The most seeds a sweep runs (`--seeds`).
+pub const MAX_SEEDS: u64 = 10_000;
+
+/// The most values of one `--param` (a list or a range).
+pub const MAX_PARAM_VALUES: usize = 1_000;
+
+/// The most runs of one sweep: seeds times values.
+pub const MAX_RUNS: u64 = 100_000;
+
 /// Why a sweep specification is unusable.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SweepError {
@@ -42,8 +51,26 @@ pub enum SweepError {
     #[error("--param {0:?}: expected PATH=V1,V2,... (e.g. cloud.latency.offset_ms=10,14,20)")]
     Syntax(String),
     /// A range `a:b:step` is malformed.
-    #[error("--param range {0:?}: expected start:end:step with step > 0 and at most 1000 values")]
+    #[error(
+        "--param range {0:?}: expected start:end:step with step > 0 and at most {MAX_PARAM_VALUES} values"
+    )]
     Range(String),
+    /// A list of more than [`MAX_PARAM_VALUES`] values.
+    #[error("--param {path}: {count} values, at most {MAX_PARAM_VALUES}")]
+    TooManyValues {
+        /// The parameter's path.
+        path: String,
+        /// How many values it was given.
+        count: usize,
+    },
+    /// More than [`MAX_RUNS`] runs.
+    #[error("--seeds {seeds} times {values} --param values is more than {MAX_RUNS} runs")]
+    TooManyRuns {
+        /// Seeds.
+        seeds: u64,
+        /// Values of the parameter.
+        values: usize,
+    },
     /// No seeds.
     #[error("--seeds must be at least 1")]
     NoSeeds,
@@ -85,12 +112,14 @@ pub fn parse_param(text: &str) -> Result<Param, SweepError> {
             .collect::<Result<_, _>>()
             .map_err(|_| SweepError::Range(values.to_string()))?;
         let (a, b, step) = (nums[0], nums[1], nums[2]);
-        if !(a.is_finite() && b.is_finite() && step.is_finite() && step > 0.0 && b >= a)
-            || (b - a) / step > 1000.0
-        {
+        if !(a.is_finite() && b.is_finite() && step.is_finite() && step > 0.0 && b >= a) {
             return Err(SweepError::Range(values.to_string()));
         }
+        // `n` steps, `n + 1` values (the float-to-integer cast saturates).
         let n = ((b - a) / step + 1e-9).floor() as usize;
+        if n >= MAX_PARAM_VALUES {
+            return Err(SweepError::Range(values.to_string()));
+        }
         let values = (0..=n)
             .map(|i| toml::Value::Float(((a + step * i as f64) * 1e12).round() / 1e12))
             .collect();
@@ -108,6 +137,12 @@ pub fn parse_param(text: &str) -> Result<Param, SweepError> {
         .collect();
     if values.is_empty() {
         return Err(SweepError::Syntax(text.to_string()));
+    }
+    if values.len() > MAX_PARAM_VALUES {
+        return Err(SweepError::TooManyValues {
+            path: path.to_string(),
+            count: values.len(),
+        });
     }
     Ok(Param {
         path: path.to_string(),
@@ -187,6 +222,23 @@ pub struct SweepResult {
     pub failed: Vec<FailedPoint>,
     /// Wall time, s.
     pub elapsed_s: f64,
+}
+
+/// The runs of a sweep over `seeds` seeds and `values` values, or why there are too many
+/// ([`MAX_RUNS`]) or none.
+///
+/// # Errors
+///
+/// [`SweepError::NoSeeds`], [`SweepError::TooManyRuns`].
+pub fn runs(seeds: u64, values: usize) -> Result<u64, SweepError> {
+    if seeds == 0 {
+        return Err(SweepError::NoSeeds);
+    }
+    u64::try_from(values)
+        .ok()
+        .and_then(|v| v.checked_mul(seeds))
+        .filter(|&r| r <= MAX_RUNS)
+        .ok_or(SweepError::TooManyRuns { seeds, values })
 }
 
 /// Runs the sweep.
@@ -431,5 +483,38 @@ mod tests {
         assert!(parse_param("a=").is_err());
         assert!(parse_param("a=1:0:1").is_err());
         assert!(parse_param("a=0:1:0").is_err());
+    }
+
+    #[test]
+    fn params_and_runs_are_capped() {
+        assert_eq!(
+            parse_param("a=0:999:1").unwrap().values.len(),
+            MAX_PARAM_VALUES
+        );
+        assert_eq!(
+            parse_param("a=0:1000:1"),
+            Err(SweepError::Range("0:1000:1".into()))
+        );
+        assert!(parse_param("a=0:1e300:1e-300").is_err());
+        let list = |n: usize| {
+            let v: Vec<String> = (0..n).map(|i| i.to_string()).collect();
+            format!("a={}", v.join(","))
+        };
+        assert_eq!(
+            parse_param(&list(MAX_PARAM_VALUES)).unwrap().values.len(),
+            MAX_PARAM_VALUES
+        );
+        let err = parse_param(&list(MAX_PARAM_VALUES + 1)).unwrap_err();
+        assert_eq!(err.to_string(), "--param a: 1001 values, at most 1000");
+        assert_eq!(runs(MAX_SEEDS, 10), Ok(MAX_RUNS));
+        assert_eq!(
+            runs(MAX_SEEDS, 11),
+            Err(SweepError::TooManyRuns {
+                seeds: MAX_SEEDS,
+                values: 11
+            })
+        );
+        assert_eq!(runs(u64::MAX, usize::MAX).map_err(|e| e.to_string()), Err("--seeds 18446744073709551615 times 18446744073709551615 --param values is more than 100000 runs".into()));
+        assert_eq!(runs(0, 1), Err(SweepError::NoSeeds));
     }
 }

@@ -243,7 +243,12 @@ impl Engine {
         received: Instant,
         cancelled: &(dyn Fn() -> bool + Sync),
     ) -> Result<SolveResponse, ApiError> {
-        let valid = request.validate(problem.dims, self.inner.config.limits)?;
+        // A linear problem has no use for `initial_inputs`: only their size is bounded.
+        let valid = if problem.design.spec.dynamics.is_some() {
+            request.validate(problem.dims, self.inner.config.limits)?
+        } else {
+            request.validate_linear(problem.dims, self.inner.config.limits)?
+        };
         let eq = match valid.reference() {
             None => problem.design.origin(),
             Some(r) => problem.design.equilibrium_for_state(r).map_err(|e| {

@@ -359,7 +359,13 @@ async fn heavy_solves_run_beside_normal_requests() {
     let a: Vec<Vec<f64>> = (0..50)
         .map(|i| {
             (0..50)
-                .map(|j| if i == j { 0.5 + 0.01 * f64::from(i) } else { 0.0 })
+                .map(|j| {
+                    if i == j {
+                        0.5 + 0.01 * f64::from(i)
+                    } else {
+                        0.0
+                    }
+                })
                 .collect()
         })
         .collect();
@@ -429,6 +435,31 @@ fn a_problems_spec_past_the_startup_budget_stops_the_start_with_exit_2() {
         "{:?}",
         started.elapsed()
     );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_problems_spec_nested_past_the_limit_stops_the_start_with_exit_2() {
+    let dir = std::env::temp_dir().join(format!("mpc-e2e-deep-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("deep.json");
+    let mut spec = substeps_spec(4);
+    spec["dynamics"]["f"][0] = format!("{}v{}", "(".repeat(10_000), ")".repeat(10_000)).into();
+    std::fs::write(&path, spec.to_string()).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_mpc-function"))
+        .args(["--listen", "127.0.0.1:0"])
+        .arg("--problems")
+        .arg(&path)
+        .env_remove("AWS_LAMBDA_RUNTIME_API")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    for w in ["deep.json", "dynamics.f[0]", "levels deep"] {
+        assert!(stderr.contains(w), "{w:?} not in {stderr}");
+    }
+    assert!(stderr.len() < 1000, "{stderr}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -399,3 +399,25 @@ async fn a_request_past_the_server_timeout_is_503() {
     let message = rejected(router(fast), solve_json(&body), 503, "timeout").await;
     assert!(message.contains("1 ms"), "{message}");
 }
+
+#[tokio::test]
+async fn a_linear_problem_ignores_initial_inputs_within_their_size_bound() {
+    // Rows of the wrong length and a NaN-free but meaningless start: ignored (200).
+    let ignored = r#"{"problem":"paper-example","state":[3.0,0.15],"horizons":[9],"initial_inputs":[[1,2,3]]}"#;
+    let (status, body) = send(router(quiet()), solve_json(ignored)).await;
+    assert_eq!(status, StatusCode::OK, "{}", String::from_utf8_lossy(&body));
+    // Beyond --max-horizon rows they are refused even so: untrusted input is bounded.
+    let rows = vec![vec![0.0]; 201];
+    let too_many = serde_json::json!({
+        "problem": "paper-example", "state": [3.0, 0.15], "horizons": [9], "initial_inputs": rows,
+    })
+    .to_string();
+    let message = rejected(
+        router(quiet()),
+        solve_json(&too_many),
+        422,
+        "invalid_dimension",
+    )
+    .await;
+    assert!(message.contains("initial_inputs"), "{message}");
+}

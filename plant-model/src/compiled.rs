@@ -1,7 +1,9 @@
 //! The tapes ([`crate::tape`]) of a model's right-hand side `f`: `f` alone, to
 //! simulate, and `f` with the entries of its Jacobian and of its rows' Hessians that are
 //! not zero by their structure, which [`crate::linearize`] combines by the integrator's
-//! chain rule. Built once per [`Dynamics`](crate::Dynamics).
+//! chain rule. Built once per [`Dynamics`](crate::Dynamics). The values of `f` in both
+//! are the bits of the expression tree, NaN included ([`crate::tape`], "One
+//! arithmetic"); the derivatives drop structural zeros.
 
 use std::fmt;
 
@@ -57,6 +59,7 @@ impl Compiled {
         let mut b = Builder::default();
         let roots: Vec<Slot> = f.iter().map(|e| b.lower(e)).collect();
         let (value, value_out) = b.finish(&roots);
+        b.derivatives();
         let mut outputs = roots.clone();
         let mut jac_slots = Vec::with_capacity(n * p);
         for &r in &roots {

@@ -24,6 +24,54 @@
 //!
 //! Every error names the 1-based column of the character where it was found.
 //!
+//! # Limits
+//!
+//! A spec's expressions may come from an untrusted request (an inline spec posted to
+//! the function), so their size is bounded before anything recurses over them:
+//!
+//! | limit | value | counts |
+//! |---|---|---|
+//! | [`MAX_TEXT_BYTES`] | 65 536 | bytes of one expression's text |
+//! | [`MAX_TERMS`] | 4 096 | terms of one expression: numbers, names and operators (every token but a parenthesis) |
+//! | [`MAX_SPEC_TERMS`] | 16 384 | terms of all a spec's expressions together (`dynamics.f` and `plant.dynamics.f`) |
+//! | [`MAX_DEPTH`] | 128 | levels of nesting of one expression |
+//!
+//! The **depth** of an expression is the longest chain of nested operations in it:
+//! every operator (binary, a sign, `^`), every function call and every pair of
+//! parentheses is a level, and a number or a name is one. A sum or product of `k`
+//! terms, which is evaluated left to right (`((a + b) + c) + ...`), therefore takes
+//! `k` levels: `a + b + c + d` is 4 deep, `sin(a + b)` 3, `((a))` 3, the ball and beam's
+//! `5/7*(r*(0.44*V)^2 - g*sin(a))` 8. The parser counts the levels as it descends and
+//! refuses the one past the limit *before* descending into it, naming its column
+//! (`at column 130: the expression is nested more than 128 levels deep here ...`); the
+//! other limits are checked before parsing, at the column of the first character (or
+//! term) past them.
+//!
+//! Why these values. Every walk over a tree recurses once per level: the parser (five
+//! calls per pair of parentheses), the evaluation over each number type ([`Real`]), the
+//! columns of [`Expr::first_non_finite`], [`Expr::canonical`] (the fingerprint), the
+//! lowering to a tape ([`crate::tape`]), and the tree's derived `Clone`, `PartialEq`,
+//! `Debug` and `Drop`. Measured on one level (`(`, `sin(`, `-`, `x +`), the deepest of
+//! these is the evaluation over second-order dual numbers of 8 variables
+//! ([`crate::Dynamics::step_hessian_dual`]): 10.0 KiB per level in a debug build, 1.9 KiB
+//! in release; the parser takes 7.4 KiB per pair of parentheses in debug, 1.6 KiB in
+//! release. At 128 levels the deepest walk took 1.3 MiB of stack in debug (0.26 MiB in
+//! release): within the 2 MiB of a spawned thread with a third to spare, where 256
+//! levels would not be (2.6 MiB). No model of the catalog or of `tests/python/specs`
+//! is deeper than 8; a sum of more than 127 terms can be split with parentheses. No
+//! tree is built but by the parser: the tapes of the derivatives (deeper than their
+//! expression) are built and walked without recursion ([`crate::tape`]). So the limits
+//! also bound the tree's `Drop`, which recurses once per level.
+//!
+//! [`MAX_TERMS`] bounds the work of one expression, whose derivatives are compiled to
+//! tapes when the spec is read (their size grows with the terms times the variables,
+//! and for the Hessian with the square of the variables), and [`MAX_SPEC_TERMS`] that
+//! of a spec with many expressions; 4 096 terms is about 200 times the largest model
+//! of the catalog (the ball and beam's `5/7*(r*(0.44*V)^2 - g*sin(a))` has 16).
+//! [`MAX_TEXT_BYTES`] bounds the memory of the parse itself (the tokens of the text)
+//! before the terms are counted: 64 KiB is 16 bytes per term at the limit, room for
+//! spaces and long names.
+//!
 //! # Why parsed here
 //!
 //! The crates that parse *and* differentiate expressions were measured for this spec
@@ -328,11 +376,76 @@ fn tokenize(text: &str) -> Result<Vec<(Tok, usize)>, ExprError> {
     Ok(out)
 }
 
+/// The most bytes of one expression's text ([module docs](self), "Limits").
+pub const MAX_TEXT_BYTES: usize = 64 * 1024;
+
+/// The most terms (numbers, names and operators: every token but a parenthesis) of one
+/// expression ([module docs](self), "Limits").
+pub const MAX_TERMS: usize = 4096;
+
+/// The most terms of all the expressions of one spec together (its model's and its true
+/// plant's; [module docs](self), "Limits").
+pub const MAX_SPEC_TERMS: usize = 16_384;
+
+/// The deepest nesting of an expression, in levels ([module docs](self), "Limits").
+pub const MAX_DEPTH: usize = 128;
+
+/// Refuses a text longer than [`MAX_TEXT_BYTES`], at the column of its first character
+/// past the limit.
+fn check_length(text: &str) -> Result<(), ExprError> {
+    if text.len() <= MAX_TEXT_BYTES {
+        return Ok(());
+    }
+    let column = text
+        .char_indices()
+        .take_while(|(i, _)| *i < MAX_TEXT_BYTES)
+        .count()
+        + 1;
+    Err(ExprError {
+        column,
+        message: format!(
+            "the expression is {} bytes long, more than the limit of {MAX_TEXT_BYTES} bytes",
+            text.len()
+        ),
+    })
+}
+
+fn is_term(tok: &Tok) -> bool {
+    !matches!(tok, Tok::Op('(' | ')') | Tok::End)
+}
+
+/// The column of the first term past the first `limit`, if there is one.
+fn past_terms(toks: &[(Tok, usize)], limit: usize) -> Option<usize> {
+    toks.iter()
+        .filter(|(t, _)| is_term(t))
+        .nth(limit)
+        .map(|&(_, column)| column)
+}
+
+/// The number of terms of `text` (at least its number of nodes once parsed); `None`
+/// when it is longer than [`MAX_TEXT_BYTES`] or not made of tokens of the grammar (its
+/// parse says why).
+pub(crate) fn terms(text: &str) -> Option<usize> {
+    check_length(text).ok()?;
+    Some(
+        tokenize(text)
+            .ok()?
+            .iter()
+            .filter(|(t, _)| is_term(t))
+            .count(),
+    )
+}
+
 struct Parser<'a> {
     toks: Vec<(Tok, usize)>,
     at: usize,
     symbols: Symbols<'a>,
+    /// The levels open around the current token (module docs, "Limits").
+    open: usize,
 }
+
+/// A parsed subexpression and its depth in levels (module docs, "Limits").
+type Parsed = (Expr, usize);
 
 impl Parser<'_> {
     fn peek(&self) -> &Tok {
@@ -351,28 +464,50 @@ impl Parser<'_> {
         *self.peek() == Tok::Op(c)
     }
 
-    fn expr(&mut self) -> Result<Expr, ExprError> {
-        let mut left = self.term()?;
+    /// Opens a level at `column` (a `(`, a function call, a sign, an exponent) before
+    /// parsing inside it: refused past [`MAX_DEPTH`], so that the parser's own recursion
+    /// is bounded too.
+    fn enter(&mut self, column: usize) -> Result<(), ExprError> {
+        if self.open >= MAX_DEPTH {
+            return Err(too_deep(column));
+        }
+        self.open += 1;
+        Ok(())
+    }
+
+    fn leave(&mut self) {
+        self.open -= 1;
+    }
+
+    /// `node` at `column`, `depth` levels deep: refused when it ends deeper than
+    /// [`MAX_DEPTH`] counted from the top of the expression.
+    fn node(&self, node: Node, column: usize, depth: usize) -> Result<Parsed, ExprError> {
+        if self.open + depth > MAX_DEPTH {
+            return Err(too_deep(column));
+        }
+        Ok((Expr { node, column }, depth))
+    }
+
+    fn expr(&mut self) -> Result<Parsed, ExprError> {
+        let (mut left, mut depth) = self.term()?;
         while self.is_op('+') || self.is_op('-') {
             let column = self.column();
             let plus = self.is_op('+');
             self.at += 1;
-            let right = Box::new(self.term()?);
-            let l = Box::new(left);
-            left = Expr {
-                node: if plus {
-                    Node::Add(l, right)
-                } else {
-                    Node::Sub(l, right)
-                },
-                column,
+            let (right, d) = self.term()?;
+            let (l, r) = (Box::new(left), Box::new(right));
+            let node = if plus {
+                Node::Add(l, r)
+            } else {
+                Node::Sub(l, r)
             };
+            (left, depth) = self.node(node, column, 1 + depth.max(d))?;
         }
-        Ok(left)
+        Ok((left, depth))
     }
 
-    fn term(&mut self) -> Result<Expr, ExprError> {
-        let mut left = self.unary()?;
+    fn term(&mut self) -> Result<Parsed, ExprError> {
+        let (mut left, mut depth) = self.unary()?;
         while self.is_op('*') || self.is_op('/') {
             let column = self.column();
             let times = self.is_op('*');
@@ -380,72 +515,71 @@ impl Parser<'_> {
             if self.is_op('*') {
                 return self.error("`**` is not an operator: write powers as `x^2`");
             }
-            let right = Box::new(self.unary()?);
-            let l = Box::new(left);
-            left = Expr {
-                node: if times {
-                    Node::Mul(l, right)
-                } else {
-                    Node::Div(l, right)
-                },
-                column,
+            let (right, d) = self.unary()?;
+            let (l, r) = (Box::new(left), Box::new(right));
+            let node = if times {
+                Node::Mul(l, r)
+            } else {
+                Node::Div(l, r)
             };
+            (left, depth) = self.node(node, column, 1 + depth.max(d))?;
         }
-        Ok(left)
+        Ok((left, depth))
     }
 
-    fn unary(&mut self) -> Result<Expr, ExprError> {
+    fn unary(&mut self) -> Result<Parsed, ExprError> {
         let column = self.column();
-        if self.is_op('-') {
-            self.at += 1;
-            let inner = self.unary()?;
-            return Ok(Expr {
-                node: Node::Neg(Box::new(inner)),
-                column,
-            });
+        let minus = self.is_op('-');
+        if !minus && !self.is_op('+') {
+            return self.power();
         }
-        if self.is_op('+') {
-            self.at += 1;
-            return self.unary();
+        self.at += 1;
+        self.enter(column)?;
+        let (inner, depth) = self.unary()?;
+        self.leave();
+        if minus {
+            self.node(Node::Neg(Box::new(inner)), column, depth + 1)
+        } else {
+            Ok((inner, depth + 1))
         }
-        self.power()
     }
 
-    fn power(&mut self) -> Result<Expr, ExprError> {
-        let base = self.atom()?;
+    fn power(&mut self) -> Result<Parsed, ExprError> {
+        let (base, depth) = self.atom()?;
         if !self.is_op('^') {
-            return Ok(base);
+            return Ok((base, depth));
         }
         let column = self.column();
         self.at += 1;
-        let exponent = self.unary()?;
+        self.enter(column)?;
+        let (exponent, d) = self.unary()?;
+        self.leave();
         let b = Box::new(base);
         let node = match exponent.constant() {
             Some(k) if k.fract() == 0.0 && k.abs() <= 64.0 => Node::PowI(b, k as i32),
             Some(c) => Node::PowF(b, c),
             None => Node::Pow(b, Box::new(exponent)),
         };
-        Ok(Expr { node, column })
+        self.node(node, column, 1 + depth.max(d))
     }
 
-    fn atom(&mut self) -> Result<Expr, ExprError> {
+    fn atom(&mut self) -> Result<Parsed, ExprError> {
         let column = self.column();
         match self.peek().clone() {
             Tok::Num(v) => {
                 self.at += 1;
-                Ok(Expr {
-                    node: Node::Num(v),
-                    column,
-                })
+                self.node(Node::Num(v), column, 1)
             }
             Tok::Op('(') => {
                 self.at += 1;
-                let inner = self.expr()?;
+                self.enter(column)?;
+                let (inner, depth) = self.expr()?;
+                self.leave();
                 if !self.is_op(')') {
                     return self.error(format!("expected `)` to close the `(` at column {column}"));
                 }
                 self.at += 1;
-                Ok(inner)
+                Ok((inner, depth + 1))
             }
             Tok::Name(name) => {
                 self.at += 1;
@@ -461,16 +595,15 @@ impl Parser<'_> {
                     };
                     let open = self.column();
                     self.at += 1;
-                    let arg = self.expr()?;
+                    self.enter(column)?;
+                    let (arg, depth) = self.expr()?;
+                    self.leave();
                     if !self.is_op(')') {
                         return self
                             .error(format!("expected `)` to close the `(` at column {open}"));
                     }
                     self.at += 1;
-                    return Ok(Expr {
-                        node: Node::Call(func, Box::new(arg)),
-                        column,
-                    });
+                    return self.node(Node::Call(func, Box::new(arg)), column, depth + 1);
                 }
                 let s = self.symbols;
                 let node = if let Some(i) = s.states.iter().position(|n| *n == name) {
@@ -497,13 +630,25 @@ impl Parser<'_> {
                         ),
                     });
                 };
-                Ok(Expr { node, column })
+                self.node(node, column, 1)
             }
             Tok::End => {
                 self.error("the expression ends where a number, a name or `(` was expected")
             }
             Tok::Op(c) => self.error(format!("`{c}` where a number, a name or `(` was expected")),
         }
+    }
+}
+
+/// The error of a level past [`MAX_DEPTH`] at `column`.
+fn too_deep(column: usize) -> ExprError {
+    ExprError {
+        column,
+        message: format!(
+            "the expression is nested more than {MAX_DEPTH} levels deep here (the limit; \
+             every operator, sign, function call and pair of parentheses is a level, so a \
+             sum or product of k terms is k levels deep: group long sums with parentheses)"
+        ),
     }
 }
 
@@ -517,15 +662,27 @@ fn list<'a>(names: impl Iterator<Item = &'a String>) -> String {
 }
 
 impl Expr {
-    /// Parses `text`, resolving every name against `symbols`.
+    /// Parses `text`, resolving every name against `symbols`; refused past the limits
+    /// of the module docs ([`MAX_TEXT_BYTES`], [`MAX_TERMS`], [`MAX_DEPTH`]).
     pub fn parse(text: &str, symbols: Symbols<'_>) -> Result<Expr, ExprError> {
+        check_length(text)?;
         let toks = tokenize(text)?;
+        if let Some(column) = past_terms(&toks, MAX_TERMS) {
+            return Err(ExprError {
+                column,
+                message: format!(
+                    "the expression has more than {MAX_TERMS} terms (numbers, names and \
+                     operators; the limit of one expression)"
+                ),
+            });
+        }
         let mut parser = Parser {
             toks,
             at: 0,
             symbols,
+            open: 0,
         };
-        let expr = parser.expr()?;
+        let (expr, _) = parser.expr()?;
         match parser.peek() {
             Tok::End => Ok(expr),
             Tok::Op(')') => parser.error("`)` without a matching `(`"),

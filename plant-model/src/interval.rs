@@ -12,8 +12,13 @@
 //! which covers the rounding of that operation (the elementary functions of the Rust
 //! standard library are accurate to well under one ulp on x86-64). An interval that
 //! would hold a non-finite value (a `sqrt` or `ln` of an interval reaching below 0, a
-//! division by an interval holding 0) is the whole line, `[-inf, inf]`, so an
-//! enclosure is never wrongly finite.
+//! division by an interval holding 0) is the whole line, `[-inf, inf]`, and so is every
+//! operation on an interval that is not finite (an end infinite): such an interval
+//! stands for values that may be NaN, whose `f64` results are NaN again (`0 NaN`,
+//! `sin(NaN)`, `1 / cosh(NaN)`), so an enclosure is never wrongly finite, not even where
+//! a bounded function or a factor 0 would hide it (`0 sqrt(0.01 - r²)` over
+//! `r ∈ [0, 0.3]` is the whole line, where the model is NaN for `r > 0.1`). The one
+//! exception is `x^0`, which is `1` for every `f64` (`powi`), NaN included.
 
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
@@ -122,6 +127,9 @@ impl Interval {
 impl Add for Interval {
     type Output = Interval;
     fn add(self, o: Interval) -> Interval {
+        if !self.is_finite() || !o.is_finite() {
+            return WHOLE;
+        }
         Interval::new(self.lo + o.lo, self.hi + o.hi).widen()
     }
 }
@@ -129,6 +137,9 @@ impl Add for Interval {
 impl Sub for Interval {
     type Output = Interval;
     fn sub(self, o: Interval) -> Interval {
+        if !self.is_finite() || !o.is_finite() {
+            return WHOLE;
+        }
         Interval::new(self.lo - o.hi, self.hi - o.lo).widen()
     }
 }
@@ -136,13 +147,15 @@ impl Sub for Interval {
 impl Mul for Interval {
     type Output = Interval;
     fn mul(self, o: Interval) -> Interval {
-        // 0 * inf is NaN; a zero end against an infinite one contributes 0.
-        let p = |a: f64, b: f64| if a == 0.0 || b == 0.0 { 0.0 } else { a * b };
+        // Not `0 * [.., inf] = 0`: in `f64` that is `0 * inf` or `0 * NaN`, NaN.
+        if !self.is_finite() || !o.is_finite() {
+            return WHOLE;
+        }
         Interval::from_values(&[
-            p(self.lo, o.lo),
-            p(self.lo, o.hi),
-            p(self.hi, o.lo),
-            p(self.hi, o.hi),
+            self.lo * o.lo,
+            self.lo * o.hi,
+            self.hi * o.lo,
+            self.hi * o.hi,
         ])
     }
 }
@@ -150,7 +163,7 @@ impl Mul for Interval {
 impl Div for Interval {
     type Output = Interval;
     fn div(self, o: Interval) -> Interval {
-        if o.contains(0.0) {
+        if !self.is_finite() || !o.is_finite() || o.contains(0.0) {
             return WHOLE;
         }
         self * Interval::from_values(&[1.0 / o.lo, 1.0 / o.hi])
@@ -173,6 +186,10 @@ impl Real for Interval {
     }
     fn call(self, func: Func) -> Self {
         use std::f64::consts::FRAC_PI_2;
+        if !self.is_finite() {
+            // sin, tanh, atan of NaN are NaN: not their finite range.
+            return WHOLE;
+        }
         match func {
             Func::Sin => self.sin(),
             Func::Cos => (self + Interval::point(FRAC_PI_2)).sin(),
@@ -222,6 +239,9 @@ impl Real for Interval {
         if k == 0 {
             return Interval::point(1.0);
         }
+        if !self.is_finite() {
+            return WHOLE;
+        }
         if k < 0 {
             return Interval::point(1.0) / self.powi(-k);
         }
@@ -241,7 +261,7 @@ impl Real for Interval {
         i
     }
     fn powf(self, c: f64) -> Self {
-        if self.lo < 0.0 || (self.lo == 0.0 && c < 0.0) {
+        if !self.is_finite() || self.lo < 0.0 || (self.lo == 0.0 && c < 0.0) {
             return WHOLE;
         }
         Interval::from_values(&[self.lo.powf(c), self.hi.powf(c)]).widen()
@@ -400,6 +420,38 @@ mod tests {
         assert_eq!(Interval::new(-1.0, 1.0).call(Func::Sqrt), WHOLE);
         assert_eq!(Interval::point(1.0) / Interval::new(-1.0, 1.0), WHOLE);
         assert_eq!(Interval::new(-2.0, 1.0).powi(2).lo, 0.0);
+    }
+
+    #[test]
+    fn an_interval_that_may_be_nan_stays_the_whole_line() {
+        // sqrt(0.01 - r²) over r in [0, 0.3] may be NaN (r > 0.1): so are 0 times it,
+        // its sine, its arctangent, 1 / cosh of it; f64 gives NaN at r = 0.3 for each.
+        let r = Interval::new(0.0, 0.3);
+        let root = (Interval::point(0.01) - r * r).call(Func::Sqrt);
+        assert_eq!(root, WHOLE);
+        let zero = Interval::point(0.0);
+        for (what, i) in [
+            ("0 x", zero * root),
+            ("x 0", root * zero),
+            ("sin x", root.call(Func::Sin)),
+            ("cos x", root.call(Func::Cos)),
+            ("tanh x", root.call(Func::Tanh)),
+            ("atan x", root.call(Func::Atan)),
+            ("1 / cosh x", Interval::point(1.0) / root.call(Func::Cosh)),
+            ("x^-1", root.powi(-1)),
+            ("x^0.5", root.powf(0.5)),
+            ("x + 1", root + Interval::point(1.0)),
+            ("1 - x", Interval::point(1.0) - root),
+        ] {
+            assert_eq!(i, WHOLE, "{what}");
+        }
+        assert!((0.0 * (0.01f64 - 0.09).sqrt()).is_nan());
+        // x^0 is 1 for every f64, NaN included (powi).
+        assert_eq!(root.powi(0), Interval::point(1.0));
+        assert_eq!(f64::NAN.powi(0), 1.0);
+        // A finite interval times 0 is 0.
+        let product = r * zero;
+        assert!(product.lo <= 0.0 && product.hi >= 0.0 && product.mag() < 1e-300);
     }
 
     #[test]

@@ -17,7 +17,39 @@ use serde::{Deserialize, Serialize};
 
 use crate::dynamics::{Dynamics, RawDynamics};
 pub use crate::error::SpecError;
+use crate::error::{MESSAGE_CHARS, clip, excerpt};
+use crate::expr::{self, MAX_SPEC_TERMS, MAX_TERMS};
 use crate::linalg;
+
+/// The most states a spec may have: every spec is refused beyond, before anything is
+/// computed. The design's dense steps (the DARE's doubling, the eigenvalues of the
+/// stabilizability test, the LQR's matrices) take O(n^3) time and O(n^2) memory: about a
+/// second at 200 states on a 2-core machine, and a minute or more at 1000.
+pub const MAX_STATES: usize = 500;
+
+/// The most inputs a spec may have (refused beyond, as [`MAX_STATES`]).
+pub const MAX_INPUTS: usize = 100;
+
+/// [`MAX_STATES`] and [`MAX_INPUTS`], from the cost matrices' rows (`Q` is `n x n` and `R`
+/// is `m x m` in every spec), before any matrix is built.
+fn check_size(raw: &RawSpec) -> Result<(), SpecError> {
+    let rows = |matrix: &RawMatrix| match matrix {
+        RawMatrix::Scalar(_) => 1,
+        RawMatrix::Rows(rows) => rows.len(),
+    };
+    for (field, count, limit, what) in [
+        ("Q", rows(&raw.q), MAX_STATES, "states"),
+        ("R", rows(&raw.r), MAX_INPUTS, "inputs"),
+    ] {
+        if count > limit {
+            return Err(SpecError::field(
+                field,
+                format!("{count} rows: a spec has at most {limit} {what}"),
+            ));
+        }
+    }
+    Ok(())
+}
 
 /// A matrix as written in a spec: rows of numbers, or a bare number for a 1x1 matrix.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -321,9 +353,11 @@ impl ProblemSpec {
         Self::from_raw(&raw)
     }
 
-    /// Parses and validates a TOML spec.
+    /// Parses and validates a TOML spec. A parse error echoes at most
+    /// [`EXCERPT_CHARS`](crate::error::EXCERPT_CHARS) characters of the offending line,
+    /// around its column.
     pub fn from_toml(text: &str) -> Result<Self, SpecError> {
-        let raw: RawSpec = toml::from_str(text).map_err(|e| SpecError::Parse(e.to_string()))?;
+        let raw: RawSpec = toml::from_str(text).map_err(|e| toml_error(text, &e))?;
         Self::from_raw(&raw)
     }
 
@@ -354,6 +388,8 @@ impl ProblemSpec {
                 format!("must be a positive number of seconds, got {}", raw.dt),
             ));
         }
+        check_size(raw)?;
+        check_expression_terms(raw)?;
         let dynamics = match &raw.dynamics {
             None => None,
             Some(d) => {
@@ -634,6 +670,76 @@ impl ProblemSpec {
     pub fn to_toml(&self) -> Result<String, SpecError> {
         toml::to_string(&self.to_raw()).map_err(|e| SpecError::Parse(e.to_string()))
     }
+}
+
+/// `toml`'s parse error as its own message renders it (line, column, the line with a
+/// caret under the error, the message), but with the line cut to a window of
+/// [`EXCERPT_CHARS`](crate::error::EXCERPT_CHARS) characters around the column and the
+/// message to [`MESSAGE_CHARS`]:
+/// `toml` echoes the whole line, and a spec's line may be megabytes long.
+fn toml_error(text: &str, e: &toml::de::Error) -> SpecError {
+    let message = clip(e.message().trim_end(), MESSAGE_CHARS);
+    let located = e.span().and_then(|span| {
+        let start = span.start.min(text.len());
+        let before = text.get(..start)?;
+        let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+        let rest = &text[line_start..];
+        let line = rest
+            .split('\n')
+            .next()
+            .unwrap_or(rest)
+            .trim_end_matches('\r');
+        let column = before[line_start..].chars().count();
+        let marked = text.get(start..span.end.min(text.len()))?.chars().count();
+        Some((before.matches('\n').count() + 1, line, column, marked))
+    });
+    let Some((line_no, line, column, marked)) = located else {
+        return SpecError::Parse(clip(e.to_string().trim_end(), MESSAGE_CHARS));
+    };
+    let (shown, at) = excerpt(line, column);
+    let carets = marked.clamp(1, (shown.chars().count().saturating_sub(at)).max(1));
+    let gutter = " ".repeat(line_no.to_string().len());
+    SpecError::Parse(format!(
+        "TOML parse error at line {line_no}, column {}\n{gutter} |\n{line_no} | {shown}\n{gutter} | {}{}\n{message}",
+        column + 1,
+        " ".repeat(at),
+        "^".repeat(carets),
+    ))
+}
+
+/// Refuses a spec whose expressions (`dynamics.f` and `plant.dynamics.f`) hold more than
+/// [`MAX_SPEC_TERMS`] terms together, naming the expression that crosses the limit,
+/// before any of them is parsed or compiled ([`crate::expr`], "Limits"). An expression
+/// that is too long, has more than [`MAX_TERMS`] terms or is not made of the grammar's
+/// tokens stops the count: its own parse refuses it, more precisely.
+fn check_expression_terms(raw: &RawSpec) -> Result<(), SpecError> {
+    let sections = [
+        ("dynamics", raw.dynamics.as_ref()),
+        (
+            "plant.dynamics",
+            raw.plant.as_ref().and_then(|p| p.dynamics.as_ref()),
+        ),
+    ];
+    let mut total = 0usize;
+    for (prefix, dynamics) in sections {
+        for (i, text) in dynamics.iter().flat_map(|d| d.f.iter().enumerate()) {
+            let Some(terms) = expr::terms(text).filter(|&t| t <= MAX_TERMS) else {
+                return Ok(());
+            };
+            total += terms;
+            if total > MAX_SPEC_TERMS {
+                return Err(SpecError::field(
+                    format!("{prefix}.f[{i}]"),
+                    format!(
+                        "the spec's expressions have {total} terms up to this one, more than the \
+                         limit of {MAX_SPEC_TERMS} for one spec (numbers, names and operators \
+                         of `dynamics.f` and `plant.dynamics.f` together)"
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// The linearization `(A, B)` of one sample at the operating point.

@@ -18,14 +18,22 @@
 //! of `[x..., u...]`, `-a`, `a + b`, `a - b`, `a b`, `a / b`, `a^k` (integer), `a^c`,
 //! a function of [`Func`], and `sign(a)` (`-1` for `a < 0`, else `1`: the derivative
 //! of `abs`, the side of dual numbers at 0). Building it merges equal instructions
-//! (common subexpressions), folds constant operands, and simplifies `a + 0`, `a - 0`,
-//! `0 - a`, `a 1`, `a 0`, `0 / a`, `a / 1`, `a^1`, `a^0` and `--a`, so that a derivative that is zero
-//! by its structure is a constant zero that the chain rule skips. `a^b` with a variable
-//! exponent is `exp(b ln a)`, as [`crate::expr::Expr::eval`] computes it.
+//! (common subexpressions), folds constant operands, and simplifies `a - 0`, `a 1`,
+//! `a / 1`, `a^1`, `a^0` and `--a`, which are exact for every `f64` (NaN, infinities and
+//! the sign of zero included). Once the derivatives are built ([`Builder::derivatives`])
+//! it also simplifies `a + 0`, `0 - a`, `a 0` and `0 / a`, so that a derivative that is
+//! zero by its structure is a constant zero that the chain rule skips. `a^b` with a
+//! variable exponent is `exp(b ln a)`, as [`crate::expr::Expr::eval`] computes it.
+//!
+//! # One arithmetic
 //!
 //! Evaluating `f` from its tape performs the same floating-point operations as
-//! evaluating its tree, in the same order, so the values are the same bits (tested)
-//! apart from the sign of a zero where `a + 0` or `0 a` was simplified.
+//! evaluating its tree, in the same order, so the values are the same bits (tested),
+//! NaN included: `0 a` is not `0` for an `a` that may be NaN or infinite (`0 sqrt(-1)`
+//! is NaN in both), and `a + 0` is not `a` for `a = -0`. The controller certifies its
+//! plans with the tree, the function rolls them out with the tape: they agree on where
+//! the model is defined. The derivatives drop structural zeros (`d(0 a) = 0`); they are
+//! used only where `f` is finite.
 //!
 //! # The derivative rules
 //!
@@ -109,6 +117,9 @@ pub(crate) struct Builder {
     ops: Vec<Op>,
     index: HashMap<(u8, u64, u64), Slot>,
     derivatives: HashMap<(Slot, u32), Slot>,
+    /// Whether the simplifications that are not exact for every `f64` (`0 a = 0`, ...)
+    /// are made: from [`Builder::derivatives`] on (module docs).
+    structural_zeros: bool,
 }
 
 impl Builder {
@@ -147,9 +158,25 @@ impl Builder {
         Some(local.eval(&values))
     }
 
-    /// `a + 0`, `a - 0`, `0 - a`, `a 0`, `a 1`, `0 / a`, `a / 1`.
+    /// From here on, simplifies `a + 0`, `0 - a`, `a 0` and `0 / a` too (module docs):
+    /// call it after lowering the expressions whose values must be the tree's bits, and
+    /// before taking derivatives.
+    pub(crate) fn derivatives(&mut self) {
+        self.structural_zeros = true;
+    }
+
+    /// `a - 0`, `a 1`, `a / 1`; and `a + 0`, `0 - a`, `a 0`, `0 / a` once
+    /// [`Builder::derivatives`] was called.
     fn simplify(&mut self, op: Op, a: Slot, b: Slot) -> Option<Slot> {
         let (ca, cb) = (self.constant(a), self.constant(b));
+        match (op, ca, cb) {
+            // a - (+0) = a for every a; a - (-0) is a + 0, +0 for a = -0.
+            (Op::Sub(..), _, Some(z)) if z.to_bits() == 0 => return Some(a),
+            (Op::Mul(..), Some(1.0), _) => return Some(b),
+            (Op::Mul(..) | Op::Div(..), _, Some(1.0)) => return Some(a),
+            _ if !self.structural_zeros => return None,
+            _ => {}
+        }
         match (op, ca, cb) {
             (Op::Add(..), Some(0.0), _) => Some(b),
             (Op::Add(..) | Op::Sub(..), _, Some(0.0)) => Some(a),
@@ -656,5 +683,42 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn values_keep_every_f64_and_derivatives_drop_structural_zeros() {
+        // Each of (tape, f64 arithmetic) at x0 where a simplification would change the
+        // bits: 0 NaN, 0 inf, 0 / 0, -0 + 0, 0 - 0, -0 - -0.
+        type Direct = fn(f64) -> f64;
+        let mut b = Builder::default();
+        let x = b.var(0);
+        let (zero, minus_zero) = (b.konst(0.0), b.konst(-0.0));
+        let root = b.call(Func::Sqrt, x);
+        let exp = b.call(Func::Exp, x);
+        let cases: Vec<(Slot, Direct, f64)> = vec![
+            (b.mul(zero, root), |x| 0.0 * x.sqrt(), -1.0),
+            (b.mul(exp, zero), |x| x.exp() * 0.0, 1e3),
+            (b.div(zero, x), |x| 0.0 / x, 0.0),
+            (b.add(x, zero), |x| x + 0.0, -0.0),
+            (b.sub(zero, x), |x| 0.0 - x, 0.0),
+            (b.sub(x, minus_zero), |x| x - -0.0, -0.0),
+        ];
+        let roots: Vec<Slot> = cases.iter().map(|c| c.0).collect();
+        let (tape, out) = b.finish(&roots);
+        let mut slots = tape.new_slots();
+        for ((_, direct, at), slot) in cases.iter().zip(&out) {
+            tape.eval(&[*at], &mut slots);
+            let (got, want) = (slots[*slot as usize], direct(*at));
+            assert!(
+                got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()),
+                "at {at}: the tape {got}, the arithmetic {want}"
+            );
+        }
+        // d(0 sqrt(x)) is zero by its structure once derivatives are built.
+        b.derivatives();
+        let d = b.derivative(roots[0], 0);
+        assert!(b.is_zero(d));
+        let product = b.mul(zero, root);
+        assert!(b.is_zero(product));
     }
 }

@@ -148,3 +148,41 @@ fn terminal_none_skips_the_set() {
     let d = Design::new(plant_model::ProblemSpec::from_raw(&raw).unwrap()).unwrap();
     assert!(d.terminal.is_none());
 }
+
+#[test]
+fn a_spec_beyond_the_size_limits_is_refused_before_anything_is_computed() {
+    use plant_model::spec::{MAX_INPUTS, MAX_STATES, RawMatrix};
+    let n = 1000;
+    let mut raw = catalog::raw("paper-example").unwrap();
+    raw.a = Some(RawMatrix::diagonal(&vec![0.5; n]));
+    raw.b = Some(RawMatrix::Rows(vec![vec![1.0]; n]));
+    raw.q = RawMatrix::diagonal(&vec![1.0; n]);
+    raw.x_min = Some(vec![-1.0; n]);
+    raw.x_max = Some(vec![1.0; n]);
+    let started = std::time::Instant::now();
+    let err = plant_model::ProblemSpec::from_raw(&raw)
+        .unwrap_err()
+        .to_string();
+    assert!(started.elapsed() < std::time::Duration::from_millis(100));
+    assert!(
+        err.contains("`Q`")
+            && err.contains(&format!("{n} rows: a spec has at most {MAX_STATES} states")),
+        "{err}"
+    );
+    let mut inputs = catalog::raw("paper-example").unwrap();
+    inputs.r = RawMatrix::diagonal(&vec![1.0; MAX_INPUTS + 1]);
+    let err = plant_model::ProblemSpec::from_raw(&inputs)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains(&format!("at most {MAX_INPUTS} inputs")),
+        "{err}"
+    );
+    // At the limit the size is no reason (this spec fails later, on its mismatched B).
+    let mut at = catalog::raw("paper-example").unwrap();
+    at.q = RawMatrix::diagonal(&vec![1.0; MAX_STATES]);
+    let err = plant_model::ProblemSpec::from_raw(&at)
+        .unwrap_err()
+        .to_string();
+    assert!(!err.contains("at most"), "{err}");
+}

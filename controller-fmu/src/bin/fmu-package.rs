@@ -26,12 +26,16 @@
 //! with a `cargo build` started from the shell and rebuilds nothing that is current. `--lib FILE` packages another build instead. The library is the
 //! same for every spec and model identifier (it exports the plain `fmi2*` names); only
 //! the description, the spec in `resources/` and the library's file name differ.
+//!
+//! Every failure is one line on stderr: exit code 2 for bad input (arguments, a model
+//! identifier, a spec that cannot be read or designed), 1 when packaging failed (the
+//! library's build, a file that cannot be written).
 
 use std::ffi::OsString;
 use std::fs;
-use std::io::BufWriter;
+use std::io::{BufWriter, Write as _};
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, ExitCode};
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
@@ -141,8 +145,56 @@ enum Made {
     Plant(PlantFmuSpec),
 }
 
-fn main() -> Result<()> {
-    let args = Args::parse();
+/// Bad input: exit code 2.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+struct Usage(String);
+
+fn usage(e: impl std::fmt::Display) -> anyhow::Error {
+    Usage(e.to_string()).into()
+}
+
+fn main() -> ExitCode {
+    let args = match Args::try_parse() {
+        Ok(args) => args,
+        Err(e) => {
+            // --help and --version print and succeed; a bad argument is exit 2.
+            let code = e.exit_code();
+            let _ = e.print();
+            return ExitCode::from(u8::try_from(code).unwrap_or(2));
+        }
+    };
+    match run(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) if is_broken_pipe(&e) => ExitCode::SUCCESS,
+        Err(e) => {
+            // One line: the causes joined, newlines of a cause flattened.
+            let line = e
+                .chain()
+                .map(ToString::to_string)
+                .collect::<Vec<_>>()
+                .join(": ")
+                .split_whitespace()
+                .collect::<Vec<_>>()
+                .join(" ");
+            let _ = writeln!(std::io::stderr(), "error: {line}");
+            if e.downcast_ref::<Usage>().is_some() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
+        }
+    }
+}
+
+/// Stdout's reader has gone (`fmu-package --variables-md | head -1`): nothing more to
+/// say, and no failure.
+fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.downcast_ref::<std::io::Error>()
+        .is_some_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe)
+}
+
+fn run(args: Args) -> Result<()> {
     let model_identifier = args.model_identifier.clone().unwrap_or_else(|| {
         if args.plant {
             PLANT_MODEL_IDENTIFIER
@@ -151,25 +203,27 @@ fn main() -> Result<()> {
         }
         .to_owned()
     });
-    package::check_model_identifier(&model_identifier)?;
+    package::check_model_identifier(&model_identifier).map_err(usage)?;
     let spec = plant_model::catalog::resolve(&args.problem)
-        .map_err(|e| anyhow::anyhow!("--problem: {e}"))?;
+        .map_err(|e| usage(format!("--problem: {e}")))?;
     let made = if args.plant {
         if args.variables_md {
-            bail!(
-                "--variables-md describes the controller FMU; the plant FMU's variables are in its documentation/index.html"
-            );
+            return Err(usage(
+                "--variables-md describes the controller FMU; the plant FMU's variables are in its documentation/index.html",
+            ));
         }
         Made::Plant(PlantFmuSpec::new(&spec))
     } else {
         // The design must exist (stabilizable, a terminal set), or the FMU would only
         // fail at initialization.
         plant_model::Design::new(spec.clone())
-            .map_err(|e| anyhow::anyhow!("--problem {}: {e}", args.problem))?;
+            .map_err(|e| usage(format!("--problem {}: {e}", args.problem)))?;
         Made::Controller(FmuSpec::new(&spec))
     };
     if let (true, Made::Controller(fmu)) = (args.variables_md, &made) {
-        print!("{}", package::variables_markdown(fmu, &model_identifier));
+        let mut stdout = std::io::stdout().lock();
+        stdout.write_all(package::variables_markdown(fmu, &model_identifier).as_bytes())?;
+        stdout.flush()?;
         return Ok(());
     }
     let exe = std::env::current_exe().context("cannot locate this program")?;
@@ -187,11 +241,11 @@ fn main() -> Result<()> {
         }
     };
     if !lib.is_file() {
-        bail!(
+        return Err(usage(format!(
             "the FMU binary {} does not exist; build it with `cargo build --release -p controller-fmu` \
              (or pass --lib FILE)",
             lib.display()
-        );
+        )));
     }
     warn_if_stale(&lib);
     let out = match args.out {
@@ -239,13 +293,14 @@ fn main() -> Result<()> {
             fmu.guid(),
         ),
     };
-    println!(
+    writeln!(
+        std::io::stdout(),
         "wrote {} ({:.1} MB) for {what}, GUID {guid}, {} from {}",
         out.display(),
         size as f64 / 1e6,
         binary_path(&model_identifier),
         lib.display()
-    );
+    )?;
     Ok(())
 }
 

@@ -225,9 +225,19 @@ impl<'a> Simulation<'a> {
         let output = if k == 0 {
             self.controller.output().clone()
         } else {
-            self.controller
+            let output = self
+                .controller
                 .finish_step(std::mem::take(&mut self.arrived))
-                .clone()
+                .clone();
+            // A step whose numbers were not finite keeps the last output and stops the
+            // controller: the run stops at this sample, not one later.
+            if let Some(failure) = self.controller.failure() {
+                return Err(SimError::Controller {
+                    scenario: self.prepared.name().to_string(),
+                    message: format!("sample {k} (t = {t_s} s): {failure}"),
+                });
+            }
+            output
         };
         self.rows.push(Row {
             t_s,
