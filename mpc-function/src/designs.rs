@@ -13,19 +13,21 @@
 //!   starts; past it the design stops (its checks are between LPs and boxes, see
 //!   [`plant_model::budget`]) and the spec is answered 422 `invalid_spec`, a refusal that
 //!   is cached like any design error, so the same spec costs nothing the next time.
-//! - **Cancelled when nobody waits.** Every request of a spec holds a [`Waiting`] while
+//! - **Cancelled when nobody waits.** Every request of a spec holds a `Waiting` while
 //!   it waits; when the last one is dropped (its client got the server-side timeout or
 //!   went away) the design stops at its next check and is forgotten (not cached: a later
 //!   request may find the server less busy).
 //! - **Its own threads and a bounded queue.** [`EngineConfig::design_threads`] threads
 //!   take designs from a queue of at most [`EngineConfig::design_queue`]; beyond, a new
-//!   spec is answered 503 `overloaded` at once. The waiting requests hold no worker
+//!   spec is answered 503 `overloaded` at once. The places are counted (designs running
+//!   or queued, at most threads plus queue), so an idle thread always takes a new spec,
+//!   even with a queue of 0. The waiting requests hold no worker
 //!   thread (the HTTP layer awaits the design), so solves of loaded problems go on.
 
 use std::num::NonZeroUsize;
 use std::panic::AssertUnwindSafe;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
+use std::sync::mpsc::{Receiver, Sender};
 use std::sync::{Arc, Condvar, Mutex, PoisonError};
 use std::time::Duration;
 
@@ -142,6 +144,10 @@ struct Shared {
     max_horizon: u32,
     /// The pool the designs' LPs run on.
     designer: Arc<rayon::ThreadPool>,
+    /// Designs running or queued, at most `places`.
+    taken: AtomicUsize,
+    /// Design threads plus [`EngineConfig::design_queue`].
+    places: usize,
 }
 
 impl Shared {
@@ -203,8 +209,9 @@ impl Shared {
 /// The inline designs of an engine: cache, queue and design threads.
 pub(crate) struct InlineDesigns {
     shared: Arc<Shared>,
-    /// The queue of designs not started yet; the design threads end when it is dropped.
-    queue: SyncSender<Job>,
+    /// The queue of designs not started yet (bounded by [`Shared::places`]); the design
+    /// threads end when it is dropped.
+    queue: Sender<Job>,
     max_inline_states: usize,
 }
 
@@ -219,15 +226,18 @@ impl InlineDesigns {
         config: &EngineConfig,
         designer: Arc<rayon::ThreadPool>,
     ) -> Result<Self, String> {
-        let (queue, jobs) = std::sync::mpsc::sync_channel(config.design_queue);
+        let (queue, jobs) = std::sync::mpsc::channel();
+        let threads = config.design_threads.max(1);
         let shared = Arc::new(Shared {
             cache: Mutex::new(NonZeroUsize::new(config.inline_cache).map(LruCache::new)),
             budget: config.inline_design_budget,
             max_horizon: config.limits.max_horizon,
             designer,
+            taken: AtomicUsize::new(0),
+            places: threads.saturating_add(config.design_queue),
         });
         let jobs = Arc::new(Mutex::new(jobs));
-        for i in 0..config.design_threads.max(1) {
+        for i in 0..threads {
             let (shared, jobs) = (Arc::clone(&shared), Arc::clone(&jobs));
             std::thread::Builder::new()
                 .name(format!("mpc-inline-design-{i}"))
@@ -288,17 +298,27 @@ impl InlineDesigns {
             cell: Arc::clone(&cell),
             key: key.clone(),
         };
-        match self.queue.try_send(job) {
-            Ok(()) => Ok(waiting),
-            Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => {
-                self.shared.forget(key.as_ref(), &cell);
-                Err(ApiError::new(
-                    503,
-                    code::OVERLOADED,
-                    "too many inline specs are being designed (--design-queue); try again later, or load the spec with --problems",
-                ))
-            }
+        let places = self.shared.places;
+        let admitted = self
+            .shared
+            .taken
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |taken| {
+                (taken < places).then_some(taken + 1)
+            })
+            .is_ok();
+        let sent = admitted && self.queue.send(job).is_ok();
+        if admitted && !sent {
+            self.shared.taken.fetch_sub(1, Ordering::AcqRel);
         }
+        if sent {
+            return Ok(waiting);
+        }
+        self.shared.forget(key.as_ref(), &cell);
+        Err(ApiError::new(
+            503,
+            code::OVERLOADED,
+            "too many inline specs are being designed (--design-queue); try again later, or load the spec with --problems",
+        ))
     }
 
     fn cached(&self, key: &String) -> Option<Waiting> {
@@ -344,7 +364,10 @@ fn design_thread(shared: &Shared, jobs: &Mutex<Receiver<Job>>) {
         // The lock is held only to take one job; the queue's sender closing ends it.
         let job = jobs.lock().unwrap_or_else(PoisonError::into_inner).recv();
         match job {
-            Ok(job) => shared.run(job),
+            Ok(job) => {
+                shared.run(job);
+                shared.taken.fetch_sub(1, Ordering::AcqRel);
+            }
             Err(_) => return,
         }
     }
@@ -516,5 +539,28 @@ mod tests {
             "{err:?}"
         );
         drop((running, queued));
+    }
+
+    #[test]
+    fn without_a_queue_an_idle_thread_takes_the_first_spec_and_refuses_the_next() {
+        // Places are counted, not a rendezvous with a thread: the first spec is taken
+        // even before the design thread has started waiting for work.
+        for _ in 0..20 {
+            let designs = designs(EngineConfig {
+                inline_design_budget: Duration::from_secs(600),
+                design_threads: 1,
+                design_queue: 0,
+                ..EngineConfig::default()
+            });
+            let running = designs
+                .request(&test_support::linear_chain_spec(20))
+                .expect("an idle thread takes it");
+            let err = designs
+                .request(&test_support::linear_chain_spec(19))
+                .map(|_| ())
+                .unwrap_err();
+            assert_eq!((err.status, err.code.as_str()), (503, code::OVERLOADED));
+            drop(running);
+        }
     }
 }

@@ -327,7 +327,7 @@ const STEIN_TOLERANCE: f64 = f64::EPSILON / 16.0;
 /// terms summed at each step (quadratic convergence: `||A_k|| ~ rho^(2^k)`). What is
 /// left is `P - P_k = sum_{i >= 1} (A_k')^i P_k A_k^i`, whose 2-norm is at most
 /// `||P_k|| a^2 / (1 - a^2)` with `a = ||A_k||_2 <= ||A_k||_F`; the iteration stops once
-/// that bound (with the Frobenius norm) is below [`STEIN_TOLERANCE`] (`eps / 16`).
+/// that bound (with the Frobenius norm) is below `STEIN_TOLERANCE` (`eps / 16`).
 /// Steps: about `log2(37 / -ln rho)`, 6 for `rho = 0.5`, 15 for `rho = 0.999`.
 ///
 /// For a positive semidefinite `C` (the LQR's `Q + K'RK`) every term is positive
@@ -345,7 +345,7 @@ const STEIN_TOLERANCE: f64 = f64::EPSILON / 16.0;
 /// vectorized form `(I - A' (x) A') vec P = vec C` it replaces held an `n^2 x n^2` one,
 /// 12.8 GB at `n = 200`). Time: `3 n^3` multiply-adds per step, twice.
 ///
-/// `None` when the iteration does not converge within [`STEIN_MAX_STEPS`] (64) steps or
+/// `None` when the iteration does not converge within `STEIN_MAX_STEPS` (64) steps or
 /// leaves the finite numbers (`A` is not Schur stable, or its powers overflow before
 /// they decay).
 ///

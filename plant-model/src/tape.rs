@@ -20,7 +20,7 @@
 //! of `abs`, the side of dual numbers at 0). Building it merges equal instructions
 //! (common subexpressions), folds constant operands, and simplifies `a - 0`, `a 1`,
 //! `a / 1`, `a^1`, `a^0` and `--a`, which are exact for every `f64` (NaN, infinities and
-//! the sign of zero included). Once the derivatives are built ([`Builder::derivatives`])
+//! the sign of zero included). Once the derivatives are built (`Builder::derivatives`)
 //! it also simplifies `a + 0`, `0 - a`, `a 0` and `0 / a`, so that a derivative that is
 //! zero by its structure is a constant zero that the chain rule skips. `a^b` with a
 //! variable exponent is `exp(b ln a)`, as [`crate::expr::Expr::eval`] computes it.
