@@ -414,9 +414,14 @@ impl ProblemSpec {
                 let bc = to_matrix("Bc", bc)?;
                 check_square("Ac", &ac)?;
                 check_rows("Bc", &bc, ac.nrows())?;
-                let (a, b) = linalg::zoh(&ac, &bc, raw.dt);
-                check_finite_matrix("Ac", &a)?;
-                (a, b)
+                // The error says what overflowed (a product, the norm, the exponential),
+                // not an entry of Ac, which is finite.
+                let field = |e: &linalg::ZohError| match e {
+                    linalg::ZohError::Product { matrix, .. } => *matrix,
+                    _ => "Ac",
+                };
+                linalg::try_zoh(&ac, &bc, raw.dt)
+                    .map_err(|e| SpecError::field(field(&e), e.to_string()))?
             }
             (None, Some(_), None, _, _) => {
                 return Err(SpecError::field("B", "missing (A is given)"));

@@ -228,3 +228,36 @@ fn names_are_optional_checked_and_kept() {
         "empty",
     );
 }
+
+#[test]
+fn a_discretization_that_overflows_says_what_overflowed_not_an_entry_of_ac() {
+    let continuous = |ac: serde_json::Value, dt: f64| {
+        let mut v: serde_json::Value = serde_json::from_str(GOOD).unwrap();
+        let object = v.as_object_mut().unwrap();
+        object.remove("A");
+        object.remove("B");
+        v["Ac"] = ac;
+        v["Bc"] = serde_json::json!([[0], [1]]);
+        v["dt"] = dt.into();
+        v.to_string()
+    };
+    // exp(Ac dt) overflows although Ac[0][0] = 1 is finite.
+    let (field, message) = field_of(&continuous(
+        serde_json::json!([[1.0, 1.0], [0, 800.0]]),
+        1.0,
+    ));
+    assert_eq!(field, "Ac", "{message}");
+    assert!(
+        message.contains("discretized") && message.contains("overflows"),
+        "{message}"
+    );
+    assert!(!message.contains("Ac[0][0]"), "{message}");
+    // Beyond the norm the exponential is tried at: refused before it is computed.
+    let (field, message) = field_of(&continuous(serde_json::json!([[1.0, 0], [0, 1e31]]), 1.0));
+    assert_eq!(field, "Ac", "{message}");
+    assert!(message.contains("too large to discretize"), "{message}");
+    // An entry times dt that overflows.
+    let (field, message) = field_of(&continuous(serde_json::json!([[1.0, 0], [0, 1e300]]), 1e10));
+    assert_eq!(field, "Ac", "{message}");
+    assert!(message.contains("Ac[1][1] dt overflows"), "{message}");
+}
