@@ -88,6 +88,41 @@ pub enum ReferenceError {
     /// The first state cannot be chosen freely at equilibrium.
     #[error("the first state cannot be set independently at an equilibrium of this model")]
     FirstStateFixed,
+    /// Tracked state indices out of range or repeated.
+    #[error(
+        "tracked states {} (1-based) are not distinct states of the model's {states}",
+        one_based(tracked)
+    )]
+    Tracked {
+        /// The tracked states, 0-based.
+        tracked: Vec<usize>,
+        /// States of the model.
+        states: usize,
+    },
+    /// The tracked states cannot all be set independently at a steady state.
+    #[error(
+        "the tracked states {} (1-based) cannot be set independently at a steady state of this model (too few inputs, or states the steady states tie together)",
+        one_based(tracked)
+    )]
+    TrackedTied {
+        /// The tracked states, 0-based.
+        tracked: Vec<usize>,
+    },
+    /// Newton's method found no fixed point of the model's step with the tracked states
+    /// at the set-point ([`crate::steady`], "Nonlinear").
+    #[error(
+        "no steady state of the model has the tracked states at this set-point (the closest point Newton's method reached is {residual:.3e} from one)"
+    )]
+    NoSteadyState {
+        /// `‖R‖∞` at the best point reached.
+        residual: f64,
+    },
+}
+
+/// `[1, 3]` for the 0-based indices `[0, 2]`.
+fn one_based(indices: &[usize]) -> String {
+    let v: Vec<String> = indices.iter().map(|i| (i + 1).to_string()).collect();
+    format!("[{}]", v.join(", "))
 }
 
 /// An equilibrium `(x_r, u_r)` with its parameter `θ`.
@@ -573,6 +608,12 @@ impl Design {
             x: DVector::zeros(self.spec.states()),
             u: DVector::zeros(self.spec.inputs()),
         }
+    }
+
+    /// `(M_x, M_u)`: the orthonormal basis of the steady states of the linear model,
+    /// `(x, u) = (M_x θ, M_u θ)` ([`Design::reference_dim`] columns).
+    pub(crate) fn equilibrium_basis(&self) -> (&DMatrix<f64>, &DMatrix<f64>) {
+        (&self.m_x, &self.m_u)
     }
 
     fn equilibrium_from_theta(&self, theta: DVector<f64>) -> Equilibrium {

@@ -26,6 +26,9 @@
 //! * `P` solves the DARE `P = A'PA - A'PB (R + B'PB)^{-1} B'PA + Q` and
 //!   `K = (R + B'PB)^{-1} B'PA`; the LQR is `u = -K x` ([`linalg::dare`]).
 //! * The equilibria `(x_r, u_r) = (M_x θ, M_u θ)` span the null space of `[A - I, B]`.
+//!   The steady state with given values of some states (the target of their
+//!   set-points) is the closest of them, or for a nonlinear spec the fixed point of its
+//!   own step near it ([`steady`]).
 //! * The terminal set is the maximal positively invariant set of `e+ = (A - BK) e` under
 //!   the absolute bounds, for every admissible reference at once:
 //!   `{e : H e <= h - G θ}` ([`design`]).
@@ -47,6 +50,7 @@ pub mod plant;
 pub mod polytope;
 pub mod robust;
 pub mod spec;
+pub mod steady;
 pub mod tape;
 pub mod tolerance;
 
