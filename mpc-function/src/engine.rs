@@ -251,7 +251,7 @@ impl Engine {
         };
         let eq = match valid.reference() {
             None => problem.design.origin(),
-            Some(r) => problem.design.equilibrium_for_state(r).map_err(|e| {
+            Some(r) => problem.design.reference_equilibrium(r).map_err(|e| {
                 ApiError::new(422, code::INVALID_REFERENCE, format!("reference: {e}"))
             })?,
         };

@@ -145,18 +145,128 @@ impl Design {
         r: &[f64],
     ) -> Result<Equilibrium, ReferenceError> {
         let linear = self.linear_steady_state(tracked, r)?;
+        self.refine(linear, tracked, r)
+    }
+
+    /// Whether this design's set-points are the model's own fixed points: a nonlinear
+    /// spec without a robust terminal set (`terminal = "none"`). A robust set is
+    /// designed for the linear model's equilibria ([`crate::robust`]), so a nonlinear
+    /// spec with one keeps them (for the ball and beam they are exact).
+    pub fn exact_targets(&self) -> bool {
+        self.spec.dynamics.is_some() && self.robust.is_none()
+    }
+
+    /// The target of the set-point `r1` on the first state, the one the controller
+    /// drives to: [`Design::equilibrium_for_first_state`], refined to the fixed point
+    /// of the model's step when [`Design::exact_targets`] ([`crate::steady`]).
+    ///
+    /// # Errors
+    ///
+    /// Those of [`Design::equilibrium_for_first_state`];
+    /// [`ReferenceError::NoSteadyState`] when Newton's method finds no fixed point.
+    pub fn setpoint_equilibrium(&self, r1: f64) -> Result<Equilibrium, ReferenceError> {
+        let linear = self.equilibrium_for_first_state(r1)?;
+        if !self.exact_targets() {
+            return Ok(linear);
+        }
+        self.refine(linear, &[0], &[r1])
+    }
+
+    /// The target whose state is the whole vector `r` (the function's `reference`):
+    /// [`Design::equilibrium_for_state`], or when [`Design::exact_targets`] the input
+    /// that holds the model's step at `r`, `F(r, u) = r`, by Gauss-Newton on `u` from
+    /// the linear model's input (each step the least-squares solution of
+    /// `B(r, u) du = r - F(r, u)`), accepted within `1e-9 (1 + ‖r‖∞)`.
+    ///
+    /// # Errors
+    ///
+    /// [`ReferenceError::Dimension`], [`ReferenceError::NonFinite`];
+    /// [`ReferenceError::NotEquilibrium`] when no input holds the model at `r` (the
+    /// distance is the least `‖F(r, u) - r‖∞` reached).
+    pub fn reference_equilibrium(&self, r: &[f64]) -> Result<Equilibrium, ReferenceError> {
+        let Some(dynamics) = self.spec.dynamics.as_ref().filter(|_| self.exact_targets()) else {
+            return self.equilibrium_for_state(r);
+        };
+        let (m_x, m_u) = self.equilibrium_basis();
+        let n = m_x.nrows();
+        if r.len() != n {
+            return Err(ReferenceError::Dimension {
+                got: r.len(),
+                want: n,
+            });
+        }
+        if let Some(i) = r.iter().position(|v| !v.is_finite()) {
+            return Err(ReferenceError::NonFinite(i));
+        }
+        let x = DVector::from_column_slice(r);
+        let unreachable = ReferenceError::NotEquilibrium {
+            distance: f64::INFINITY,
+        };
+        let theta = m_x
+            .clone()
+            .pseudo_inverse(1e-12)
+            .map_err(|_| unreachable.clone())?
+            * &x;
+        let mut u = m_u * theta;
+        let gap = |u: &DVector<f64>| -> Option<(DVector<f64>, f64)> {
+            let gap = DVector::from_vec(dynamics.step::<f64>(r, u.as_slice())) - &x;
+            // Not `amax` alone: it passes over NaN entries.
+            let size = gap.amax();
+            gap.iter().all(|v| v.is_finite()).then_some((gap, size))
+        };
+        let Some((mut g, mut size)) = gap(&u) else {
+            return Err(unreachable);
+        };
+        for _ in 0..MAX_NEWTON_STEPS {
+            if size <= 1e-15 * (1.0 + x.amax()) {
+                break;
+            }
+            let (_, _, b) = dynamics.step_jacobian(r, u.as_slice());
+            let svd = b.svd(true, true);
+            let Ok(du) = svd.solve(&(-&g), 1e-13 * svd.singular_values.max()) else {
+                break;
+            };
+            let trial = &u + &du;
+            match gap(&trial) {
+                Some((g_new, s_new)) if s_new < size => (u, g, size) = (trial, g_new, s_new),
+                _ => break,
+            }
+        }
+        if size > 1e-9 * (1.0 + x.amax()) {
+            return Err(ReferenceError::NotEquilibrium { distance: size });
+        }
+        let z = DVector::from_iterator(n + u.len(), x.iter().chain(u.iter()).copied());
+        Ok(Equilibrium {
+            theta: self.stacked_basis().transpose() * z,
+            x,
+            u,
+        })
+    }
+
+    /// `[M_x; M_u]`.
+    fn stacked_basis(&self) -> DMatrix<f64> {
+        let (m_x, m_u) = self.equilibrium_basis();
+        let (n, m, p) = (m_x.nrows(), m_u.nrows(), m_x.ncols());
+        let mut b = DMatrix::<f64>::zeros(n + m, p);
+        b.view_mut((0, 0), (n, p)).copy_from(m_x);
+        b.view_mut((n, 0), (m, p)).copy_from(m_u);
+        b
+    }
+
+    /// `linear`, refined to the fixed point of the spec's step with the tracked states
+    /// at `r` (module docs, "Nonlinear"); `linear` itself for a linear spec.
+    fn refine(
+        &self,
+        linear: Equilibrium,
+        tracked: &[usize],
+        r: &[f64],
+    ) -> Result<Equilibrium, ReferenceError> {
         let Some(dynamics) = self.spec.dynamics.as_ref() else {
             return Ok(linear);
         };
         let (m_x, m_u) = self.equilibrium_basis();
         let (n, m) = (m_x.nrows(), m_u.nrows());
-        let p = m_x.ncols();
-        let basis = {
-            let mut b = DMatrix::<f64>::zeros(n + m, p);
-            b.view_mut((0, 0), (n, p)).copy_from(m_x);
-            b.view_mut((n, 0), (m, p)).copy_from(m_u);
-            b
-        };
+        let basis = self.stacked_basis();
         // N' M': the free directions of θ, pinned at the linear target's.
         let free = linalg::null_space(&tracked_rows(m_x, tracked));
         let pin = free.transpose() * basis.transpose();

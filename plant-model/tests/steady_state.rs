@@ -167,3 +167,39 @@ fn a_model_whose_linear_equilibria_are_exact_keeps_them() {
         assert!((&target.u - &linear.u).amax() <= 1e-12);
     }
 }
+
+#[test]
+fn the_function_completes_an_exact_target_state_with_its_input() {
+    let mut raw = quad_tank().spec.to_raw();
+    raw.terminal = Some("none".into());
+    let d = Design::new(ProblemSpec::from_raw(&raw).unwrap()).unwrap();
+    assert!(d.exact_targets());
+    let target = d.setpoint_equilibrium(0.8).unwrap();
+    assert!(fixed_point_residual(&d, &target.x, &target.u) <= 1e-12);
+    // What the controller sends as `reference` (the state), the function completes with
+    // the input that holds it.
+    let completed = d.reference_equilibrium(target.x.as_slice()).unwrap();
+    assert!(
+        (&completed.u - &target.u).amax() <= 1e-9,
+        "{} {}",
+        completed.u,
+        target.u
+    );
+    assert!((&completed.theta - &target.theta).amax() <= 1e-9);
+    // A state no input holds: the first level up, the others at the operating point.
+    let e = d.reference_equilibrium(&[0.5, 0.0, 0.0, 0.0]).unwrap_err();
+    assert!(matches!(e, ReferenceError::NotEquilibrium { .. }), "{e}");
+    assert!(matches!(
+        d.reference_equilibrium(&[0.5, 0.0, f64::INFINITY, 0.0]),
+        Err(ReferenceError::NonFinite(2))
+    ));
+    // A design with a robust set keeps the linear model's equilibria, as before.
+    let robust = quad_tank();
+    assert!(!robust.exact_targets());
+    let linear = robust.equilibrium_for_first_state(0.8).unwrap();
+    assert_eq!(robust.setpoint_equilibrium(0.8).unwrap(), linear);
+    assert_eq!(
+        robust.reference_equilibrium(linear.x.as_slice()).unwrap(),
+        robust.equilibrium_for_state(linear.x.as_slice()).unwrap()
+    );
+}

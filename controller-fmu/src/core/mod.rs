@@ -536,7 +536,7 @@ impl Controller {
     fn equilibrium(&self, r: f64) -> Result<Equilibrium, StepError> {
         let eq = self
             .design
-            .equilibrium_for_first_state(r)
+            .setpoint_equilibrium(r)
             .map_err(|source| StepError::Reference { r, source })?;
         if !(all_finite(&eq.x) && all_finite(&eq.u)) {
             return Err(StepError::Numerical(format!(

@@ -169,12 +169,12 @@ pub(super) fn restore(c: &mut Controller, bytes: &[u8]) -> Result<(), StateError
         }
         let eq_local = c
             .design
-            .equilibrium_for_first_state(r_local)
+            .setpoint_equilibrium(r_local)
             .map_err(|_| StateError::Invalid("pending.r_local"))?;
         let x_req = super::snap_to_bounds(&c.design, &x_pred);
         let eq_cloud = c
             .design
-            .equilibrium_for_first_state(r_cloud)
+            .setpoint_equilibrium(r_cloud)
             .map_err(|_| StateError::Invalid("pending.r"))?;
         let (terminal_rhs, terminal_limit) =
             super::certify::terminal_rows(&c.design, &eq_cloud.theta);
