@@ -25,7 +25,13 @@ fn answer(engine: &Engine, outgoing: Vec<Outgoing>) -> Vec<Arrived> {
         .into_iter()
         .map(|o| Arrived {
             node: o.node,
-            response: engine.solve(&o.request).expect("a valid request"),
+            // Without the deadline: a loaded machine must not skip horizons here.
+            response: engine
+                .solve(&mpc_protocol::SolveRequest {
+                    deadline_ms: None,
+                    ..o.request
+                })
+                .expect("a valid request"),
         })
         .collect()
 }

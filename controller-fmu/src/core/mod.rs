@@ -470,14 +470,8 @@ impl Controller {
         if !all_finite(&x_pred) {
             return Err(self.model_not_finite(&x_hat, &u_now, &x_pred, "the prediction"));
         }
-        // A nonlinear spec's robust design: the function's MPC tracks the nearest set-point
-        // of the safe range (beyond it the terminal set is empty, so no plan could be
-        // certified, and every horizon would be infeasible).
-        let r_cloud = match &self.design.robust {
-            Some(robust) => r.clamp(robust.setpoint_range.0, robust.setpoint_range.1),
-            None => r,
-        };
-        let eq_cloud = self.equilibrium(r_cloud)?;
+        // The function's MPC tracks the nearest set-point of a robust design's safe range.
+        let eq_cloud = self.equilibrium(cloud_setpoint(&self.design, r))?;
         let mut r_local = limit_setpoint(r, x_pred[0], self.config.setpoint_limit);
         // A nonlinear spec's robust set: the reference governor of `plant_model::robust`
         // moves the local set-point only to one whose set holds the predicted state.
@@ -953,6 +947,17 @@ impl Controller {
     /// [failed](Controller::failure), whatever it had before.
     pub fn restore_state(&mut self, bytes: &[u8]) -> Result<(), StateError> {
         state::restore(self, bytes)
+    }
+}
+
+/// The set-point the function's MPC tracks for the set-point `r`: for a nonlinear
+/// spec's robust design the nearest one of the safe range (beyond it the terminal set is
+/// empty, so no plan could be certified, and every horizon would be infeasible), else
+/// `r`. The one rule of a sample and of its saved state.
+pub(super) fn cloud_setpoint(design: &Design, r: f64) -> f64 {
+    match &design.robust {
+        Some(robust) => r.clamp(robust.setpoint_range.0, robust.setpoint_range.1),
+        None => r,
     }
 }
 

@@ -172,9 +172,10 @@ pub(super) fn restore(c: &mut Controller, bytes: &[u8]) -> Result<(), StateError
             .setpoint_equilibrium(r_local)
             .map_err(|_| StateError::Invalid("pending.r_local"))?;
         let x_req = super::snap_to_bounds(&c.design, &x_pred);
+        // The reference the pending request was made for (a sample keeps `r` itself).
         let eq_cloud = c
             .design
-            .setpoint_equilibrium(r_cloud)
+            .setpoint_equilibrium(super::cloud_setpoint(&c.design, r_cloud))
             .map_err(|_| StateError::Invalid("pending.r"))?;
         let (terminal_rhs, terminal_limit) =
             super::certify::terminal_rows(&c.design, &eq_cloud.theta);

@@ -68,11 +68,18 @@ fn mpc_answer_all(outgoing: &[Outgoing]) -> Vec<Arrived> {
     let engine = ENGINE.get_or_init(|| {
         mpc_function::Engine::with_catalog(mpc_function::EngineConfig::default()).unwrap()
     });
+    // Without the request's deadline: these tests are about what the answers say, and a
+    // loaded machine (tests in parallel) must not turn them into skipped horizons.
     outgoing
         .iter()
         .map(|o| Arrived {
             node: o.node,
-            response: engine.solve(&o.request).unwrap(),
+            response: engine
+                .solve(&mpc_protocol::SolveRequest {
+                    deadline_ms: None,
+                    ..o.request.clone()
+                })
+                .unwrap(),
         })
         .collect()
 }
@@ -953,4 +960,34 @@ fn nonlinear_requests_carry_the_rest_of_the_plan_in_use_and_linear_ones_none() {
     assert_eq!(linear.output().mode, Mode::Assisted);
     let out = linear.begin_step(&[3.0, 0.15], 0.0).unwrap();
     assert!(out[0].request.initial_inputs.is_none());
+}
+
+#[test]
+fn a_saved_state_keeps_the_clamped_reference_of_its_pending_request() {
+    // A robust design: a set-point beyond the safe range is sent to the function as the
+    // nearest one of the range; the restored pending request must be checked against
+    // that same reference (it was recomputed from the unclamped set-point).
+    let d = design("ball-and-beam-nonlinear");
+    let range = d.robust.as_ref().expect("a robust set").setpoint_range;
+    let r = range.1 + 0.1;
+    let config = Config {
+        cloud: true,
+        horizons: vec![12],
+        ..Config::new("ball-and-beam-nonlinear")
+    };
+    let mut a = Controller::new(d.clone(), config.clone()).unwrap();
+    let out = a.begin_step(&[0.0, 0.0], r).unwrap();
+    let sent = out[0].request.reference.clone().expect("a reference");
+    assert!(
+        (sent[0] - range.1).abs() < 1e-12,
+        "{sent:?} for the range {range:?}"
+    );
+    let bytes = a.save_state();
+    let mut b = Controller::new(d, config).unwrap();
+    b.restore_state(&bytes).unwrap();
+    let (pa, pb) = (a.pending.as_ref().unwrap(), b.pending.as_ref().unwrap());
+    assert_eq!(pa.x_ref, pb.x_ref);
+    assert_eq!(pa.terminal_rhs, pb.terminal_rhs);
+    assert_eq!(pa.terminal_limit, pb.terminal_limit);
+    assert_eq!(b.save_state(), bytes);
 }
