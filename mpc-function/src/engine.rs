@@ -16,7 +16,7 @@ use crate::config::EngineConfig;
 use crate::designs::Waiting;
 use crate::error::{ApiError, EngineError};
 use crate::lanes::{Lane, Lanes};
-use crate::registry::{Entry, Problem, Registry};
+use crate::registry::{Entry, Loaded, Problem, Registry};
 use crate::schedule::{micros, solve_horizons};
 
 struct Inner {
@@ -251,9 +251,10 @@ impl Engine {
         };
         let eq = match valid.reference() {
             None => problem.design.origin(),
-            Some(r) => problem.design.reference_equilibrium(r).map_err(|e| {
-                ApiError::new(422, code::INVALID_REFERENCE, format!("reference: {e}"))
-            })?,
+            Some(r) => problem
+                .design
+                .reference_equilibrium(r)
+                .map_err(|e| ApiError::new(422, code::INVALID_REFERENCE, reference_message(&e)))?,
         };
         let target = problem.shape.target(&eq);
         let results = solve_horizons(
@@ -277,14 +278,26 @@ impl Engine {
     }
 
     /// Loads the specs in a file, or in every `.json` and `.toml` file of a directory
-    /// (sorted by file name, not recursive), and returns their names. Either all load or
-    /// none does; each is designed now, so that a bad spec fails here.
+    /// (sorted by file name, not recursive) that is a spec, and returns their names. A
+    /// directory's files that are not specs (harness scenarios, other documents: the rule
+    /// is [`crate::spec_files`]'s) are skipped; [`Engine::load_problems_listing_skipped`]
+    /// names them. Either all specs load or none does; each is designed now, so that a
+    /// bad spec fails here.
     ///
     /// # Errors
     ///
-    /// The first file that cannot be read, parsed or designed, naming it; a directory
-    /// without specs; a name that is already loaded.
+    /// The first file that cannot be read, parsed or designed, naming it; a file given by
+    /// name that is not a spec; a directory without specs; a name that is already loaded.
     pub fn load_problems(&self, path: &Path) -> Result<Vec<String>, EngineError> {
+        Ok(self.load_problems_listing_skipped(path)?.names)
+    }
+
+    /// [`Engine::load_problems`], with the files of a directory it skipped and why.
+    ///
+    /// # Errors
+    ///
+    /// As [`Engine::load_problems`].
+    pub fn load_problems_listing_skipped(&self, path: &Path) -> Result<Loaded, EngineError> {
         self.inner.registry.load_problems(path)
     }
 
@@ -320,6 +333,17 @@ fn entry_problem(entry: &Entry) -> Result<Arc<Problem>, ApiError> {
     entry
         .get()
         .map_err(|e| ApiError::new(500, code::INTERNAL, format!("cannot design {e}")))
+}
+
+/// An `invalid_reference` message: the design's, which names `reference` itself in most
+/// cases ("reference has 2 entries, ..."), else with `reference: ` before it.
+fn reference_message(e: &plant_model::ReferenceError) -> String {
+    let message = e.to_string();
+    if message.starts_with("reference") {
+        message
+    } else {
+        format!("reference: {message}")
+    }
 }
 
 #[cfg(test)]
@@ -596,7 +620,27 @@ mod tests {
         };
         let err = engine().solve(&req).unwrap_err();
         assert_eq!((err.status, err.code.as_str()), (422, "invalid_reference"));
-        assert!(err.message.contains("equilibrium"), "{}", err.message);
+        assert!(
+            err.message
+                .starts_with("reference is not an equilibrium of the model"),
+            "{}",
+            err.message
+        );
+    }
+
+    #[test]
+    fn reference_messages_name_the_reference_once() {
+        use plant_model::ReferenceError;
+        assert_eq!(
+            reference_message(&ReferenceError::NonFinite(1)),
+            "reference[1] is not a finite number"
+        );
+        assert_eq!(
+            reference_message(&ReferenceError::Dimension { got: 2, want: 3 }),
+            "reference has 2 entries, the problem has 3 states"
+        );
+        let fixed = reference_message(&ReferenceError::FirstStateFixed);
+        assert!(fixed.starts_with("reference: the first state"), "{fixed}");
     }
 
     #[test]
@@ -647,9 +691,20 @@ mod tests {
         let spec = ProblemSpec::from_raw(&raw).unwrap();
         std::fs::write(dir.join("b.toml"), spec.to_toml().unwrap()).unwrap();
         std::fs::write(dir.join("notes.txt"), "ignored").unwrap();
+        std::fs::write(
+            dir.join("c-scenario.toml"),
+            "name = \"s\"\nproblem = \"from-json\"\nduration_s = 1.0\n[plant]\nx0 = [0.0, 0.0]\n",
+        )
+        .unwrap();
 
         let e = engine();
-        assert_eq!(e.load_problems(&dir).unwrap(), ["from-json", "from-toml"]);
+        let loaded = e.load_problems_listing_skipped(&dir).unwrap();
+        assert_eq!(loaded.names, ["from-json", "from-toml"]);
+        assert_eq!(loaded.skipped.len(), 1);
+        assert_eq!(loaded.skipped[0].path, dir.join("c-scenario.toml"));
+        assert!(loaded.skipped[0].reason.contains("harness scenario"));
+        let err = e.load_problems(&dir.join("c-scenario.toml")).unwrap_err();
+        assert!(matches!(err, EngineError::NotASpec { .. }), "{err}");
         assert!(e.design("from-toml").is_some());
         let err = e.load_problems(&dir.join("a.json")).unwrap_err();
         assert_eq!(

@@ -77,13 +77,32 @@ pub enum EngineError {
         /// The name.
         name: String,
     },
+    /// A file given by name that is not a spec ([`crate::spec_files`]).
+    #[error("{path}: {reason}")]
+    NotASpec {
+        /// The file.
+        path: PathBuf,
+        /// Why, e.g. that it is a harness scenario.
+        reason: String,
+    },
     /// A directory without any `.json` or `.toml` spec.
-    #[error("{path}: no .json or .toml spec files found")]
+    #[error("{path}: no .json or .toml spec files found{}", not_specs(skipped))]
     NoProblems {
         /// The directory.
         path: PathBuf,
+        /// The names of its `.json` and `.toml` files that are not specs.
+        skipped: Vec<String>,
     },
     /// The configuration is invalid.
     #[error("invalid engine configuration: {0}")]
     Config(String),
+}
+
+/// ` (not specs: a.toml, b.json)` for the files of [`EngineError::NoProblems`], if any.
+fn not_specs(skipped: &[String]) -> String {
+    if skipped.is_empty() {
+        String::new()
+    } else {
+        format!(" (not specs: {})", skipped.join(", "))
+    }
 }

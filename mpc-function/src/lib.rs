@@ -69,6 +69,7 @@ pub mod registry;
 pub mod riccati;
 pub mod schedule;
 pub mod solvers;
+pub mod spec_files;
 pub mod sqp;
 
 pub use clarabel::SolverSettings;
@@ -76,6 +77,7 @@ pub use config::EngineConfig;
 pub use engine::Engine;
 pub use error::{ApiError, EngineError};
 pub use http::{ApiKey, AppOptions, AppState, app, serve};
+pub use registry::{Loaded, Skipped};
 pub use riccati::RiccatiSettings;
 pub use solvers::SolverKind;
 pub use sqp::SqpSettings;

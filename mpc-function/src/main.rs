@@ -34,7 +34,8 @@ struct Cli {
     /// Port when --listen is not given.
     #[arg(long, env = "PORT", default_value_t = 8080)]
     port: u16,
-    /// Load more problems from a spec file or a directory of .json/.toml specs (repeatable).
+    /// Load more problems from a spec file or a directory of .json/.toml specs (repeatable;
+    /// a directory's files that are not specs, such as harness scenarios, are skipped).
     #[arg(long, value_name = "FILE_OR_DIR")]
     problems: Vec<PathBuf>,
     /// Largest request body accepted, in bytes (larger ones get 413).
@@ -156,12 +157,19 @@ fn start(cli: &Cli) -> anyhow::Result<(Engine, AppOptions)> {
     })
     .context("cannot start the engine")?;
     for path in &cli.problems {
-        let names = engine
-            .load_problems(path)
+        let loaded = engine
+            .load_problems_listing_skipped(path)
             .context("cannot load --problems")?;
+        for skipped in &loaded.skipped {
+            println!(
+                "mpc-function: skipped {}: {}",
+                skipped.path.display(),
+                skipped.reason
+            );
+        }
         println!(
             "mpc-function: loaded {} from {}",
-            names.join(", "),
+            loaded.names.join(", "),
             path.display()
         );
     }

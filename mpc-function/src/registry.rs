@@ -27,6 +27,26 @@ use crate::error::EngineError;
 use crate::qp::{Outcome, QpShape, Target, precheck};
 use crate::riccati::WarmStart;
 use crate::solvers::SolverSet;
+use crate::spec_files;
+
+/// What [`crate::Engine::load_problems_listing_skipped`] loaded and left.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Loaded {
+    /// The names of the loaded problems, in file-name order.
+    pub names: Vec<String>,
+    /// The files of a directory that were not specs, in file-name order.
+    pub skipped: Vec<Skipped>,
+}
+
+/// A file of a `--problems` directory that was left out: it is not a spec
+/// ([`crate::spec_files`] has the rule).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Skipped {
+    /// The file.
+    pub path: std::path::PathBuf,
+    /// Why it is not a spec, e.g. that it is a harness scenario.
+    pub reason: String,
+}
 
 /// A loaded problem: its design, its QP data (every row of the terminal set, so that a
 /// reference is only data) and `pools[N - 1]` of idle solvers for every horizon N.
@@ -256,16 +276,17 @@ impl Registry {
         })
     }
 
-    /// [`crate::Engine::load_problems`].
-    pub(crate) fn load_problems(&self, path: &Path) -> Result<Vec<String>, EngineError> {
-        let io = |e: std::io::Error| EngineError::Io {
+    /// [`crate::Engine::load_problems_listing_skipped`].
+    pub(crate) fn load_problems(&self, path: &Path) -> Result<Loaded, EngineError> {
+        let io = |path: &Path, e: std::io::Error| EngineError::Io {
             path: path.to_owned(),
             message: e.to_string(),
         };
-        let files = if path.is_dir() {
+        let is_dir = path.is_dir();
+        let files = if is_dir {
             let mut files = Vec::new();
-            for entry in std::fs::read_dir(path).map_err(io)? {
-                let file = entry.map_err(io)?.path();
+            for entry in std::fs::read_dir(path).map_err(|e| io(path, e))? {
+                let file = entry.map_err(|e| io(path, e))?.path();
                 let is_spec = file.extension().is_some_and(|e| {
                     e.eq_ignore_ascii_case("json") || e.eq_ignore_ascii_case("toml")
                 });
@@ -274,19 +295,31 @@ impl Registry {
                 }
             }
             files.sort();
-            if files.is_empty() {
-                return Err(EngineError::NoProblems {
-                    path: path.to_owned(),
-                });
-            }
             files
         } else {
-            std::fs::metadata(path).map_err(io)?;
+            std::fs::metadata(path).map_err(|e| io(path, e))?;
             vec![path.to_owned()]
         };
         let mut designs = Vec::new();
+        let mut skipped = Vec::new();
         for file in files {
-            let spec = ProblemSpec::from_path(&file).map_err(|error| EngineError::Spec {
+            let text = std::fs::read_to_string(&file).map_err(|e| io(&file, e))?;
+            if let Some(reason) = spec_files::not_a_spec(&file, &text) {
+                if !is_dir {
+                    return Err(EngineError::NotASpec { path: file, reason });
+                }
+                skipped.push(Skipped { path: file, reason });
+                continue;
+            }
+            let is_toml = file
+                .extension()
+                .is_some_and(|e| e.eq_ignore_ascii_case("toml"));
+            let spec = if is_toml {
+                ProblemSpec::from_toml(&text)
+            } else {
+                ProblemSpec::from_json(&text)
+            }
+            .map_err(|error| EngineError::Spec {
                 path: file.clone(),
                 error,
             })?;
@@ -296,7 +329,23 @@ impl Registry {
                 .map_err(|error| EngineError::Design { name, error })?;
             designs.push(design);
         }
-        self.insert(designs)
+        if designs.is_empty() {
+            return Err(EngineError::NoProblems {
+                path: path.to_owned(),
+                skipped: skipped
+                    .iter()
+                    .map(|s: &Skipped| {
+                        s.path
+                            .file_name()
+                            .map_or_else(String::new, |n| n.to_string_lossy().into_owned())
+                    })
+                    .collect(),
+            });
+        }
+        Ok(Loaded {
+            names: self.insert(designs)?,
+            skipped,
+        })
     }
 
     pub(crate) fn insert(&self, designs: Vec<Design>) -> Result<Vec<String>, EngineError> {

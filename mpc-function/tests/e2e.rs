@@ -463,6 +463,126 @@ fn a_problems_spec_nested_past_the_limit_stops_the_start_with_exit_2() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// A spec file beside a harness scenario (copied from `harness/scenarios/`).
+fn spec_and_scenario_dir(tag: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("mpc-e2e-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut spec =
+        serde_json::to_value(plant_model::catalog::raw("paper-example").unwrap()).unwrap();
+    spec["name"] = "beside-a-scenario".into();
+    std::fs::write(dir.join("a-spec.json"), spec.to_string()).unwrap();
+    let scenario = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../harness/scenarios/assisted-shortest.toml");
+    std::fs::copy(scenario, dir.join("b-scenario.toml")).unwrap();
+    dir
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_problems_directory_skips_a_scenario_with_one_line_and_loads_the_spec() {
+    let dir = spec_and_scenario_dir("skip");
+    let server = Server::start(
+        &[
+            "--listen",
+            "127.0.0.1:0",
+            "--problems",
+            dir.to_str().unwrap(),
+        ],
+        &[],
+    )
+    .await;
+    let listed: Vec<String> = server
+        .client(None)
+        .problems()
+        .await
+        .unwrap()
+        .problems
+        .into_iter()
+        .map(|p| p.name)
+        .collect();
+    assert!(
+        listed.contains(&"beside-a-scenario".to_owned()),
+        "{listed:?}"
+    );
+    let (ok, lines) = server.terminate().await;
+    assert!(ok, "{lines:?}");
+    let skipped: Vec<&String> = lines.iter().filter(|l| l.contains("skipped")).collect();
+    assert_eq!(skipped.len(), 1, "{lines:?}");
+    assert!(
+        skipped[0].starts_with("mpc-function: skipped ")
+            && skipped[0].contains("b-scenario.toml")
+            && skipped[0].contains("harness scenario"),
+        "{}",
+        skipped[0]
+    );
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.starts_with("mpc-function: loaded beside-a-scenario from")),
+        "{lines:?}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_scenario_given_as_the_problems_file_stops_the_start_with_exit_2_and_one_line() {
+    let dir = spec_and_scenario_dir("scenario-file");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_mpc-function"))
+        .args(["--listen", "127.0.0.1:0"])
+        .arg("--problems")
+        .arg(dir.join("b-scenario.toml"))
+        .env_remove("AWS_LAMBDA_RUNTIME_API")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.starts_with("mpc-function: cannot load --problems: ")
+            && stderr.contains("b-scenario.toml: not a spec but a harness scenario"),
+        "{stderr}"
+    );
+    // A directory of scenarios only: no spec, and the files that are not are named.
+    std::fs::remove_file(dir.join("a-spec.json")).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_mpc-function"))
+        .args(["--listen", "127.0.0.1:0"])
+        .arg("--problems")
+        .arg(&dir)
+        .env_remove("AWS_LAMBDA_RUNTIME_API")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.contains("no .json or .toml spec files found (not specs: b-scenario.toml)"),
+        "{stderr}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_broken_spec_in_a_problems_directory_is_named_with_its_error_once() {
+    let dir = spec_and_scenario_dir("broken");
+    std::fs::write(
+        dir.join("c-broken.toml"),
+        "name = \"x\"\ndt = 0.1\nQ = [[1.0]\n",
+    )
+    .unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_mpc-function"))
+        .args(["--listen", "127.0.0.1:0"])
+        .arg("--problems")
+        .arg(&dir)
+        .env_remove("AWS_LAMBDA_RUNTIME_API")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("c-broken.toml"), "{stderr}");
+    assert_eq!(stderr.matches("TOML parse error").count(), 1, "{stderr}");
+    assert_eq!(stderr.matches("c-broken.toml").count(), 1, "{stderr}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_stalled_client_is_cut_off_and_the_connection_cap_holds_new_ones_back() {
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
