@@ -123,11 +123,11 @@ fn write_matrix(out: &mut String, name: &str, m: &DMatrix<f64>) {
 /// A human-readable rendering of the same content.
 pub fn design_text(design: &Design) -> Result<String, DesignDocError> {
     let mut out = format!(
-        "problem {} (dt = {} s, {} states, {} inputs)\n",
+        "problem {} (dt = {} s, {}, {})\n",
         design.spec.name,
         design.spec.dt_s,
-        design.spec.states(),
-        design.spec.inputs()
+        crate::text::count(design.spec.states(), "state"),
+        crate::text::count(design.spec.inputs(), "input")
     );
     write_matrix(&mut out, "A", &design.spec.a);
     write_matrix(&mut out, "B", &design.spec.b);
@@ -205,6 +205,7 @@ mod tests {
         let design = load_design("ball-and-beam").unwrap();
         let text = design_text(&design).unwrap();
         for needle in [
+            "problem ball-and-beam (dt = 0.05 s, 3 states, 1 input)\n",
             "A (3x3)",
             "B (3x1)",
             "K (u = -K x)",

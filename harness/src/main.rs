@@ -377,13 +377,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 outcome.run.prepared.plant_source().describe()
             );
             note!(
-                "harness: {}: max |x1| {:.4}, IAE {:.3}, {} invocations ({} delivered, {} late); wrote {}",
-                m.scenario,
-                m.max_abs_x1,
-                m.iae,
-                m.invocations.total,
-                m.invocations.delivered,
-                m.invocations.late,
+                "harness: {}; wrote {}",
+                harness::results::summary_line(m),
                 out.display()
             );
             Ok(())
@@ -521,9 +516,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Scenarios { name } => {
             match name {
                 None => {
-                    for n in harness::scenario::builtin_names() {
+                    // One column of names as wide as the longest, then the descriptions.
+                    let names = harness::scenario::builtin_names();
+                    let width = names.iter().map(|n| n.chars().count()).max().unwrap_or(0);
+                    for n in names {
                         let s = Scenario::builtin(n).context("built-in scenario")?;
-                        outln!("{n:24} {}", s.file.description)?;
+                        outln!("{n:width$}  {}", s.file.description)?;
                     }
                 }
                 Some(n) => {

@@ -56,6 +56,49 @@ impl Outcome {
     }
 }
 
+/// The one-line summary of a run that `harness run` prints on stderr: `NAME: max |x1|
+/// 0.4997, IAE 1.234, 241 invocations (230 delivered, 11 late)`. A run that left a
+/// state bound says so, as `summary.json` does (`leaves_x1_bounds`, `time_outside_s`,
+/// `max_violation`): `max |x1| 1.0976 (beyond its bound 1.0), outside the state bounds
+/// for 1.25 s (by up to 0.0976)`; invocations lost, rejected by the function or unable
+/// to reach it are counted when there are any, so that the fates add up to the total.
+pub fn summary_line(m: &Metrics) -> String {
+    use crate::text::{decimal, num, short};
+    let mut line = format!("{}: max |x1| {}", m.scenario, num(m.max_abs_x1, 4));
+    if m.leaves_x1_bounds {
+        line.push_str(&format!(" (beyond its bound {})", decimal(m.x1_bound)));
+    }
+    if m.time_outside_s > 0.0 {
+        line.push_str(&format!(
+            ", outside the state bounds for {} s (by up to {})",
+            short(m.time_outside_s),
+            num(m.max_violation, 4)
+        ));
+    }
+    let c = &m.invocations;
+    let mut fates = vec![
+        format!("{} delivered", c.delivered),
+        format!("{} late", c.late),
+    ];
+    let lost = c.lost_request + c.lost_response + c.lost_outage;
+    for (n, what) in [
+        (lost, "lost"),
+        (c.rejected, "rejected by the function"),
+        (c.failed, "failed to reach it"),
+    ] {
+        if n > 0 {
+            fates.push(format!("{n} {what}"));
+        }
+    }
+    line.push_str(&format!(
+        ", IAE {}, {} invocations ({})",
+        num(m.iae, 3),
+        c.total,
+        fates.join(", ")
+    ));
+    line
+}
+
 /// Everything `harness paper` computed, and how it was run.
 #[derive(Debug, Clone)]
 pub struct PaperResult {
@@ -164,3 +207,73 @@ pub const PAPER_TABLE1: [(&str, &str, f64, [f64; 6]); 6] = [
 
 /// Column 5 of the paper's Table I data, never printed (see [`PAPER_TABLE1`]).
 pub const PAPER_UNPRINTED_COLUMN: [f64; 6] = [0.0, 0.0, 0.0, 0.0, 0.0, 0.99002];
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use super::*;
+    use crate::backend::{Backend, InProcess};
+    use crate::scenario::Scenario;
+    use crate::sim::Problems;
+
+    /// A built-in scenario cut to 1 s, run in process with seed 1.
+    fn metrics(name: &str) -> Metrics {
+        let engine = mpc_function::Engine::with_catalog(Default::default()).unwrap();
+        let backend: Arc<dyn Backend> = Arc::new(InProcess::new(engine.clone()));
+        let scenario = Scenario::builtin(name)
+            .unwrap()
+            .with_override("duration_s", toml::Value::Float(1.0))
+            .unwrap();
+        let prepared = Prepared::new(&scenario, &Problems::new(engine)).unwrap();
+        let options = RunOptions {
+            seed: 1,
+            realtime: false,
+            cloud: Arc::clone(&backend),
+            edge: backend,
+        };
+        Outcome::run(Arc::new(prepared), &options).unwrap().metrics
+    }
+
+    #[test]
+    fn the_summary_line_names_every_fate_and_a_bound_left() {
+        let mut m = metrics("assisted-shortest");
+        let line = summary_line(&m);
+        assert!(line.starts_with("assisted-shortest: max |x1| "), "{line}");
+        assert!(
+            !line.contains("beyond") && !line.contains("outside"),
+            "{line}"
+        );
+        assert!(
+            line.ends_with(&format!(
+                "invocations ({} delivered, {} late)",
+                m.invocations.delivered, m.invocations.late
+            )),
+            "{line}"
+        );
+
+        // What the remote run's warning names (rejected, unreachable) is counted too.
+        m.invocations.rejected = 3;
+        m.invocations.failed = 2;
+        m.invocations.lost_outage = 1;
+        let line = summary_line(&m);
+        assert!(
+            line.ends_with(", 1 lost, 3 rejected by the function, 2 failed to reach it)"),
+            "{line}"
+        );
+
+        // A bound left, as summary.json records it.
+        m.max_abs_x1 = 1.0976;
+        m.x1_bound = 1.0;
+        m.leaves_x1_bounds = true;
+        m.time_outside_s = 1.25;
+        m.max_violation = 0.0976;
+        let line = summary_line(&m);
+        assert!(
+            line.contains(
+                "max |x1| 1.0976 (beyond its bound 1.0), outside the state bounds for 1.25 s (by up to 0.0976), IAE "
+            ),
+            "{line}"
+        );
+    }
+}

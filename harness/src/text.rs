@@ -28,6 +28,16 @@ pub fn decimal(x: f64) -> String {
     }
 }
 
+/// `n` things, singular for one: `1 input`, `3 inputs`, `0 states` (`noun` the
+/// singular, the plural with an `s`).
+pub fn count(n: usize, noun: &str) -> String {
+    if n == 1 {
+        format!("1 {noun}")
+    } else {
+        format!("{n} {noun}s")
+    }
+}
+
 /// A point of the state plane: `(3.0, 0.15)`.
 pub fn point(p: [f64; 2]) -> String {
     format!("({:?}, {:?})", p[0], p[1])
@@ -64,6 +74,13 @@ pub fn horizons_text(horizons: &[u32]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn counts_are_singular_for_one() {
+        assert_eq!(count(1, "input"), "1 input");
+        assert_eq!(count(3, "state"), "3 states");
+        assert_eq!(count(0, "input"), "0 inputs");
+    }
 
     #[test]
     fn numbers_are_fixed_and_unsigned_zero() {

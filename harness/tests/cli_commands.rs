@@ -47,6 +47,55 @@ fn run_writes_the_trajectory_table_summary_and_plot() {
     assert_eq!(summary["metrics"]["samples"], 241);
 }
 
+/// The one-line summary on stderr says when x1 left its bound, as summary.json does.
+#[test]
+fn run_summary_line_says_when_a_bound_was_left() {
+    let dir = tempdir("bound");
+    let d = dir.to_str().unwrap();
+    let summary_line = |out: &Output| {
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        err.lines()
+            .find(|l| l.contains(": max |x1| "))
+            .unwrap_or_else(|| panic!("no summary line in {err}"))
+            .to_owned()
+    };
+    let metrics = || {
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap())
+                .unwrap();
+        s["metrics"].clone()
+    };
+
+    // The LQR with full set-point steps leaves the beam's +-0.55 m.
+    let line = summary_line(&harness_ok(&["run", "lqr-full", "--out", d]));
+    let m = metrics();
+    assert_eq!(m["leaves_x1_bounds"], true);
+    let max = m["max_abs_x1"].as_f64().unwrap();
+    assert!(
+        line.starts_with(&format!(
+            "harness: lqr-full: max |x1| {max:.4} (beyond its bound 0.55), outside the state bounds for "
+        )),
+        "{line}"
+    );
+    assert!(
+        line.contains(&format!(
+            " s (by up to {:.4}), IAE ",
+            m["max_violation"].as_f64().unwrap()
+        )),
+        "{line}"
+    );
+    assert!(line.ends_with(&format!("; wrote {d}")), "{line}");
+
+    // The limited one stays within it, and the line says nothing of bounds.
+    let line = summary_line(&harness_ok(&["run", "lqr-limited", "--out", d]));
+    assert_eq!(metrics()["leaves_x1_bounds"], false);
+    assert!(
+        !line.contains("beyond") && !line.contains("outside"),
+        "{line}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn run_takes_a_scenario_file_relative_to_itself() {
     let dir = tempdir("file");
@@ -279,6 +328,21 @@ fn scenarios_lists_the_builtins() {
     let text = String::from_utf8_lossy(&out.stdout);
     for name in harness::scenario::builtin_names() {
         assert!(text.contains(name), "{name}");
+    }
+    // One column: every description starts where the others do, after the longest
+    // name and two spaces.
+    let names = harness::scenario::builtin_names();
+    let width = names.iter().map(|n| n.len()).max().unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), names.len(), "{text}");
+    for (line, name) in lines.iter().zip(&names) {
+        assert!(line.starts_with(name), "{line:?}");
+        let (head, description) = line.split_at(width + 2);
+        assert_eq!(head.trim_end(), *name, "{line:?}");
+        assert!(
+            !description.starts_with(' ') && !description.is_empty(),
+            "{line:?}"
+        );
     }
     let out = harness(&["scenarios", "assisted-netdown"]);
     assert!(String::from_utf8_lossy(&out.stdout).contains("start_s = 3.2"));
