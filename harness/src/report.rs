@@ -27,10 +27,23 @@ pub fn esc(s: &str) -> String {
         .replace('"', "&quot;")
 }
 
+/// The page's style. A table's cells never wrap (a number or a name broken over two
+/// lines reads as two values), except the run parameters' values and the cells of
+/// class `text` (lists and descriptions), which are prose and wrap between words only; every table sits in a [`TABLE_OPEN`] box that scrolls
+/// sideways when the table is wider than the page's column.
 const STYLE: &str = "body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}\
-table{border-collapse:collapse;margin:1em 0;font-size:14px;max-width:100%}td,th{border:1px solid #bbb;padding:3px 8px;text-align:right;overflow-wrap:anywhere}\
+.table{overflow-x:auto;max-width:100%;margin:1em 0}\
+table{border-collapse:collapse;font-size:14px}td,th{border:1px solid #bbb;padding:3px 8px;text-align:right;white-space:nowrap}\
 th{background:#eee}td:first-child,th:first-child{text-align:left}figure{margin:1.5em 0}img{max-width:100%;border:1px solid #ddd}\
-figcaption{font-size:14px;color:#444;margin-top:.4em}code{background:#f4f4f4;padding:0 3px}.worse{color:#a00}.note{font-size:14px;color:#444}.params td{text-align:left}";
+figcaption{font-size:14px;color:#444;margin-top:.4em}code{background:#f4f4f4;padding:0 3px}.worse{color:#a00}.note{font-size:14px;color:#444}\
+.params td{text-align:left}.params td:last-child,td.text{white-space:normal;text-align:left}";
+
+/// What every table opens with: the box that scrolls a wide table sideways (see
+/// [`STYLE`]); [`TABLE_CLOSE`] closes both.
+const TABLE_OPEN: &str = "<div class=\"table\"><table";
+
+/// What every table closes with.
+const TABLE_CLOSE: &str = "</table></div>";
 
 fn figure(out: &mut String, stem: &str, caption: &str) {
     let _ = writeln!(
@@ -51,7 +64,8 @@ fn mean_opt(vals: impl Iterator<Item = Option<f64>>) -> Option<f64> {
 }
 
 fn table1(out: &mut String, result: &PaperResult) {
-    out.push_str("<table><tr><th>scenario</th><th>closed loop %</th>");
+    out.push_str(TABLE_OPEN);
+    out.push_str("><tr><th>scenario</th><th>closed loop %</th>");
     for c in GROUP_COLUMNS {
         let _ = write!(out, "<th>{}</th>", group_label(c));
     }
@@ -78,11 +92,13 @@ fn table1(out: &mut String, result: &PaperResult) {
             paper.map_or("-".into(), |p| format!("{} ({})", num(p.2, 1), p.1))
         );
     }
-    out.push_str("</table>\n");
+    out.push_str(TABLE_CLOSE);
+    out.push('\n');
 }
 
 fn paper_table(out: &mut String) {
-    out.push_str("<table><tr><th>paper column</th><th>closed loop %</th>");
+    out.push_str(TABLE_OPEN);
+    out.push_str("><tr><th>paper column</th><th>closed loop %</th>");
     for c in GROUP_COLUMNS {
         let _ = write!(out, "<th>{}</th>", group_label(c));
     }
@@ -98,14 +114,17 @@ fn paper_table(out: &mut String) {
     for g in PAPER_UNPRINTED_COLUMN {
         let _ = write!(out, "<td>{}</td>", num(g, 3));
     }
-    out.push_str("</tr></table>\n");
+    out.push_str("</tr>");
+    out.push_str(TABLE_CLOSE);
+    out.push('\n');
 }
 
 /// The metrics of every run in two tables, the closed loop's and the invocations', each
 /// narrow enough for the page (one table of all 16 columns overflowed a 1400 px window).
 fn metrics_table(out: &mut String, outcomes: &[&Outcome]) {
+    out.push_str(TABLE_OPEN);
     out.push_str(
-        "<table class=\"metrics\"><tr><th>scenario</th><th>max |x1|</th><th>time outside (s)</th><th>IAE</th><th>ISE</th>\
+        " class=\"metrics\"><tr><th>scenario</th><th>max |x1|</th><th>time outside (s)</th><th>IAE</th><th>ISE</th>\
          <th>rise (s)</th><th>settling (s)</th><th>overshoot %</th><th>local / assisted / transition</th></tr>\n",
     );
     for o in outcomes {
@@ -135,9 +154,11 @@ fn metrics_table(out: &mut String, outcomes: &[&Outcome]) {
             m.modes.transition
         );
     }
-    out.push_str("</table>\n");
+    out.push_str(TABLE_CLOSE);
+    out.push('\n');
+    out.push_str(TABLE_OPEN);
     out.push_str(
-        "<table class=\"metrics\"><tr><th>scenario</th><th>invocations</th><th>delivered</th><th>late</th>\
+        " class=\"metrics\"><tr><th>scenario</th><th>invocations</th><th>delivered</th><th>late</th>\
          <th>lost</th><th>infeasible</th><th>wrong answers</th><th>discarded (by reason)</th></tr>\n",
     );
     for o in outcomes {
@@ -146,7 +167,7 @@ fn metrics_table(out: &mut String, outcomes: &[&Outcome]) {
             m.invocations.lost_request + m.invocations.lost_response + m.invocations.lost_outage;
         let _ = writeln!(
             out,
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td class=\"text\">{}</td></tr>",
             esc(&m.scenario),
             m.invocations.total,
             m.invocations.delivered,
@@ -157,7 +178,8 @@ fn metrics_table(out: &mut String, outcomes: &[&Outcome]) {
             esc(&discards(m)),
         );
     }
-    out.push_str("</table>\n");
+    out.push_str(TABLE_CLOSE);
+    out.push('\n');
 }
 
 /// `12 (model 7, terminal 5)`, or `0`.
@@ -601,11 +623,14 @@ pub fn paper_html(result: &PaperResult) -> String {
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>Cloud-assisted control: the paper's evaluation</title>\
          <style>{STYLE}</style></head><body>\n<h1>Cloud-assisted control: the paper's evaluation</h1>\n"
     );
-    out.push_str("<h2>Run</h2><table class=\"params\"><tr><th>parameter</th><th>value</th></tr>");
+    out.push_str("<h2>Run</h2>");
+    out.push_str(TABLE_OPEN);
+    out.push_str(" class=\"params\"><tr><th>parameter</th><th>value</th></tr>");
     for (parameter, value) in run_parameters(result) {
         let _ = write!(out, "<tr><td>{parameter}</td><td>{value}</td></tr>");
     }
-    out.push_str("</table>\n");
+    out.push_str(TABLE_CLOSE);
+    out.push('\n');
     out.push_str("<h2>Table I: closed loop and horizon use</h2>\n<p class=\"note\">Closed loop %: samples whose input is a fresh MPC answer. \
         Group columns: fraction of all samples assisted by a horizon in the group (they add up to the closed-loop share). \
         From <a href=\"table1.csv\">table1.csv</a>.</p>\n");

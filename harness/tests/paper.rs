@@ -223,7 +223,10 @@ fn the_report_has_a_nonlinear_section_with_its_scenarios() {
         "{sqp}"
     );
     // The true plant is named, not as matrix entries.
-    assert!(section.contains("<td>the nonlinear dynamics of ball-and-beam-nonlinear</td>"));
+    assert!(
+        section
+            .contains("<td class=\"text\">the nonlinear dynamics of ball-and-beam-nonlinear</td>")
+    );
     for ext in ["svg", "png"] {
         let len = std::fs::metadata(dir.join(format!("nonlinear_ball_position.{ext}")))
             .map_or(0, |m| m.len());

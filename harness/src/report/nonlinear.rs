@@ -8,7 +8,7 @@ use std::fmt::Write as _;
 use plant_model::ProblemSpec;
 use plant_model::tolerance::{BOUND_TOL, allowance};
 
-use super::{discards, esc, figure, file_item, model_error, x1_bounds};
+use super::{TABLE_CLOSE, TABLE_OPEN, discards, esc, figure, file_item, model_error, x1_bounds};
 use crate::results::{Outcome, PaperResult};
 use crate::text::num;
 
@@ -72,8 +72,9 @@ fn dynamics_text(o: &Outcome) -> Option<String> {
 
 /// The table of the nonlinear section.
 fn nonlinear_table(out: &mut String, outcomes: &[Outcome]) {
+    out.push_str(TABLE_OPEN);
     out.push_str(
-        "<table><tr><th>scenario</th><th>controller's model</th><th>true plant</th><th>closed loop %</th>\
+        "><tr><th>scenario</th><th>controller's model</th><th>true plant</th><th>closed loop %</th>\
          <th>max |x1|</th><th>samples off the beam</th><th>first off the beam</th>\
          <th>largest one-sample prediction error of the controller's model</th></tr>\n",
     );
@@ -94,7 +95,7 @@ fn nonlinear_table(out: &mut String, outcomes: &[Outcome]) {
         };
         let _ = writeln!(
             out,
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td{cls}>{}</td><td{cls}>{} of {}</td><td>{}</td><td>{}</td></tr>",
+            "<tr><td>{}</td><td>{}</td><td class=\"text\">{}</td><td>{}</td><td{cls}>{}</td><td{cls}>{} of {}</td><td>{}</td><td class=\"text\">{}</td></tr>",
             esc(&m.scenario),
             esc(&o.run.prepared.problem),
             esc(&model_error(o)),
@@ -113,7 +114,8 @@ fn nonlinear_table(out: &mut String, outcomes: &[Outcome]) {
             esc(&errors.join(", "))
         );
     }
-    out.push_str("</table>\n");
+    out.push_str(TABLE_CLOSE);
+    out.push('\n');
 }
 
 /// What a run of the nonlinear section did and why, from its results: where the ball

@@ -130,26 +130,70 @@ fn the_model_error_is_where_the_plant_differs_from_the_model() {
     assert_eq!(model_error(&linear_plant), "the nominal model");
 }
 
-/// The report of Table I's scenarios (cut to 1 s), laid out by headless Chromium in a
-/// 1400 px window: the page is no wider than the window, no table is wider than the
-/// page's column, and no cell of the metrics tables wraps to more than two lines.
+/// The report of Table I's scenarios and the nonlinear section's (cut to 1 s, with the
+/// counts of a full run written into the metrics tables, so that their numbers are as
+/// wide as a real report's), laid out by headless Chromium in a 1400 px window: the page
+/// is no wider than the window, every table sits in its scrolling box and no box reaches
+/// beyond the page's column, the metrics tables fit the column without scrolling, no
+/// cell's text takes more than one line (the prose aside: the run parameters' values and
+/// the cells of class `text`), and no word or number of any cell is split over two lines
+/// (at a hyphen aside).
 #[test]
 fn the_report_fits_a_1400_px_window_in_headless_chromium() {
     let names = crate::scenario::PAPER_SCENARIOS
         .iter()
         .chain(crate::scenario::EXTRA_SCENARIOS.iter());
-    let html = paper_html(&result(names.map(|n| outcome(n, &[])).collect()));
-    // Measured by a script the copy adds, which leaves its findings in the title.
-    let probe = "<script>(function(){\
-        var body=document.body.getBoundingClientRect().right-parseFloat(getComputedStyle(document.body).paddingRight);\
-        var over=0,lines=0;\
-        document.querySelectorAll('table').forEach(function(t){over=Math.max(over,t.getBoundingClientRect().right-body);});\
-        document.querySelectorAll('table.metrics td').forEach(function(td){\
-          var r=document.createRange();r.selectNodeContents(td);var tops={};\
-          Array.prototype.forEach.call(r.getClientRects(),function(q){tops[Math.round(q.top)]=1;});\
-          lines=Math.max(lines,Object.keys(tops).length);});\
-        document.title='layout '+document.documentElement.scrollWidth+' '+window.innerWidth+' '+Math.ceil(over)+' '+lines;\
-        })();</script></body>";
+    let mut scenarios: Vec<Outcome> = names.map(|n| outcome(n, &[])).collect();
+    for o in &mut scenarios {
+        let c = &mut o.metrics.invocations;
+        (c.total, c.delivered, c.late, c.lost_outage) = (7440, 3497, 3497, 446);
+        o.metrics.results.infeasible = 1043;
+        o.metrics.results.discarded = 617;
+        o.metrics.results.discarded_by_reason = [
+            ("fingerprint", 182),
+            ("model", 198),
+            ("state_bound", 221),
+            ("terminal", 16),
+        ]
+        .map(|(reason, n)| (reason.to_string(), n))
+        .into();
+    }
+    let mut result = result(scenarios);
+    result.nonlinear = crate::scenario::NONLINEAR_SCENARIOS
+        .iter()
+        .map(|n| outcome(n, &[]))
+        .collect();
+    let html = paper_html(&result);
+    // Measured by a script the copy adds, which leaves its findings in the title (the
+    // numbers) and in a <pre> (the cells at fault, one a line).
+    let probe = r#"<pre id="probe"></pre><script>(function(){
+        var col=document.body.getBoundingClientRect().right-parseFloat(getComputedStyle(document.body).paddingRight);
+        var over=0,bare=0,scrolled=[],faults=[];
+        function lines(range){var tops={};Array.prototype.forEach.call(range.getClientRects(),function(q){if(q.width>0)tops[Math.round(q.top)]=1;});return Object.keys(tops).length;}
+        document.querySelectorAll('table').forEach(function(t){
+          var box=t.parentElement;
+          if(!box.classList.contains('table')){bare++;return;}
+          over=Math.max(over,box.getBoundingClientRect().right-col);
+          if(box.scrollWidth>box.clientWidth&&t.classList.contains('metrics'))scrolled.push(t.rows[0].textContent);
+        });
+        document.querySelectorAll('td,th').forEach(function(c){
+          var text=c.textContent.trim();
+          var prose=c.matches('.params td:last-child, td.text');
+          var r=document.createRange();r.selectNodeContents(c);
+          var size=parseFloat(getComputedStyle(c).fontSize);
+          if(!prose&&(lines(r)>1||r.getBoundingClientRect().height>=2*size))faults.push('wraps: '+text);
+          var walk=document.createTreeWalker(c,NodeFilter.SHOW_TEXT),node,m;
+          while((node=walk.nextNode())){
+            var re=/[^\s-]+/g;
+            while((m=re.exec(node.data))){
+              var w=document.createRange();w.setStart(node,m.index);w.setEnd(node,m.index+m[0].length);
+              if(lines(w)>1)faults.push('splits '+m[0]+': '+text);
+            }
+          }
+        });
+        document.getElementById('probe').textContent=scrolled.map(function(s){return 'scrolls: '+s;}).concat(faults).join('\n');
+        document.title='layout '+document.documentElement.scrollWidth+' '+window.innerWidth+' '+Math.ceil(over)+' '+bare+' '+document.querySelectorAll('td').length;
+        })();</script></body>"#;
     let html = html.replace("</body>", probe);
     let dir = std::env::temp_dir().join(format!("harness-report-width-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -179,18 +223,25 @@ fn the_report_fits_a_1400_px_window_in_headless_chromium() {
         .and_then(|t| t.split("</title>").next())
         .unwrap_or_else(|| panic!("the probe did not run: {}", &dom[..dom.len().min(500)]));
     let v: Vec<i64> = title.split(' ').map(|x| x.parse().unwrap()).collect();
-    let (page_width, window, over, lines) = (v[0], v[1], v[2], v[3]);
+    let (page_width, window, over, bare, cells) = (v[0], v[1], v[2], v[3], v[4]);
+    let faults = dom
+        .split("<pre id=\"probe\">")
+        .nth(1)
+        .and_then(|t| t.split("</pre>").next())
+        .expect("the probe's findings")
+        .replace("&lt;", "<")
+        .replace("&gt;", ">")
+        .replace("&amp;", "&");
     assert_eq!(window, 1400, "{title}");
+    assert!(cells > 100, "only {cells} cells laid out");
     assert!(
         page_width <= window,
         "the page is {page_width} px wide in a {window} px window"
     );
+    assert_eq!(bare, 0, "{bare} tables outside a scrolling box");
     assert!(
         over <= 0,
-        "a table reaches {over} px beyond the page's column"
+        "a table's box reaches {over} px beyond the page's column"
     );
-    assert!(
-        lines <= 2,
-        "a cell of the metrics tables wraps to {lines} lines"
-    );
+    assert!(faults.is_empty(), "cells at fault:\n{faults}");
 }
