@@ -42,6 +42,43 @@ pub struct Fig5<'a> {
     pub y_max: Option<f64>,
 }
 
+impl Fig5<'_> {
+    /// The y axis's label: the first line's first state as its spec names it
+    /// ([`y_label`]), `x1` without lines.
+    fn y_label(&self) -> String {
+        self.panels
+            .iter()
+            .flat_map(|p| &p.lines)
+            .next()
+            .map_or_else(|| "x1".into(), |l| y_label(l.run))
+    }
+}
+
+/// The y label of a run's first recorded quantity: its first state (`x1`), or with a
+/// plant FMU that records its outputs in their place its first output (`y1`), named as
+/// the spec names it ([`axis_label`]).
+pub fn y_label(run: &RunResult) -> String {
+    let names = &run.spec().names;
+    if run.states_recorded() {
+        axis_label(names.state(0), "x1")
+    } else {
+        axis_label(names.output(0), "y1")
+    }
+}
+
+/// `ball position x1 (m)` for a quantity named `ball position m` (the last word of a
+/// name is its unit, as the specs write them), `angle x1` for a name of one word, the
+/// bare `symbol` without a name.
+pub fn axis_label(name: Option<&str>, symbol: &str) -> String {
+    match name.map(str::trim).filter(|n| !n.is_empty()) {
+        None => symbol.to_string(),
+        Some(n) => match n.rsplit_once(' ') {
+            Some((what, unit)) => format!("{} {symbol} ({unit})", what.trim_end()),
+            None => format!("{n} {symbol}"),
+        },
+    }
+}
+
 impl Figure for Fig5<'_> {
     fn size(&self) -> (u32, u32) {
         (1000, 300 * self.panels.len().max(1) as u32)
@@ -67,7 +104,7 @@ impl Figure for Fig5<'_> {
             chart
                 .configure_mesh()
                 .x_desc("t (s)")
-                .y_desc("ball position x1 (m)")
+                .y_desc(self.y_label())
                 .y_label_formatter(&|y| crate::text::num(*y, 1))
                 .x_label_formatter(&|x| crate::text::num(*x, 0))
                 .label_style((FONT, 12))
@@ -121,5 +158,30 @@ impl Figure for Fig5<'_> {
             legend(&mut chart, SeriesLabelPosition::MiddleRight)?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn axis_labels_take_the_specs_names_and_units() {
+        assert_eq!(
+            axis_label(Some("ball position m"), "x1"),
+            "ball position x1 (m)"
+        );
+        assert_eq!(axis_label(Some("angle rad"), "x1"), "angle x1 (rad)");
+        assert_eq!(axis_label(Some("level"), "y1"), "level y1");
+        assert_eq!(axis_label(None, "x1"), "x1");
+        assert_eq!(axis_label(Some("  "), "x1"), "x1");
+        // The ball and beam's own name gives the label its figures always had.
+        let spec = plant_model::catalog::get("ball-and-beam").unwrap();
+        assert_eq!(
+            axis_label(spec.names.state(0), "x1"),
+            "ball position x1 (m)"
+        );
+        let example = plant_model::catalog::get("paper-example").unwrap();
+        assert_eq!(axis_label(example.names.state(0), "x1"), "x1");
     }
 }
