@@ -219,11 +219,63 @@ def open_slave(fmu_path, instance_name, prefix):
     return md, vr, folder, slave
 
 
-def close_slave(slave, folder):
-    """Terminates and frees an instance of `open_slave` and removes its folder."""
-    slave.terminate()
+def close_slave(slave, folder, terminate=True):
+    """Terminates (unless it failed: `terminate` False) and frees an instance of
+    `open_slave` and removes its folder."""
+    from fmpy.fmi1 import FMICallException
+
+    if terminate:
+        try:
+            slave.terminate()
+        except FMICallException:
+            pass  # an instance in the error state refuses it; it is freed all the same
     slave.freeInstance()
     shutil.rmtree(folder, ignore_errors=True)
+
+
+LOG = []
+"""Every message the FMUs log through `cli_callbacks`: (instance, status, message)."""
+
+_CLI_CALLBACKS = None
+
+
+def cli_callbacks():
+    """The logger of the command line: it records every message in LOG, so that an
+    FMU's refusal (fmi2Error) is printed as one line. fmpy's proxy of the C-variadic
+    logger keeps one process-wide Python logger, so there is one for the process."""
+    global _CLI_CALLBACKS
+    if _CLI_CALLBACKS is None:
+        from ctypes import byref
+
+        from fmpy import calloc, free
+        from fmpy.fmi2 import (
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+        )
+        from fmpy.logging import addLoggerProxy
+
+        def log(env, instance_name, status, category, message):
+            LOG.append((instance_name.decode(errors="replace"), status,
+                        message.decode(errors="replace")))
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(log)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        cb._keep = (log, cb.logger, cb.allocateMemory, cb.freeMemory)
+        addLoggerProxy(byref(cb))
+        _CLI_CALLBACKS = cb
+    return _CLI_CALLBACKS
+
+
+def refusal(error, since=0):
+    """One line for an FMI call that failed: the first error message an FMU logged since
+    LOG[since] (the FMU's own words, which name the call), else fmpy's."""
+    logged = [f"{name}: {message}" for name, status, message in LOG[since:] if status >= 3]
+    text = logged[0] if logged else str(error)
+    return " ".join(text.split())
 
 
 class PlantFmu(Plant):
@@ -231,18 +283,23 @@ class PlantFmu(Plant):
     one fmi2DoStep per sample. The master saturates u at the spec's bounds, as the
     built-in plant does (a plant FMU applies its input as given)."""
 
-    def __init__(self, fmu_path, spec, x0=None, instance_name="plant"):
+    def __init__(self, fmu_path, spec, x0=None, instance_name="plant", callbacks=None):
         super().__init__(spec, x0)
         _, self.vr, self.dir, self.slave = open_slave(fmu_path, instance_name, "plant-fmu-")
         n, m = self.B.shape
         self.refs_u = [self.vr[f"u[{j + 1}]"] for j in range(m)]
         self.refs_y = [self.vr[f"y[{i + 1}]"] for i in range(self.C.shape[0])]
         self.refs_x = [self.vr[f"x[{i + 1}]"] for i in range(n)]
-        self.slave.instantiate()
-        self.slave.setupExperiment(startTime=0.0)
-        self.slave.enterInitializationMode()
-        self.slave.setReal([self.vr[f"x0[{i + 1}]"] for i in range(n)], list(map(float, self.x)))
-        self.slave.exitInitializationMode()
+        self.slave.instantiate(callbacks=callbacks)
+        try:
+            self.slave.setupExperiment(startTime=0.0)
+            self.slave.enterInitializationMode()
+            self.slave.setReal([self.vr[f"x0[{i + 1}]"] for i in range(n)],
+                               list(map(float, self.x)))
+            self.slave.exitInitializationMode()
+        except Exception:
+            self.close(terminate=False)
+            raise
         self.t = 0.0
         self.x = np.array(self.slave.getReal(self.refs_x))
 
@@ -256,8 +313,8 @@ class PlantFmu(Plant):
         self.t += self.dt
         self.x = np.array(self.slave.getReal(self.refs_x))
 
-    def close(self):
-        close_slave(self.slave, self.dir)
+    def close(self, terminate=True):
+        close_slave(self.slave, self.dir, terminate)
 
 
 def plant_fmu_spec(plant_fmu_path, fallback):
@@ -290,15 +347,22 @@ class ControllerFmu:
         self.m = sum(1 for n in self.vr if n.startswith("u["))
         self.n = sum(1 for n in self.vr if n.startswith("x_hat["))
 
-    def start(self, strings=None, reals=None):
-        self.slave.instantiate()
-        self.slave.setupExperiment(startTime=0.0)
-        self.slave.enterInitializationMode()
-        for name, value in (strings or {}).items():
-            self.slave.setString([self.vr[name]], [value])
-        for name, value in (reals or {}).items():
-            self.slave.setReal([self.vr[name]], [value])
-        self.slave.exitInitializationMode()
+    def start(self, strings=None, reals=None, callbacks=None):
+        """Instantiates and initializes the FMU with these parameters; an instance that
+        refuses them (fmi2Error, say a `problem` of other dimensions) is freed and the
+        error raised."""
+        self.slave.instantiate(callbacks=callbacks)
+        try:
+            self.slave.setupExperiment(startTime=0.0)
+            self.slave.enterInitializationMode()
+            for name, value in (strings or {}).items():
+                self.slave.setString([self.vr[name]], [value])
+            for name, value in (reals or {}).items():
+                self.slave.setReal([self.vr[name]], [value])
+            self.slave.exitInitializationMode()
+        except Exception:
+            self.close(terminate=False)
+            raise
 
     def u(self):
         return np.array(self.slave.getReal([self.vr[f"u[{j + 1}]"] for j in range(self.m)]))
@@ -311,25 +375,29 @@ class ControllerFmu:
         self.slave.setReal(refs, [*map(float, y), float(r)])
         self.slave.doStep(currentCommunicationPoint=t, communicationStepSize=h)
 
-    def close(self):
-        close_slave(self.slave, self.dir)
+    def close(self, terminate=True):
+        close_slave(self.slave, self.dir, terminate)
 
 
 def run(fmu_path, spec_path=None, function_url=None, duration_s=8.0, amplitude=None,
-        period_s=4.0, setpoint_limit=0.0, problem=None, plant_fmu=None, horizons=None):
+        period_s=4.0, setpoint_limit=0.0, problem=None, plant_fmu=None, horizons=None,
+        callbacks=None):
     """The closed loop of the plant of `spec_path` (None: the FMU's own spec; else a
     spec file or a catalog name), or of the plant FMU `plant_fmu`; returns the trace as
-    arrays per sample and a summary."""
+    arrays per sample and a summary. `callbacks`: the FMUs' fmi2CallbackFunctions
+    (None: fmpy's). A refused FMI call raises fmpy's FMICallException."""
     spec, spec_path = resolve_spec(fmu_path, spec_path)
     if plant_fmu:
         spec = plant_fmu_spec(plant_fmu, spec)
         spec_path = f"{plant_fmu}:resources/plant.json"
-        plant = PlantFmu(plant_fmu, spec)
+        plant = PlantFmu(plant_fmu, spec, callbacks=callbacks)
     else:
         plant = Plant(spec)
     fmu = ControllerFmu(fmu_path)
     n, m = plant.B.shape
     if (fmu.n, fmu.m, fmu.p) != (n, m, plant.C.shape[0]):
+        if plant_fmu:
+            plant.close()
         raise SystemExit(
             f"{fmu_path} is made for {fmu.n} states, {fmu.m} inputs, {fmu.p} outputs; "
             f"{spec_path} has {n}, {m}, {plant.C.shape[0]}: package the FMU for this spec "
@@ -347,7 +415,13 @@ def run(fmu_path, spec_path=None, function_url=None, duration_s=8.0, amplitude=N
         strings["problem"] = problem
     if horizons:
         strings["horizons"] = horizons
-    fmu.start(strings=strings, reals={"setpoint_limit": setpoint_limit})
+    try:
+        fmu.start(strings=strings, reals={"setpoint_limit": setpoint_limit},
+                  callbacks=callbacks)
+    except Exception:
+        if plant_fmu:
+            plant.close()
+        raise
     h = plant.dt
     t_s, x, u, mode, r = [], [], [], [], []
     try:
@@ -462,10 +536,20 @@ def main(argv=None):
     ap.add_argument("--png", default="closed_loop.png", help="where to write the plot")
     ap.add_argument("--summary", help="also write the summary as JSON to this file")
     args = ap.parse_args(argv)
-    trace, summary, plant, spec = run(
-        args.fmu, args.spec, args.function_url, args.duration, args.amplitude, args.period,
-        args.setpoint_limit, args.problem, args.plant_fmu, args.horizons,
-    )
+    from fmpy.fmi1 import FMICallException
+
+    since = len(LOG)
+    try:
+        trace, summary, plant, spec = run(
+            args.fmu, args.spec, args.function_url, args.duration, args.amplitude,
+            args.period, args.setpoint_limit, args.problem, args.plant_fmu, args.horizons,
+            callbacks=cli_callbacks(),
+        )
+    except FMICallException as e:
+        # The FMU refused (a `problem` of other dimensions, a bad parameter): its own
+        # message, on one line, and exit status 2.
+        print(f"closed_loop.py: {refusal(e, since)}", file=sys.stderr)
+        return 2
     how = "assisted" if args.function_url else "local LQR"
     plot(trace, plant, spec, args.png, title=f"{spec['name']} ({how})")
     text = json.dumps(summary, indent=2)
@@ -473,7 +557,8 @@ def main(argv=None):
         pathlib.Path(args.summary).write_text(text + "\n")
     print(text)
     print(f"wrote {args.png}", file=sys.stderr)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -254,3 +254,19 @@ fn the_resources_decide_between_plant_and_controller() {
     assert!(made.is_some());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_description_counts_in_the_singular_for_one() {
+    // ball-and-beam: 3 states, 1 input, 2 measured outputs.
+    let fmu = PlantFmuSpec::catalog("ball-and-beam").unwrap();
+    assert_eq!(
+        controller_fmu::fmi::plant::plant_dims(&catalog::get("ball-and-beam").unwrap()),
+        "3 states, 1 input, 2 measured outputs"
+    );
+    let xml = fmu.model_description("Plant");
+    assert!(
+        xml.contains("(linear; 3 states, 1 input, 2 measured outputs)"),
+        "{xml}"
+    );
+    assert!(!xml.contains("1 inputs"), "{xml}");
+}

@@ -119,6 +119,10 @@ def test_variables_match_the_spec_dimensions(fmus, key):
     assert problem.start == "resources/problem.json"
     with zipfile.ZipFile(path) as z:
         assert f"binaries/linux64/{ident}.so" in z.namelist()
+        # The header is named after the model identifier, and so is its comment.
+        headers = [x for x in z.namelist() if x.endswith(".h")]
+        assert headers == [f"documentation/{ident}.h"]
+        assert f"binaries/linux64/{ident}.so" in z.read(headers[0]).decode()
         doc = z.read("documentation/index.html").decode()
     assert all(f"<code>{x}</code>" in doc for x in names)
     assert md.guid in doc
@@ -308,6 +312,22 @@ def test_a_user_problem_of_other_dimensions_is_refused_with_the_message(fmus, tm
         s.exitInitializationMode()  # a spec file of the same dimensions: accepted
     finally:
         s.freeInstance()
+
+
+def test_the_example_script_prints_the_fmus_refusal_in_one_line_and_exits_2(fmus, tmp_path):
+    path, _ = fmus["motor"]
+    done = subprocess.run(
+        [sys.executable, str(EXAMPLE), path, "--problem", "ball-and-beam",
+         "--png", str(tmp_path / "never.png")],
+        capture_output=True, text=True, timeout=120, cwd=tmp_path,
+    )
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert "Traceback" not in done.stderr, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1, done.stderr
+    assert lines[0].startswith("closed_loop.py: "), lines
+    assert 'problem "ball-and-beam" has 3 states' in lines[0], lines
+    assert not (tmp_path / "never.png").exists()
 
 
 @pytest.mark.parametrize("damage", ["missing", "malformed", "not-a-spec"])

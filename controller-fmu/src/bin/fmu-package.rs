@@ -284,11 +284,9 @@ fn run(args: Args) -> Result<()> {
         ),
         Made::Plant(fmu) => (
             format!(
-                "the true plant of {:?} ({} states, {} inputs, {} measured outputs)",
+                "the true plant of {:?} ({})",
                 spec.name,
-                spec.states(),
-                spec.inputs(),
-                spec.outputs()
+                controller_fmu::fmi::plant::plant_dims(&spec)
             ),
             fmu.guid(),
         ),

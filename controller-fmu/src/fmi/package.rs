@@ -8,7 +8,7 @@
 //! ├── resources/problem.json       (the spec; the `problem` parameter's start value)
 //! └── documentation/
 //!     ├── index.html               (usage, semantics, this FMU's variables and spec)
-//!     └── AssistedController.h     (the cbindgen header of the 44 functions)
+//!     └── <ID>.h                   (the cbindgen header of the 44 functions)
 //! ```
 //!
 //! The archive is reproducible: entries in a fixed order, all dated 1980-01-01.
@@ -22,7 +22,7 @@ use zip::{CompressionMethod, DateTime, ZipWriter};
 use super::calls::Call;
 use super::plant::{PlantFmuSpec, RESOURCE_PLANT_FILE};
 use super::resource::{FmuSpec, RESOURCE_SPEC_FILE};
-use super::{HEADER, HEADER_FILE, MODEL_IDENTIFIER, VERSION, model_description_as};
+use super::{HEADER, MODEL_IDENTIFIER, VERSION, model_description_as};
 
 /// Path of the binary inside the FMU for `model_identifier`.
 #[must_use]
@@ -388,11 +388,20 @@ fn write_archive<W: Write + Seek>(a: &Archive<'_>, out: W) -> Result<W, PackageE
     zip.start_file("documentation/index.html", options.unix_permissions(0o644))?;
     zip.write_all(a.documentation.as_bytes())?;
     zip.start_file(
-        format!("documentation/{HEADER_FILE}"),
+        format!("documentation/{}.h", a.model_identifier),
         options.unix_permissions(0o644),
     )?;
-    zip.write_all(HEADER.as_bytes())?;
+    zip.write_all(header_for(a.model_identifier).as_bytes())?;
     Ok(zip.finish()?)
+}
+
+/// The C header of an FMU named `model_identifier`, `documentation/<ID>.h`: [`HEADER`]
+/// (its file is [`super::HEADER_FILE`]) with the identifier in its comment, which names the FMU
+/// and its library; the prototypes are the same for every identifier (the plain `fmi2*`
+/// names).
+#[must_use]
+pub fn header_for(model_identifier: &str) -> String {
+    HEADER.replace(MODEL_IDENTIFIER, model_identifier)
 }
 
 /// File name of the FMU with the default identifier, `AssistedController.fmu`.
@@ -438,7 +447,7 @@ mod tests {
             "binaries/linux64/MyPlant.so",
             "resources/problem.json",
             "documentation/index.html",
-            "documentation/AssistedController.h",
+            "documentation/MyPlant.h",
         ] {
             assert!(
                 names.iter().any(|n| n == want),
@@ -448,6 +457,18 @@ mod tests {
         assert!(names.iter().all(|n| !n.contains('\\')));
         assert_eq!(read(&mut zip, "binaries/linux64/MyPlant.so"), binary);
         assert_eq!(read(&mut zip, "resources/problem.json"), fmu.bytes());
+        assert!(
+            names.iter().all(|n| !n.contains("AssistedController")),
+            "{names:?}"
+        );
+        let header = String::from_utf8(read(&mut zip, "documentation/MyPlant.h")).unwrap();
+        assert_eq!(header, header_for("MyPlant"));
+        assert!(
+            header.contains("binaries/linux64/MyPlant.so")
+                && !header.contains("AssistedController"),
+            "{header}"
+        );
+        assert_eq!(header_for(MODEL_IDENTIFIER), HEADER);
         let xml = String::from_utf8(read(&mut zip, "modelDescription.xml")).unwrap();
         assert_eq!(xml, model_description_as(&fmu, "MyPlant"));
     }

@@ -1,6 +1,6 @@
 //! The spec's true plant as an FMI 2.0 Co-Simulation FMU (`fmu-package --plant`): the
 //! process the controller FMU of the same spec controls, for a master that couples the
-//! two (see `controller-fmu/examples/two_fmus.py`) or the harness's `[plant] fmu`.
+//! two (`controller-fmu/examples/closed_loop.py --plant-fmu`) or the harness's `[plant] fmu`.
 //!
 //! ```
 //! use controller_fmu::fmi::plant::{PlantFmuSpec, PlantInstance};
@@ -58,6 +58,24 @@ use super::model_description::{Preamble, attr, preamble};
 use super::resource::{SpecFile, guid_for, resource_dir, write_resource};
 
 pub mod instance;
+
+/// The sizes of a plant, e.g. `4 states, 1 input, 2 measured outputs` (singular for 1).
+#[must_use]
+pub fn plant_dims(spec: &ProblemSpec) -> String {
+    let count = |n: usize, what: &str| {
+        if n == 1 {
+            format!("1 {what}")
+        } else {
+            format!("{n} {what}s")
+        }
+    };
+    format!(
+        "{}, {}, {}",
+        count(spec.states(), "state"),
+        count(spec.inputs(), "input"),
+        count(spec.outputs(), "measured output")
+    )
+}
 
 pub use instance::PlantInstance;
 
@@ -254,13 +272,10 @@ impl PlantFmuSpec {
             "linear"
         };
         let description = format!(
-            "The true plant of the problem {:?} ({kind}; {} states, {} inputs, {} measured \
-             outputs), one sample period dt = {} s per step: the process its assisted \
-             controller FMU controls",
+            "The true plant of the problem {:?} ({kind}; {}), one sample period dt = {} s \
+             per step: the process its assisted controller FMU controls",
             spec.name,
-            spec.states(),
-            spec.inputs(),
-            spec.outputs(),
+            plant_dims(spec),
             spec.dt_s
         );
         let mut x = String::with_capacity(4096);
