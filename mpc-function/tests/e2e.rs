@@ -409,6 +409,38 @@ async fn heavy_solves_run_beside_normal_requests() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn expressions_that_overflowed_a_worker_stack_are_422_and_the_server_lives_on() {
+    // The attacks that aborted the process (exit 134) through one worker's 2 MiB stack.
+    let server = Server::start(&["--listen", "127.0.0.1:0"], &[]).await;
+    let client = server.client(None);
+    for (what, f0) in [
+        (
+            "2000 parentheses",
+            format!("{}v{}", "(".repeat(2000), ")".repeat(2000)),
+        ),
+        ("20 000 signs", format!("{}v", "-".repeat(20_000))),
+        ("10 000 powers", format!("v{}", "^1".repeat(10_000))),
+        (
+            "10 000 sines",
+            format!("{}v{}", "sin(".repeat(10_000), ")".repeat(10_000)),
+        ),
+    ] {
+        let mut spec = substeps_spec(4);
+        spec["dynamics"]["f"][0] = f0.into();
+        match client.solve(&inline(spec)).await {
+            Err(ClientError::Status { status, code, .. }) => {
+                assert_eq!((status, code.as_str()), (422, "invalid_spec"), "{what}");
+            }
+            other => panic!("{what}: {other:?}"),
+        }
+        assert!(client.health().await.unwrap().is_ok(), "{what}: alive");
+    }
+    assert!(client.solve(&paper_example()).await.is_ok());
+    let (clean, _) = server.terminate().await;
+    assert!(clean);
+}
+
 #[test]
 fn a_problems_spec_past_the_startup_budget_stops_the_start_with_exit_2() {
     let dir = std::env::temp_dir().join(format!("mpc-e2e-budget-{}", std::process::id()));
