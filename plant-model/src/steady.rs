@@ -39,7 +39,7 @@
 //! `n + p` equations in `n + m` unknowns (square when `A - I` at the operating point
 //! has full rank `n`, as in every catalog spec). Newton's method solves it from the
 //! linear target `z_lin = M θ_lin`, with the exact Jacobian
-//! `[[A(z) - I, B(z)]; [E, 0]; N' M']` of [`Dynamics::step_jacobian`], each step the
+//! `[[A(z) - I, B(z)]; [E, 0]; N' M']` of [`crate::Dynamics::step_jacobian`], each step the
 //! least-squares solution of the linear system (an SVD, so a non-square system takes
 //! its minimum-norm step), halved while it does not decrease `‖R‖∞`. It stops when
 //! `‖R‖∞ <= 1e-12 (1 + ‖z‖∞)`; after [`MAX_NEWTON_STEPS`] steps, or at a step that
