@@ -65,175 +65,11 @@ pub fn not_a_spec(path: &Path, text: &str) -> Option<String> {
     })
 }
 
-/// The keys of a TOML document's top-level table: the first key of every `key = value`
-/// line before the first table header, and the first key of every table header
-/// (`[plant]`, `[plant.dynamics]`, `[[steps]]`). `None` when the text is not lexically
-/// TOML (an unterminated string or array, a line that is neither a key nor a header).
+/// The keys of a TOML document's top-level table (`toml` parses it); `None` when it is
+/// not TOML.
 fn toml_top_level_keys(text: &str) -> Option<BTreeSet<String>> {
-    let mut lexer = Lexer {
-        b: text.as_bytes(),
-        i: 0,
-    };
-    let mut keys = BTreeSet::new();
-    let mut in_table = false;
-    loop {
-        match lexer.peek() {
-            None => return Some(keys),
-            Some(b' ' | b'\t' | b'\r' | b'\n') => lexer.i += 1,
-            Some(b'#') => lexer.skip_comment(),
-            Some(b'[') => {
-                lexer.i += 1;
-                let array = lexer.eat(b'[');
-                keys.insert(lexer.key()?);
-                lexer.skip_blank();
-                if !lexer.eat(b']') || (array && !lexer.eat(b']')) {
-                    return None;
-                }
-                lexer.end_of_line()?;
-                in_table = true;
-            }
-            Some(_) => {
-                let key = lexer.key()?;
-                lexer.skip_blank();
-                if !lexer.eat(b'=') {
-                    return None;
-                }
-                lexer.value()?;
-                if !in_table {
-                    keys.insert(key);
-                }
-            }
-        }
-    }
-}
-
-struct Lexer<'a> {
-    b: &'a [u8],
-    i: usize,
-}
-
-impl Lexer<'_> {
-    fn peek(&self) -> Option<u8> {
-        self.b.get(self.i).copied()
-    }
-
-    fn eat(&mut self, c: u8) -> bool {
-        let hit = self.peek() == Some(c);
-        if hit {
-            self.i += 1;
-        }
-        hit
-    }
-
-    fn skip_blank(&mut self) {
-        while matches!(self.peek(), Some(b' ' | b'\t')) {
-            self.i += 1;
-        }
-    }
-
-    /// From `#` to the end of the line (the line break is left).
-    fn skip_comment(&mut self) {
-        while !matches!(self.peek(), None | Some(b'\n')) {
-            self.i += 1;
-        }
-    }
-
-    /// Blanks and a comment up to the line break or the end.
-    fn end_of_line(&mut self) -> Option<()> {
-        self.skip_blank();
-        if self.peek() == Some(b'#') {
-            self.skip_comment();
-        }
-        matches!(self.peek(), None | Some(b'\r' | b'\n')).then_some(())
-    }
-
-    /// A (dotted) key; its first part.
-    fn key(&mut self) -> Option<String> {
-        let first = self.key_part()?;
-        loop {
-            self.skip_blank();
-            if !self.eat(b'.') {
-                return Some(first);
-            }
-            self.key_part()?;
-        }
-    }
-
-    fn key_part(&mut self) -> Option<String> {
-        self.skip_blank();
-        let start = self.i;
-        match self.peek()? {
-            b'"' | b'\'' => {
-                // A quoted key is one line; its text without the quotes (escapes kept:
-                // no spec field or scenario key has one).
-                if self.b[self.i..].starts_with(b"\"\"\"") || self.b[self.i..].starts_with(b"'''") {
-                    return None;
-                }
-                self.string()?;
-                let text = std::str::from_utf8(&self.b[start + 1..self.i - 1]).ok()?;
-                Some(text.to_owned())
-            }
-            _ => {
-                while matches!(self.peek(), Some(c) if c.is_ascii_alphanumeric() || c == b'_' || c == b'-')
-                {
-                    self.i += 1;
-                }
-                (self.i > start).then(|| String::from_utf8_lossy(&self.b[start..self.i]).into())
-            }
-        }
-    }
-
-    /// A string at its opening quote: basic or literal, one line or multi-line.
-    fn string(&mut self) -> Option<()> {
-        let quote = self.peek()?;
-        let basic = quote == b'"';
-        let triple = self.b[self.i..].starts_with(if basic { b"\"\"\"" } else { b"'''" });
-        self.i += if triple { 3 } else { 1 };
-        loop {
-            match self.peek()? {
-                b'\\' if basic => self.i += 2,
-                b'\n' if !triple => return None,
-                c if c == quote => {
-                    if !triple {
-                        self.i += 1;
-                        return Some(());
-                    }
-                    if self.b[self.i..].starts_with(&[quote; 3]) {
-                        // Up to two more quotes belong to the string's text.
-                        self.i += 3;
-                        while self.peek() == Some(quote) {
-                            self.i += 1;
-                        }
-                        return Some(());
-                    }
-                    self.i += 1;
-                }
-                _ => self.i += 1,
-            }
-        }
-    }
-
-    /// A value, up to the end of its line (arrays may span lines).
-    fn value(&mut self) -> Option<()> {
-        let mut depth = 0_usize;
-        loop {
-            match self.peek() {
-                None => return (depth == 0).then_some(()),
-                Some(b'\n') if depth == 0 => return Some(()),
-                Some(b'"' | b'\'') => self.string()?,
-                Some(b'#') => self.skip_comment(),
-                Some(b'[' | b'{') => {
-                    depth += 1;
-                    self.i += 1;
-                }
-                Some(b']' | b'}') => {
-                    depth = depth.checked_sub(1)?;
-                    self.i += 1;
-                }
-                Some(_) => self.i += 1,
-            }
-        }
-    }
+    let table: toml::Table = toml::from_str(text).ok()?;
+    Some(table.keys().cloned().collect())
 }
 
 #[cfg(test)]
@@ -248,7 +84,7 @@ mod tests {
     }
 
     #[test]
-    fn toml_top_level_keys_skip_tables_strings_and_arrays() {
+    fn toml_top_level_keys_are_the_top_level_table_s() {
         let text = r#"
 # a comment = 1
 name = "x # not a comment" # a comment
