@@ -14,9 +14,11 @@
 //!   [`plant_model::budget`]) and the spec is answered 422 `invalid_spec`, a refusal that
 //!   is cached like any design error, so the same spec costs nothing the next time.
 //! - **Cancelled when nobody waits.** Every request of a spec holds a `Waiting` while
-//!   it waits; when the last one is dropped (its client got the server-side timeout or
-//!   went away) the design stops at its next check and is forgotten (not cached: a later
-//!   request may find the server less busy).
+//!   it waits; when none has waited for `ABANDON_GRACE` (250 ms: a client that gives
+//!   each request up at its deadline and asks again the next sample, as the FMU does,
+//!   keeps its design going) after the last one was dropped (its client got the
+//!   server-side timeout or went away), the design stops at its next check and is
+//!   forgotten (not cached: a later request may find the server less busy).
 //! - **Its own threads and a bounded queue.** [`EngineConfig::design_threads`] threads
 //!   take designs from a queue of at most [`EngineConfig::design_queue`]; beyond, a new
 //!   spec is answered 503 `overloaded` at once. The places are counted (designs running
@@ -29,7 +31,7 @@ use std::panic::AssertUnwindSafe;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, Sender};
 use std::sync::{Arc, Condvar, Mutex, PoisonError};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use lru::LruCache;
 use mpc_protocol::code;
@@ -62,7 +64,15 @@ pub(crate) struct Cell {
     notify: tokio::sync::Notify,
     /// How many requests wait for it ([`Waiting`]).
     waiters: AtomicUsize,
+    /// When the last waiting request left, while none waits.
+    left: Mutex<Option<Instant>>,
 }
+
+/// How long a design goes on after its last waiting request left: a client whose
+/// requests time out before the design is done and that asks again every sample (the
+/// FMU: 20 Hz, each request given up at its deadline) keeps one design going instead of
+/// cancelling and restarting it forever.
+pub(crate) const ABANDON_GRACE: Duration = Duration::from_millis(250);
 
 impl Cell {
     fn get(&self) -> Option<Outcome> {
@@ -78,8 +88,11 @@ impl Cell {
         self.notify.notify_waiters();
     }
 
+    /// No request has waited for it for [`ABANDON_GRACE`].
     fn abandoned(&self) -> bool {
+        let left = *self.left.lock().unwrap_or_else(PoisonError::into_inner);
         self.waiters.load(Ordering::Acquire) == 0
+            && left.is_some_and(|t| t.elapsed() >= ABANDON_GRACE)
     }
 }
 
@@ -89,7 +102,10 @@ pub(crate) struct Waiting(Arc<Cell>);
 
 impl Waiting {
     fn new(cell: Arc<Cell>) -> Self {
+        let mut left = cell.left.lock().unwrap_or_else(PoisonError::into_inner);
         cell.waiters.fetch_add(1, Ordering::AcqRel);
+        *left = None;
+        drop(left);
         Self(cell)
     }
 
@@ -124,7 +140,10 @@ impl Waiting {
 
 impl Drop for Waiting {
     fn drop(&mut self) {
-        self.0.waiters.fetch_sub(1, Ordering::AcqRel);
+        let mut left = self.0.left.lock().unwrap_or_else(PoisonError::into_inner);
+        if self.0.waiters.fetch_sub(1, Ordering::AcqRel) == 1 {
+            *left = Some(Instant::now());
+        }
     }
 }
 
@@ -376,7 +395,6 @@ fn design_thread(shared: &Shared, jobs: &Mutex<Receiver<Job>>) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::time::Instant;
 
     fn designs(config: EngineConfig) -> InlineDesigns {
         let designer = rayon::ThreadPoolBuilder::new()
@@ -562,5 +580,32 @@ mod tests {
             assert_eq!((err.status, err.code.as_str()), (503, code::OVERLOADED));
             drop(running);
         }
+    }
+
+    #[test]
+    fn a_client_that_asks_again_every_sample_keeps_its_design_going() {
+        // Each request is given up after 45 ms, the next comes 5 ms later, as the FMU's
+        // requests at 20 Hz: the design (longer than one request) is not cancelled
+        // between them, and the requests after it is done get it.
+        let designs = designs(EngineConfig {
+            inline_design_budget: Duration::from_secs(600),
+            ..EngineConfig::default()
+        });
+        let spec = inline("ball-and-beam-nonlinear");
+        let started = Instant::now();
+        let outcome = loop {
+            let waiting = designs.request(&spec).unwrap();
+            std::thread::sleep(Duration::from_millis(45));
+            if let Some(outcome) = waiting.0.get() {
+                break outcome;
+            }
+            drop(waiting);
+            std::thread::sleep(Duration::from_millis(5));
+            assert!(
+                started.elapsed() < Duration::from_secs(30),
+                "never designed"
+            );
+        };
+        assert!(outcome.is_ok(), "{:?}", outcome.err());
     }
 }
