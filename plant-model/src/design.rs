@@ -119,6 +119,18 @@ pub enum ReferenceError {
     },
 }
 
+/// [`ReferenceError::Dimension`] unless `r` has `want` entries,
+/// [`ReferenceError::NonFinite`] at its first entry that is not finite.
+pub(crate) fn check_reference(r: &[f64], want: usize) -> Result<(), ReferenceError> {
+    if r.len() != want {
+        return Err(ReferenceError::Dimension { got: r.len(), want });
+    }
+    match r.iter().position(|x| !x.is_finite()) {
+        Some(i) => Err(ReferenceError::NonFinite(i)),
+        None => Ok(()),
+    }
+}
+
 /// `[1, 3]` for the 0-based indices `[0, 2]`.
 fn one_based(indices: &[usize]) -> String {
     let v: Vec<String> = indices.iter().map(|i| (i + 1).to_string()).collect();
@@ -626,16 +638,7 @@ impl Design {
 
     /// The equilibrium whose state is the full reference vector `r`.
     pub fn equilibrium_for_state(&self, r: &[f64]) -> Result<Equilibrium, ReferenceError> {
-        let n = self.spec.states();
-        if r.len() != n {
-            return Err(ReferenceError::Dimension {
-                got: r.len(),
-                want: n,
-            });
-        }
-        if let Some(i) = r.iter().position(|x| !x.is_finite()) {
-            return Err(ReferenceError::NonFinite(i));
-        }
+        check_reference(r, self.spec.states())?;
         let r = DVector::from_column_slice(r);
         if r.amax() == 0.0 {
             return Ok(self.origin());

@@ -53,7 +53,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::design::{Design, Equilibrium, ReferenceError};
+use crate::design::{Design, Equilibrium, ReferenceError, check_reference};
 use crate::linalg;
 
 /// The most Newton steps of a nonlinear target (module docs).
@@ -61,15 +61,7 @@ pub const MAX_NEWTON_STEPS: usize = 50;
 
 /// Checks `tracked` (0-based, distinct, below `n`) and `r` (one finite value each).
 fn check(tracked: &[usize], r: &[f64], n: usize) -> Result<(), ReferenceError> {
-    if r.len() != tracked.len() {
-        return Err(ReferenceError::Dimension {
-            got: r.len(),
-            want: tracked.len(),
-        });
-    }
-    if let Some(i) = r.iter().position(|v| !v.is_finite()) {
-        return Err(ReferenceError::NonFinite(i));
-    }
+    check_reference(r, tracked.len())?;
     for (k, &i) in tracked.iter().enumerate() {
         if i >= n || tracked[..k].contains(&i) {
             return Err(ReferenceError::Tracked {
@@ -84,6 +76,12 @@ fn check(tracked: &[usize], r: &[f64], n: usize) -> Result<(), ReferenceError> {
 /// `E M_x`: the rows of `M_x` at the tracked states.
 fn tracked_rows(m_x: &DMatrix<f64>, tracked: &[usize]) -> DMatrix<f64> {
     DMatrix::from_fn(tracked.len(), m_x.ncols(), |k, j| m_x[(tracked[k], j)])
+}
+
+/// `‖v‖∞`, or `None` when an entry is not finite (not `amax` alone: it passes over NaN
+/// entries).
+fn finite_size(v: &DVector<f64>) -> Option<f64> {
+    v.iter().all(|x| x.is_finite()).then(|| v.amax())
 }
 
 /// The relative tolerance below which a singular value of `E M_x` counts as zero.
@@ -189,15 +187,7 @@ impl Design {
         };
         let (m_x, m_u) = self.equilibrium_basis();
         let n = m_x.nrows();
-        if r.len() != n {
-            return Err(ReferenceError::Dimension {
-                got: r.len(),
-                want: n,
-            });
-        }
-        if let Some(i) = r.iter().position(|v| !v.is_finite()) {
-            return Err(ReferenceError::NonFinite(i));
-        }
+        check_reference(r, n)?;
         let x = DVector::from_column_slice(r);
         let unreachable = ReferenceError::NotEquilibrium {
             distance: f64::INFINITY,
@@ -210,9 +200,7 @@ impl Design {
         let mut u = m_u * theta;
         let gap = |u: &DVector<f64>| -> Option<(DVector<f64>, f64)> {
             let gap = DVector::from_vec(dynamics.step::<f64>(r, u.as_slice())) - &x;
-            // Not `amax` alone: it passes over NaN entries.
-            let size = gap.amax();
-            gap.iter().all(|v| v.is_finite()).then_some((gap, size))
+            finite_size(&gap).map(|size| (gap, size))
         };
         let Some((mut g, mut size)) = gap(&u) else {
             return Err(unreachable);
@@ -284,9 +272,7 @@ impl Design {
             let pinned = &pin * (z - &z_lin);
             res.rows_mut(n + tracked.len(), pin.nrows())
                 .copy_from(&pinned);
-            // Not `amax` alone: it passes over NaN entries.
-            let size = res.amax();
-            res.iter().all(|v| v.is_finite()).then_some((res, size))
+            finite_size(&res).map(|size| (res, size))
         };
         let mut z = z_lin.clone();
         let Some((mut res, mut size)) = residual(&z) else {
